@@ -1,0 +1,92 @@
+"""Asset libraries: where the objects of a world come from, split by instance into train and test.
+
+Two libraries share one interface: the embedded procedural library (nothing downloaded) and
+a folder of textured meshes (`meshfolder`). Scenes are numbered class by class within a
+split, and every asset is built on first use and kept.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from reinead.errors import ConfigError
+from reinead.world.objects import CLASSES, build_object
+from reinead.world.scene import ObjectAsset
+
+SPLITS = ("train", "test")
+
+
+def check_split(split: str) -> int:
+    """The index of a split name, or a clear error."""
+    if split not in SPLITS:
+        raise ConfigError(f"unknown split {split!r}; choose from {', '.join(SPLITS)}")
+    return SPLITS.index(split)
+
+
+class AssetLibrary(ABC):
+    """Objects by split and index; `class_names[asset.label]` names an asset's class."""
+
+    class_names: tuple[str, ...]
+
+    def __init__(self) -> None:
+        self._assets: dict[tuple[str, int], ObjectAsset] = {}
+
+    @abstractmethod
+    def count(self, split: str) -> int:
+        """How many assets the split holds."""
+
+    @abstractmethod
+    def _load(self, split: str, index: int) -> ObjectAsset:
+        """Build or read the asset (called once per asset)."""
+
+    def asset(self, split: str, index: int) -> ObjectAsset:
+        """The index-th asset of the split (0 <= index < count(split)), built on first use."""
+        count = self.count(split)
+        if not 0 <= index < count:
+            raise ConfigError(f"scene index {index} is out of range: the {split} split has {count}")
+        key = (split, index)
+        if key not in self._assets:
+            self._assets[key] = self._load(split, index)
+        return self._assets[key]
+
+
+class ProceduralLibrary(AssetLibrary):
+    """The embedded world: every class of `objects.CLASSES` (or a chosen subset).
+
+    Instance i of class c in a split is built from the seed (seed, c, split, i), so the
+    train and test instances differ and every instance is reproducible on its own.
+    """
+
+    def __init__(
+        self,
+        classes: tuple[str, ...] | None = None,
+        train_instances: int = 40,
+        test_instances: int = 10,
+        seed: int = 0,
+        texture_size: int = 128,
+    ) -> None:
+        names = tuple(CLASSES) if classes is None else tuple(classes)
+        unknown = [name for name in names if name not in CLASSES]
+        if unknown or not names:
+            raise ConfigError(f"unknown class {', '.join(unknown) or '(none given)'}; "
+                              f"choose from {', '.join(CLASSES)}")
+        if train_instances < 1 or test_instances < 1:
+            raise ConfigError("each split needs at least one instance per class")
+        super().__init__()
+        self.class_names = names
+        self._instances = (train_instances, test_instances)
+        self._seed = seed
+        self._texture_size = texture_size
+
+    def count(self, split: str) -> int:
+        return len(self.class_names) * self._instances[check_split(split)]
+
+    def _load(self, split: str, index: int) -> ObjectAsset:
+        label, instance = divmod(index, self._instances[check_split(split)])
+        name = self.class_names[label]
+        class_id = list(CLASSES).index(name)
+        seed = np.random.SeedSequence([self._seed, class_id, check_split(split), instance])
+        mesh = build_object(name, seed, self._texture_size)
+        return ObjectAsset(name, label, f"{name}/{split}/{instance:03d}", mesh)

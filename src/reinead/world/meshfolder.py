@@ -1,0 +1,119 @@
+"""A folder of textured meshes as a world: real scans (OmniObject3D) plug in unchanged.
+
+Layout: one subfolder per class; every mesh file below it (OBJ, GLB, GLTF, PLY, at any depth,
+so OmniObject3D's `<class>/<instance>/Scan/Scan.obj` works as it is) is one instance.
+Instances are split into train and test per class by a seeded shuffle. A mesh keeps its UV
+texture (resized to the world's texture size) or its vertex colours (over a white texture
+mapped by box projection, which an attack on the texture can still paint); it is centred
+and scaled to a unit box (appendix D.1) when it is read.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from PIL import Image
+
+from reinead.errors import AssetError, ConfigError
+from reinead.world.library import AssetLibrary, check_split
+from reinead.world.mesh import TexturedMesh, box_projection_uvs, normalized
+from reinead.world.scene import ObjectAsset
+
+MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply")
+
+
+def find_meshes(root: Path) -> dict[str, list[Path]]:
+    """Mesh files per class subfolder, both sorted; classes without meshes are skipped."""
+    if not root.exists():
+        raise AssetError(f"mesh folder {root} does not exist")
+    if not root.is_dir():
+        raise AssetError(f"mesh folder {root} is not a folder")
+    classes = {}
+    for folder in sorted(p for p in root.iterdir() if p.is_dir()):
+        files = sorted(p for p in folder.rglob("*") if p.suffix.lower() in MESH_SUFFIXES)
+        if files:
+            classes[folder.name] = files
+    if not classes:
+        raise AssetError(f"mesh folder {root} holds no class subfolder with meshes "
+                         f"({', '.join(MESH_SUFFIXES)})")
+    return classes
+
+
+def _image_of(visual: trimesh.visual.TextureVisuals) -> Image.Image | None:
+    material = visual.material
+    for attribute in ("image", "baseColorTexture"):
+        image = getattr(material, attribute, None)
+        if image is not None:
+            return image
+    return None
+
+
+def _texture_array(image: Image.Image, size: int) -> np.ndarray:
+    rgb = image.convert("RGB").resize((size, size), Image.Resampling.BILINEAR)
+    return np.asarray(rgb, dtype=np.float32) / 255.0
+
+
+def to_textured_mesh(mesh: trimesh.Trimesh, texture_size: int) -> TexturedMesh:
+    """Our mesh from a trimesh one: UV texture, vertex colours, or a plain grey surface."""
+    vertices = np.asarray(mesh.vertices, dtype=np.float32)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if len(faces) == 0:
+        raise AssetError("the mesh has no faces")
+    visual = mesh.visual
+    white = np.ones((texture_size, texture_size, 3), np.float32)
+    if visual.kind == "texture" and visual.uv is not None and _image_of(visual) is not None:
+        uv = np.asarray(visual.uv, dtype=np.float32)
+        corner = uv[faces]
+        corner = np.stack([corner[..., 0], 1.0 - corner[..., 1]], axis=-1)  # v up -> v down
+        texture = _texture_array(_image_of(visual), texture_size)
+        return normalized(TexturedMesh(vertices, faces, corner, texture))
+    uvs = box_projection_uvs(vertices, faces)
+    if visual.kind in ("vertex", "face"):
+        colors = np.asarray(visual.vertex_colors[:, :3], dtype=np.float32) / 255.0
+        return normalized(TexturedMesh(vertices, faces, uvs, white, colors))
+    return normalized(TexturedMesh(vertices, faces, uvs, white * 0.7))
+
+
+def load_mesh(path: Path, texture_size: int = 128) -> TexturedMesh:
+    """Read one mesh file (all its parts merged into one mesh)."""
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False)
+    except Exception as error:  # trimesh raises many kinds for unreadable files
+        raise AssetError(f"cannot read mesh {path}: {error}") from error
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise AssetError(f"mesh {path} has no faces")
+    try:
+        return to_textured_mesh(loaded, texture_size)
+    except AssetError as error:
+        raise AssetError(f"mesh {path}: {error}") from error
+
+
+class MeshFolderLibrary(AssetLibrary):
+    """The meshes of a folder, split by instance within each class."""
+
+    def __init__(self, root: str | Path, test_fraction: float = 0.2, seed: int = 0,
+                 texture_size: int = 128) -> None:
+        super().__init__()
+        if not 0.0 < test_fraction < 1.0:
+            raise ConfigError(f"test fraction must lie in (0, 1), got {test_fraction}")
+        meshes = find_meshes(Path(root))
+        self.class_names = tuple(meshes)
+        self._texture_size = texture_size
+        self._splits: tuple[list[tuple[int, Path]], list[tuple[int, Path]]] = ([], [])
+        rng = np.random.default_rng(seed)
+        for label, files in enumerate(meshes.values()):
+            order = rng.permutation(len(files))
+            tests = math.ceil(test_fraction * len(files)) if len(files) > 1 else 0
+            for rank, position in enumerate(order):
+                self._splits[rank >= len(files) - tests].append((label, files[position]))
+
+    def count(self, split: str) -> int:
+        return len(self._splits[check_split(split)])
+
+    def _load(self, split: str, index: int) -> ObjectAsset:
+        label, path = self._splits[check_split(split)][index]
+        mesh = load_mesh(path, self._texture_size)
+        return ObjectAsset(self.class_names[label], label, str(path), mesh)

@@ -1,0 +1,63 @@
+"""Visibility by ray casting with Intel Embree (through embreex), the renderer's first stage.
+
+Embree finds, for every ray, the first triangle it hits and the barycentric coordinates of
+the hit. It releases the GIL, so the renderer casts the rays of the scenes of a batch on a
+small thread pool, one task per scene, and the CPU's cores work together.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+
+@dataclass(frozen=True)
+class Hits:
+    """What the rays hit.
+
+    Attributes:
+        face_index: N int64 index of the triangle hit, -1 where the ray misses.
+        barycentric: N x 2 float32 Embree weights (u, v) of the hit triangle's corners 1 and
+            2; corner 0 weighs 1 - u - v.
+        distance: N float32 ray parameter t of the hit (0 on a miss); with the camera's
+            unnormalised directions this is the depth along the optical axis.
+    """
+
+    face_index: np.ndarray
+    barycentric: np.ndarray
+    distance: np.ndarray
+
+
+class RayCaster:
+    """An Embree scene of one triangle soup, built once and queried many times."""
+
+    def __init__(self, triangles: np.ndarray) -> None:
+        """Args: triangles, F x 3 x 3 corner positions."""
+        self._scene = rtcore_scene.EmbreeScene()
+        self._mesh = TriangleMesh(self._scene, np.ascontiguousarray(triangles, dtype=np.float32))
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
+        """First hits of N rays (N x 3 float32 origins and directions)."""
+        result = self._scene.run(
+            np.ascontiguousarray(origins, np.float32),
+            np.ascontiguousarray(directions, np.float32),
+            output=1,
+        )
+        face = result["primID"].astype(np.int64)
+        hit = result["geomID"] >= 0
+        face[~hit] = -1
+        barycentric = np.stack([result["u"], result["v"]], axis=-1).astype(np.float32)
+        distance = np.where(hit, result["tfar"], 0.0).astype(np.float32)
+        return Hits(face, barycentric, distance)
+
+
+@cache
+def worker_pool() -> ThreadPoolExecutor:
+    """The process-wide pool the renderer spreads its per-scene work over, one thread a core."""
+    return ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="reinead-render")

@@ -1,0 +1,135 @@
+"""The world: a library of objects, the camera, the renderer and the patch settings, in one place.
+
+This is the tensor-level API the trainer and the attacks use directly: scenes in, states in,
+textures in, images out, with gradients through the textures. The Gymnasium environments
+(`reinead.env`) are thin layers over it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from weakref import WeakKeyDictionary
+
+import numpy as np
+import torch
+
+from reinead.world.camera import Camera
+from reinead.world.library import AssetLibrary, ProceduralLibrary, check_split
+from reinead.world.meshfolder import MeshFolderLibrary
+from reinead.world.patch import check_fraction, outline, place_patch, texture_mask
+from reinead.world.render import Renderer, RenderOutput, RenderSettings
+from reinead.world.scene import Scene
+
+EMBEDDED = "embedded"
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Where the objects come from and how they are seen.
+
+    Attributes:
+        source: "embedded" for the procedural library, or the path of a mesh folder.
+        classes: the procedural classes to use (None: all of them).
+        train_instances: procedural instances per class in the train split.
+        test_instances: procedural instances per class in the test split.
+        test_fraction: share of each mesh-folder class held out for testing.
+        seed: seeds the procedural instances and the mesh-folder split.
+        image_size: observation height and width in pixels.
+        texture_size: side of every object texture, in texels.
+        patch_fraction: share of the front-view bounding box the patch covers, in (0, 0.6].
+        patch_shape: rectangle, ellipse, diamond, pentagon, octagon or star.
+        patch_texture_size: side of the patch texture, in texels.
+        render: shading, background and supersampling (anti-aliasing) of the renderer.
+    """
+
+    source: str = EMBEDDED
+    classes: tuple[str, ...] | None = None
+    train_instances: int = 40
+    test_instances: int = 10
+    test_fraction: float = 0.2
+    seed: int = 0
+    image_size: int = 64
+    texture_size: int = 128
+    patch_fraction: float = 0.2
+    patch_shape: str = "rectangle"
+    patch_texture_size: int = 32
+    render: RenderSettings = field(default_factory=RenderSettings)
+
+    def __post_init__(self) -> None:
+        check_fraction(self.patch_fraction)
+        outline(self.patch_shape)  # refuses unknown shapes
+        Camera(self.image_size)  # refuses small images
+
+
+def open_library(config: WorldConfig) -> AssetLibrary:
+    """The asset library the config names."""
+    if config.source == EMBEDDED:
+        return ProceduralLibrary(config.classes, config.train_instances, config.test_instances,
+                                 config.seed, config.texture_size)
+    return MeshFolderLibrary(Path(config.source), config.test_fraction, config.seed, config.texture_size)
+
+
+class World:
+    """Scenes of a library, rendered from camera states."""
+
+    def __init__(self, config: WorldConfig | None = None) -> None:
+        self.config = config or WorldConfig()
+        self.library = open_library(self.config)
+        self.camera = Camera(self.config.image_size)
+        self.renderer = Renderer(self.camera, self.config.render)
+        self._scenes: dict[tuple, Scene] = {}
+        self._front_pixels: WeakKeyDictionary[Scene, float] = WeakKeyDictionary()
+
+    @property
+    def class_names(self) -> tuple[str, ...]:
+        return self.library.class_names
+
+    def num_scenes(self, split: str) -> int:
+        return self.library.count(split)
+
+    def scene(self, split: str, index: int, patched: bool = True, shape: str | None = None,
+              fraction: float | None = None) -> Scene:
+        """The index-th scene of a split, with a patch of the given (or default) shape and size."""
+        check_split(split)
+        shape = self.config.patch_shape if shape is None else shape
+        fraction = self.config.patch_fraction if fraction is None else check_fraction(fraction)
+        key = (split, index, shape, fraction) if patched else (split, index)
+        if key not in self._scenes:
+            asset = self.library.asset(split, index)
+            patch = place_patch(asset.mesh, self.camera, fraction, shape) if patched else None
+            self._scenes[key] = Scene(asset, patch)
+        return self._scenes[key]
+
+    def patch_mask(self, shape: str | None = None) -> torch.Tensor:
+        """1 x h x w float mask of the patch texture's texels that the shape shows."""
+        size = self.config.patch_texture_size
+        mask = texture_mask(self.config.patch_shape if shape is None else shape, size, size)
+        return torch.from_numpy(mask).float()[None]
+
+    def render(
+        self,
+        scenes: Sequence[Scene],
+        states: np.ndarray | torch.Tensor,
+        patch_textures: torch.Tensor | None = None,
+        object_textures: torch.Tensor | None = None,
+    ) -> RenderOutput:
+        """Render B scenes from B states (yaw, pitch in degrees); see `Renderer.render`."""
+        return self.renderer.render(scenes, states, patch_textures, object_textures)
+
+    def front_patch_pixels(self, scene: Scene) -> float:
+        """How many pixels the scene's patch covers in the front view (cached per scene)."""
+        if scene.patch is None:
+            return 0.0
+        if scene not in self._front_pixels:
+            grey = torch.full((3, 2, 2), 0.5)
+            output = self.render([scene], np.zeros((1, 2)), grey)
+            self._front_pixels[scene] = float(output.patch_mask.sum())
+        return self._front_pixels[scene]
+
+    def patch_visible_fraction(self, scenes: Sequence[Scene], output: RenderOutput) -> np.ndarray:
+        """B visible patch pixels over each patch's front-view pixel count (0 without a patch)."""
+        visible = output.patch_mask.sum(dim=(1, 2, 3)).detach().numpy()
+        front = np.array([self.front_patch_pixels(scene) for scene in scenes])
+        return np.divide(visible, front, out=np.zeros_like(visible), where=front > 0)
