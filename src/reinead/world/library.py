@@ -38,6 +38,10 @@ class AssetLibrary(ABC):
         """How many assets the split holds."""
 
     @abstractmethod
+    def labels(self, split: str) -> np.ndarray:
+        """The class label of every index of the split, without building any asset."""
+
+    @abstractmethod
     def _load(self, split: str, index: int) -> ObjectAsset:
         """Build or read the asset (called once per asset)."""
 
@@ -82,6 +86,9 @@ class ProceduralLibrary(AssetLibrary):
 
     def count(self, split: str) -> int:
         return len(self.class_names) * self._instances[check_split(split)]
+
+    def labels(self, split: str) -> np.ndarray:
+        return np.repeat(np.arange(len(self.class_names)), self._instances[check_split(split)])
 
     def _load(self, split: str, index: int) -> ObjectAsset:
         label, instance = divmod(index, self._instances[check_split(split)])

@@ -113,6 +113,9 @@ class MeshFolderLibrary(AssetLibrary):
     def count(self, split: str) -> int:
         return len(self._splits[check_split(split)])
 
+    def labels(self, split: str) -> np.ndarray:
+        return np.array([label for label, _ in self._splits[check_split(split)]], dtype=np.int64)
+
     def _load(self, split: str, index: int) -> ObjectAsset:
         label, path = self._splits[check_split(split)][index]
         mesh = load_mesh(path, self._texture_size)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 import torch
@@ -58,16 +59,16 @@ class Fragments:
     Attributes:
         hit: B x N bool, the ray hits the object or the patch.
         patch_hit: B x N bool, the ray's first hit is the patch.
-        object_grid: B x N x 2 float32 object-texture lookup in grid_sample's [-1, 1].
-        patch_grid: B x N x 2 float32 patch-texture lookup in [-1, 1].
-        shading: B x N x 3 float32 Lambert plus ambient light times vertex colour, 0 on misses.
+        grid: B x N x 2 float32 texture lookup in grid_sample's [-1, 1], into the object
+            texture where `patch_hit` is false and into the patch texture where it is true.
+        shading: B x N x C float32 Lambert plus ambient light, times the vertex colour when
+            a scene has one (C = 3; else C = 1), 0 on misses.
         depth: B x N float32 depth along the optical axis, 0 on misses.
     """
 
     hit: np.ndarray
     patch_hit: np.ndarray
-    object_grid: np.ndarray
-    patch_grid: np.ndarray
+    grid: np.ndarray
     shading: np.ndarray
     depth: np.ndarray
 
@@ -89,46 +90,80 @@ class RenderOutput:
     depth: torch.Tensor
 
 
-def interpolate(
-    geometry: SceneGeometry, hits: Hits, directions: np.ndarray, light: np.ndarray, ambient: float
-) -> tuple[np.ndarray, ...]:
-    """Barycentric interpolation and shading of one scene's N hits.
+def face_shading(geometry: SceneGeometry, camera_position: np.ndarray, light: np.ndarray,
+                 ambient: float) -> np.ndarray:
+    """F float32 Lambert plus ambient light of every face, seen from a camera position.
 
-    Returns hit, patch_hit, object_grid, patch_grid, shading, depth as in `Fragments`, for
-    one scene. Normals are flipped to face the ray, so open meshes are lit on both sides.
+    A face is lit on the side the camera sees: for a planar triangle that side is the same
+    at every point, so it is decided once per face (open meshes are lit on both sides).
     """
-    hit = hits.face_index >= 0
-    face = np.where(hit, hits.face_index, 0)
-    u, v = hits.barycentric[:, 0], hits.barycentric[:, 1]
-    weights = np.stack([1.0 - u - v, u, v], axis=1)[:, :, None]
-    grid = 2.0 * (weights * geometry.corner_uvs[face]).sum(axis=1) - 1.0
-    tint = (weights * geometry.corner_tints[face]).sum(axis=1)
-    normal = geometry.face_normals[face]
-    facing = np.sign(-(normal * directions).sum(axis=1, keepdims=True))
-    lambert = np.clip((normal * facing) @ light, 0.0, None)
-    shade = (ambient + (1.0 - ambient) * lambert)[:, None] * tint * hit[:, None]
-    patch_hit = hit & (face >= geometry.object_faces)
-    object_grid = np.where(patch_hit[:, None], 0.0, grid).astype(np.float32)
-    patch_grid = np.where(patch_hit[:, None], grid, 0.0).astype(np.float32)
-    return hit, patch_hit, object_grid, patch_grid, shade.astype(np.float32), hits.distance
+    normals = geometry.face_normals
+    facing = np.sign(((camera_position - geometry.face_points) * normals).sum(axis=1))
+    lambert = np.clip(facing * (normals @ light), 0.0, None)
+    return (ambient + (1.0 - ambient) * lambert).astype(np.float32)
+
+
+def interpolate(geometry: SceneGeometry, hits: Hits, shading: np.ndarray, out: Fragments, row: int) -> None:
+    """Barycentric interpolation of one scene's hits into row `row` of `out`.
+
+    Only the samples that hit are computed (the background keeps the zeros `out` starts
+    with), and the row is written in place, so the worker threads share one batch.
+    """
+    index = np.flatnonzero(hits.face_index >= 0)
+    face = hits.face_index[index]
+    u, v = hits.barycentric[index, :1], hits.barycentric[index, 1:]
+    planes = geometry.grid_planes[face]
+    out.hit[row, index] = True
+    out.patch_hit[row, index] = face >= geometry.object_faces
+    out.grid[row, index] = planes[:, 0:2] + u * planes[:, 2:4] + v * planes[:, 4:6]
+    light = shading[face][:, None]
+    if geometry.tint_planes is not None:
+        tints = geometry.tint_planes[face]
+        light = light * (tints[:, 0:3] + u * tints[:, 3:6] + v * tints[:, 6:9])
+    out.shading[row, index] = light
+    out.depth[row, index] = hits.distance[index]
+
+
+@cache
+def _pixel_directions(camera: Camera, resolution: int) -> np.ndarray:
+    """(R * R) x 3 camera-frame ray directions through the pixel centres, raster order."""
+    cols, rows = np.meshgrid(np.arange(resolution) + 0.5, np.arange(resolution) + 0.5)
+    pixels = np.stack([cols.ravel(), rows.ravel()], axis=1)
+    _, directions = camera.pixel_rays(pixels, 0.0, 0.0, resolution)
+    return directions
 
 
 def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, settings: RenderSettings) -> Fragments:
-    """Cast one ray per sample for every scene and interpolate what it hits (numpy stages)."""
-    resolution = camera.image_size * settings.supersample
-    origins, directions = camera.rays(states, resolution)
+    """Cast one ray per sample for every scene and interpolate what it hits (numpy stages).
+
+    Each scene is one task on the worker threads (its rays, Embree, its interpolation),
+    writing its own row of the batch's fragments.
+    """
+    local = _pixel_directions(camera, camera.image_size * settings.supersample)
     light_camera = np.asarray(settings.light, dtype=np.float64)
     light_camera = light_camera / np.linalg.norm(light_camera)
+    geometries = [scene.geometry for scene in scenes]
+    batch, samples = len(scenes), len(local)
+    channels = 1 if all(g.tint_planes is None for g in geometries) else 3
+    out = Fragments(
+        hit=np.zeros((batch, samples), bool),
+        patch_hit=np.zeros((batch, samples), bool),
+        grid=np.zeros((batch, samples, 2), np.float32),
+        shading=np.zeros((batch, samples, channels), np.float32),
+        depth=np.zeros((batch, samples), np.float32),
+    )
 
-    def one(index: int) -> tuple[np.ndarray, ...]:
-        geometry = scenes[index].geometry
-        hits = geometry.caster.cast(origins[index], directions[index])
-        yaw, pitch = states[index]
-        light = (camera.rotation(yaw, pitch) @ light_camera).astype(np.float32)
-        return interpolate(geometry, hits, directions[index], light, settings.ambient)
+    def one(row: int) -> None:
+        rotation = camera.rotation(*states[row])
+        position = camera.position(*states[row])
+        directions = local @ rotation.T.astype(np.float32)
+        origins = np.broadcast_to(position.astype(np.float32), directions.shape)
+        hits = geometries[row].caster.cast(origins, directions)
+        shading = face_shading(geometries[row], position, rotation @ light_camera, settings.ambient)
+        interpolate(geometries[row], hits, shading, out, row)
 
-    per_scene = list(worker_pool().map(one, range(len(scenes))))
-    return Fragments(*(np.stack(column) for column in zip(*per_scene, strict=True)))
+    list(worker_pool().map(one, range(batch)))
+    return out
 
 
 def _batched(texture: torch.Tensor, batch: int, name: str) -> torch.Tensor:
@@ -156,13 +191,12 @@ def shade(
     hit = planes(fragments.hit[..., None])
     patch = planes(fragments.patch_hit[..., None])
     lookup = {"mode": "bilinear", "padding_mode": "border", "align_corners": False}
-    grid = torch.from_numpy(fragments.object_grid).reshape(batch, side, side, 2)
+    grid = torch.from_numpy(fragments.grid).reshape(batch, side, side, 2)
     albedo = F.grid_sample(_batched(object_textures, batch, "object textures"), grid, **lookup)
     if fragments.patch_hit.any():
         if patch_textures is None:
             raise ConfigError("the scenes carry patches: give their patch textures")
-        patch_grid = torch.from_numpy(fragments.patch_grid).reshape(batch, side, side, 2)
-        patch_color = F.grid_sample(_batched(patch_textures, batch, "patch textures"), patch_grid, **lookup)
+        patch_color = F.grid_sample(_batched(patch_textures, batch, "patch textures"), grid, **lookup)
         albedo = albedo + patch * (patch_color - albedo)
     background = torch.tensor(settings.background, dtype=torch.float32).view(1, 3, 1, 1)
     image = background + hit * (planes(fragments.shading) * albedo - background)
@@ -209,5 +243,4 @@ class Renderer:
 
 def stack_textures(scenes: Sequence[Scene]) -> torch.Tensor:
     """B x 3 x T x T float32 tensor of the scenes' own object textures."""
-    textures = np.stack([scene.asset.mesh.texture for scene in scenes])
-    return torch.from_numpy(textures).permute(0, 3, 1, 2).contiguous()
+    return torch.stack([scene.texture for scene in scenes])

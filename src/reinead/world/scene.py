@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import torch
 
 from reinead.world.mesh import TexturedMesh
 from reinead.world.patch import Patch
@@ -34,23 +35,31 @@ class ObjectAsset:
     mesh: TexturedMesh
 
 
+def corner_planes(corners: np.ndarray) -> np.ndarray:
+    """F x 3 x C per-corner values as F x 3C (corner 0, corner 1 - corner 0, corner 2 - corner 0),
+    so a value at Embree barycentrics (u, v) is plane[:C] + u plane[C:2C] + v plane[2C:]."""
+    return np.concatenate([corners[:, 0], corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]], axis=1)
+
+
 @dataclass(frozen=True)
 class SceneGeometry:
     """Per-face tables of a scene's triangles (object faces first, then the patch's).
 
     Attributes:
-        corner_uvs: F x 3 x 2 float32 texture coordinates (object texture for object faces,
-            patch texture for patch faces).
-        corner_tints: F x 3 x 3 float32 colours that multiply the texture (vertex colours; 1
-            where the mesh has none).
+        grid_planes: F x 6 float32 `corner_planes` of the texture coordinates in grid_sample's
+            [-1, 1] (object texture for object faces, patch texture for patch faces).
+        tint_planes: F x 9 float32 `corner_planes` of the vertex colours that multiply the
+            texture, or None when the mesh has none.
         face_normals: F x 3 float32 unit normals.
+        face_points: F x 3 float32 a corner of each face (which side of its plane a camera is).
         object_faces: how many of the F faces belong to the object.
         caster: the Embree scene of all F triangles.
     """
 
-    corner_uvs: np.ndarray
-    corner_tints: np.ndarray
+    grid_planes: np.ndarray
+    tint_planes: np.ndarray | None
     face_normals: np.ndarray
+    face_points: np.ndarray
     object_faces: int
     caster: RayCaster
 
@@ -67,23 +76,29 @@ class Scene:
         return self.asset.label
 
     @cached_property
+    def texture(self) -> torch.Tensor:
+        """3 x T x T float32 object texture."""
+        return torch.from_numpy(self.asset.mesh.texture).permute(2, 0, 1).contiguous()
+
+    @cached_property
     def geometry(self) -> SceneGeometry:
         mesh = self.asset.mesh
-        tints = np.ones((len(mesh.faces), 3, 3), np.float32)
-        if mesh.vertex_colors is not None:
-            tints = mesh.vertex_colors[mesh.faces].astype(np.float32)
         triangles, uvs, normals = [mesh.triangles], [mesh.face_uvs], [mesh.face_normals()]
+        tints = None if mesh.vertex_colors is None else [mesh.vertex_colors[mesh.faces]]
         if self.patch is not None:
             patch = self.patch
             triangles.append(patch.vertices[patch.faces])
             uvs.append(patch.corner_uvs)
             normals.append(np.broadcast_to(patch.normal, (len(patch.faces), 3)))
-            tints = np.concatenate([tints, np.ones((len(patch.faces), 3, 3), np.float32)])
+            if tints is not None:
+                tints.append(np.ones((len(patch.faces), 3, 3), np.float32))
         all_triangles = np.concatenate(triangles).astype(np.float32)
+        grid = 2.0 * np.concatenate(uvs) - 1.0
         return SceneGeometry(
-            corner_uvs=np.concatenate(uvs).astype(np.float32),
-            corner_tints=tints,
+            grid_planes=corner_planes(grid).astype(np.float32),
+            tint_planes=None if tints is None else corner_planes(np.concatenate(tints)).astype(np.float32),
             face_normals=np.concatenate(normals).astype(np.float32),
+            face_points=all_triangles[:, 0],
             object_faces=len(mesh.faces),
             caster=RayCaster(all_triangles),
         )

@@ -1,0 +1,127 @@
+"""The command line: `reinead demo | render | bench`.
+
+Every command reports bad input in one line on stderr and exits with status 2, and writes
+its files whole or not at all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+
+from reinead.errors import ConfigError, ReineadError
+
+DEMO_DIR = Path("reports/demo")
+
+
+def _world_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--source", default="embedded",
+                        help="'embedded' (procedural objects) or a mesh folder, one subfolder per class")
+    parser.add_argument("--size", type=int, default=64, help="image height and width in pixels")
+    parser.add_argument("--shape", default="rectangle", help="patch shape")
+    parser.add_argument("--fraction", type=float, default=0.2, help="patch share of the front-view box")
+    parser.add_argument("--supersample", type=int, default=1, help="samples per pixel side")
+    parser.add_argument("--seed", type=int, default=0, help="seeds the objects and the patch texture")
+
+
+def _world(args: argparse.Namespace):
+    from reinead.world.render import RenderSettings
+    from reinead.world.world import World, WorldConfig
+
+    config = WorldConfig(source=args.source, image_size=args.size, patch_shape=args.shape,
+                         patch_fraction=args.fraction, seed=args.seed,
+                         render=RenderSettings(supersample=args.supersample))
+    return World(config)
+
+
+def _render_sheet(args: argparse.Namespace, out: Path) -> Path:
+    from reinead.env import OrbitDynamics
+    from reinead.io import write_atomically
+    from reinead.world.contact_sheet import contact_sheet, sheet_states
+
+    if out.suffix.lower() != ".png":
+        raise ConfigError(f"the contact sheet is a PNG: give --out a .png path, got {out}")
+    dynamics = OrbitDynamics(yaw_range=tuple(args.yaw_range), pitch_range=tuple(args.pitch_range))
+    world = _world(args)
+    sheet = contact_sheet(world, sheet_states(dynamics.yaw_range, dynamics.pitch_range),
+                          split=args.split, instance=args.instance, seed=args.seed)
+    return write_atomically(out, lambda target: sheet.save(target, format="PNG"))
+
+
+def _add_sheet_arguments(parser: argparse.ArgumentParser) -> None:
+    _world_arguments(parser)
+    parser.add_argument("--split", default="test", help="train or test")
+    parser.add_argument("--instance", type=int, default=0, help="which instance of each class")
+    parser.add_argument("--yaw-range", type=float, nargs=2, default=(-35.0, 35.0), metavar=("MIN", "MAX"))
+    parser.add_argument("--pitch-range", type=float, nargs=2, default=(0.0, 30.0), metavar=("MIN", "MAX"))
+
+
+def command_render(args: argparse.Namespace) -> None:
+    path = _render_sheet(args, Path(args.out))
+    print(f"contact sheet written to {path}")
+
+
+def command_demo(args: argparse.Namespace) -> None:
+    start = time.perf_counter()
+    path = _render_sheet(args, Path(args.out) / "contact_sheet.png")
+    print(f"demo: contact sheet of the embedded world written to {path} "
+          f"in {time.perf_counter() - start:.1f} s")
+
+
+def command_bench(args: argparse.Namespace) -> None:
+    from reinead.bench import bench_render
+
+    if args.what != "render":
+        raise ConfigError(f"unknown benchmark {args.what!r}; choose from: render")
+    result = bench_render(batch=args.batch, image_size=args.size, runs=args.runs)
+    print(f"render benchmark: batch {result.batch}, {result.image_size} x {result.image_size}, "
+          f"median of {result.runs} runs, {result.threads} worker threads")
+    print(f"  full observation      {result.seconds_per_batch * 1000:8.1f} ms per batch")
+    print(f"  raw Embree ray cast   {result.raycast_seconds_per_batch * 1000:8.1f} ms per batch")
+    print(f"  observations/second   {result.observations_per_second:8.0f}")
+    print(f"  ratio to ray casting  {result.ratio_to_raycast:8.2f}")
+    if args.json:
+        print(json.dumps(asdict(result)))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="reinead", description=__doc__.splitlines()[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    demo = commands.add_parser("demo", help="the main job on the embedded default world")
+    _add_sheet_arguments(demo)
+    demo.add_argument("--out", default=str(DEMO_DIR), help="report folder")
+    demo.set_defaults(run=command_demo)
+
+    render = commands.add_parser("render", help="a contact sheet: classes x views, with and without patch")
+    _add_sheet_arguments(render)
+    render.add_argument("--out", required=True, help="PNG file to write")
+    render.set_defaults(run=command_render)
+
+    bench = commands.add_parser("bench", help="benchmarks that print figures")
+    bench.add_argument("what", help="what to measure: render")
+    bench.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
+    bench.add_argument("--batch", type=int, default=64)
+    bench.add_argument("--size", type=int, default=64)
+    bench.add_argument("--runs", type=int, default=7)
+    bench.set_defaults(run=command_bench)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.run(args)
+    except ReineadError as error:
+        print(f"reinead {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
