@@ -91,30 +91,36 @@ class RenderOutput:
 
 
 def face_shading(geometry: SceneGeometry, camera_position: np.ndarray, light: np.ndarray,
-                 ambient: float) -> np.ndarray:
-    """F float32 Lambert plus ambient light of every face, seen from a camera position.
+                 ambient: float) -> tuple[np.ndarray, np.ndarray]:
+    """Lambert plus ambient light of every face seen from a camera position, and its side.
 
     A face is lit on the side the camera sees: for a planar triangle that side is the same
     at every point, so it is decided once per face (open meshes are lit on both sides).
+
+    Returns:
+        F float32 light, and F bool: the camera sees the side the normal points to.
     """
     normals = geometry.face_normals
     facing = np.sign(((camera_position - geometry.face_points) * normals).sum(axis=1))
     lambert = np.clip(facing * (normals @ light), 0.0, None)
-    return (ambient + (1.0 - ambient) * lambert).astype(np.float32)
+    return (ambient + (1.0 - ambient) * lambert).astype(np.float32), facing > 0
 
 
-def interpolate(geometry: SceneGeometry, hits: Hits, shading: np.ndarray, out: Fragments, row: int) -> None:
+def interpolate(geometry: SceneGeometry, hits: Hits, shading: np.ndarray, front: np.ndarray,
+                out: Fragments, row: int) -> None:
     """Barycentric interpolation of one scene's hits into row `row` of `out`.
 
     Only the samples that hit are computed (the background keeps the zeros `out` starts
-    with), and the row is written in place, so the worker threads share one batch.
+    with), and the row is written in place, so the worker threads share one batch. The
+    patch is printed on its front only: where a sticker that overhangs the object is seen
+    from behind, its back takes the object's texture and is not counted as patch.
     """
     index = np.flatnonzero(hits.face_index >= 0)
     face = hits.face_index[index]
     u, v = hits.barycentric[index, :1], hits.barycentric[index, 1:]
     planes = geometry.grid_planes[face]
     out.hit[row, index] = True
-    out.patch_hit[row, index] = face >= geometry.object_faces
+    out.patch_hit[row, index] = (face >= geometry.object_faces) & front[face]
     out.grid[row, index] = planes[:, 0:2] + u * planes[:, 2:4] + v * planes[:, 4:6]
     light = shading[face][:, None]
     if geometry.tint_planes is not None:
@@ -159,8 +165,8 @@ def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, setti
         directions = local @ rotation.T.astype(np.float32)
         origins = np.broadcast_to(position.astype(np.float32), directions.shape)
         hits = geometries[row].caster.cast(origins, directions)
-        shading = face_shading(geometries[row], position, rotation @ light_camera, settings.ambient)
-        interpolate(geometries[row], hits, shading, out, row)
+        shading, front = face_shading(geometries[row], position, rotation @ light_camera, settings.ambient)
+        interpolate(geometries[row], hits, shading, front, out, row)
 
     list(worker_pool().map(one, range(batch)))
     return out

@@ -1,0 +1,27 @@
+"""Shared fixtures: small worlds that build in a second."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from reinead.world.world import World, WorldConfig
+
+
+@pytest.fixture(scope="session")
+def small_world() -> World:
+    """Three classes, two instances per split, 64 x 64."""
+    return World(WorldConfig(classes=("mug", "car", "table"), train_instances=2, test_instances=2))
+
+
+@pytest.fixture(scope="session")
+def sharp_world() -> World:
+    """128 x 128 images, for pixel counts that need resolution."""
+    return World(WorldConfig(classes=("mug", "house", "bottle"), train_instances=2, test_instances=1,
+                             image_size=128, patch_fraction=0.3))
+
+
+@pytest.fixture
+def noise_patch(small_world: World) -> torch.Tensor:
+    size = small_world.config.patch_texture_size
+    return torch.rand(3, size, size, generator=torch.Generator().manual_seed(0))

@@ -1,0 +1,127 @@
+"""The renderer: shapes, a golden image, a slow reference, and gradients through the textures."""
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from reinead.world.camera import Camera
+from reinead.world.mesh import TexturedMesh
+from reinead.world.render import Renderer, RenderSettings
+from reinead.world.scene import ObjectAsset, Scene
+
+
+def quad_scene(texture: np.ndarray) -> Scene:
+    """A unit square in the z = 0 plane facing the front camera, u to the image's right."""
+    # The front camera looks along +z with world +x on the image's left.
+    vertices = np.array([[0.5, -0.5, 0], [-0.5, -0.5, 0], [-0.5, 0.5, 0], [0.5, 0.5, 0]], np.float32)
+    faces = np.array([[0, 2, 1], [0, 3, 2]])
+    uv = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], np.float32)  # v down: top row of the texture at the top
+    mesh = TexturedMesh(vertices, faces, uv[faces], texture.astype(np.float32))
+    return Scene(ObjectAsset("quad", 0, "quad", mesh))
+
+
+def test_output_shapes_and_ranges(small_world, noise_patch):
+    scenes = [small_world.scene("train", i) for i in range(3)]
+    out = small_world.render(scenes, np.array([[0, 0], [20, 10], [-30, 25]]), noise_patch)
+    assert out.image.shape == (3, 3, 64, 64) and out.image.dtype == torch.float32
+    assert out.image.min() >= 0 and out.image.max() <= 1
+    for mask in (out.object_mask, out.patch_mask, out.depth):
+        assert mask.shape == (3, 1, 64, 64)
+    assert (out.patch_mask <= out.object_mask).all()
+    assert (out.depth[out.object_mask > 0] > 0).all() and (out.depth[out.object_mask == 0] == 0).all()
+
+
+def test_golden_quad_shows_its_texture_unmirrored():
+    texture = np.zeros((2, 2, 3))
+    texture[0, 0] = (1, 0, 0)  # top left red
+    texture[0, 1] = (0, 1, 0)  # top right green
+    texture[1, :] = (0, 0, 1)  # bottom blue
+    camera = Camera(image_size=32, distance=0.8)  # the quad fills the view
+    renderer = Renderer(camera, RenderSettings(ambient=1.0))
+    image = renderer.render([quad_scene(texture)], np.zeros((1, 2))).image[0]
+    assert image[:, 6, 6].tolist() == pytest.approx([1, 0, 0], abs=1e-4)
+    assert image[:, 6, 25].tolist() == pytest.approx([0, 1, 0], abs=1e-4)
+    assert image[:, 25, 16].tolist() == pytest.approx([0, 0, 1], abs=1e-4)
+
+
+def test_lambert_shading_darkens_a_tilted_surface():
+    white = np.ones((2, 2, 3))
+    renderer = Renderer(Camera(image_size=32, distance=0.8), RenderSettings(ambient=0.0, light=(0, 0, -1)))
+    scene = quad_scene(white)
+    front = renderer.render([scene], np.zeros((1, 2))).image[0, :, 16, 16]
+    tilted = renderer.render([scene], np.array([[60.0, 0.0]])).image[0, :, 16, 16]
+    assert front.tolist() == pytest.approx([1, 1, 1], abs=1e-4)
+    assert tilted.tolist() == pytest.approx([0.5] * 3, abs=0.02)  # cos 60
+
+
+def first_hits(triangles: np.ndarray, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Slow reference: Moller-Trumbore against every triangle, the nearest t per ray (inf on a miss)."""
+    a, b, c = (triangles[:, k].astype(np.float64) for k in range(3))
+    e1, e2 = b - a, c - a
+    best = np.full(len(origins), np.inf)
+    for i, (origin, direction) in enumerate(zip(origins.astype(np.float64), directions.astype(np.float64),
+                                                strict=True)):
+        p = np.cross(direction, e2)
+        det = (e1 * p).sum(1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = origin - a
+            u = (s * p).sum(1) / det
+            q = np.cross(s, e1)
+            v = (direction * q).sum(1) / det
+            t = (e2 * q).sum(1) / det
+        valid = (np.abs(det) > 1e-12) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-6)
+        if valid.any():
+            best[i] = t[valid].min()
+    return best
+
+
+def test_hits_and_depth_match_a_slow_reference(small_world):
+    scene = small_world.scene("train", 1, patched=False)
+    state = (25.0, 15.0)
+    origins, directions = small_world.camera.rays(np.array([state]))
+    out = small_world.render([scene], np.array([state]))
+    sample = np.random.default_rng(0).choice(64 * 64, 400, replace=False)
+    reference = first_hits(scene.asset.mesh.triangles, origins[0, sample], directions[0, sample])
+    mask = out.object_mask.flatten().numpy()[sample] > 0
+    assert mask.any() and (~mask).any()
+    assert mask.tolist() == np.isfinite(reference).tolist()
+    assert np.allclose(out.depth.flatten().numpy()[sample][mask], reference[mask], atol=1e-4)
+
+
+def test_gradient_reaches_the_patch_texture_only_through_patch_pixels(small_world):
+    scene = small_world.scene("train", 0)
+    texture = torch.rand(3, 32, 32, requires_grad=True)
+    out = small_world.render([scene], np.array([[10.0, 5.0]]), texture)
+    patch = out.patch_mask[0, 0] > 0
+    assert patch.sum() > 20
+    weights = torch.rand(64, 64)
+    (grad_on,) = torch.autograd.grad((out.image[0] * weights * patch).sum(), texture, retain_graph=True)
+    (grad_off,) = torch.autograd.grad((out.image[0] * weights * ~patch).sum(), texture)
+    assert grad_on.abs().sum() > 0
+    assert grad_off.abs().sum() == 0
+
+
+def test_gradient_reaches_the_object_texture(small_world):
+    scene = small_world.scene("train", 0, patched=False)
+    texture = scene.texture.clone()[None].requires_grad_(True)
+    out = small_world.render([scene], np.zeros((1, 2)), object_textures=texture)
+    out.image.sum().backward()
+    assert texture.grad.abs().sum() > 0
+    assert texture.grad.abs().sum(1).gt(0).float().mean() < 1  # only texels that are seen
+
+
+def test_supersampling_antialiases_edges(small_world):
+    scene = small_world.scene("train", 2, patched=False)
+    sharp = small_world.render([scene], np.zeros((1, 2))).object_mask
+    smooth = Renderer(small_world.camera, RenderSettings(supersample=3)).render([scene], np.zeros((1, 2)))
+    fractional = ((smooth.object_mask > 0) & (smooth.object_mask < 1)).sum()
+    assert ((sharp > 0) & (sharp < 1)).sum() == 0 and fractional > 10
+    assert float(smooth.object_mask.sum()) == pytest.approx(float(sharp.sum()), rel=0.1)
+
+
+def test_patch_texture_required_for_patched_scenes(small_world):
+    from reinead.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="patch textures"):
+        small_world.render([small_world.scene("train", 0)], np.zeros((1, 2)))
