@@ -8,6 +8,7 @@ import numpy as np
 import torch
 from PIL import Image, ImageDraw
 
+from reinead.errors import ConfigError
 from reinead.world.world import World
 
 LABEL_WIDTH = 72
@@ -30,6 +31,8 @@ def contact_sheet(world: World, states: np.ndarray, split: str = "test", instanc
                   seed: int = 0, classes: Sequence[int] | None = None) -> Image.Image:
     """One row per class (its `instance`-th object of the split, or its last), two columns
     per view: the clean object, then the same view with a random-noise patch."""
+    if world.num_scenes(split) == 0:
+        raise ConfigError(f"the {split} split of the world holds no scene")
     all_labels = world.library.labels(split)
     labels = [label for label in range(len(world.class_names)) if (all_labels == label).any()]
     labels = labels if classes is None else list(classes)

@@ -131,7 +131,7 @@ def table(rng: np.random.Generator) -> list[Part]:
     leg = rng.uniform(0.05, 0.08)
     legs = [box((leg, height, leg), (sx * (width - leg) / 2, height / 2, sz * (depth - leg) / 2))
             for sx in (-1, 1) for sz in (-1, 1)]
-    panel = box((width * 0.9, height * 0.35, 0.03), (0, height * 0.45, 0))
+    panel = box((width * 0.9, height * 0.35, 0.03), (0, height * 0.45, depth / 2 - leg))
     return [part(rng, [box((width, 0.06, depth), (0, height, 0))]), part(rng, legs), part(rng, [panel])]
 
 
@@ -228,8 +228,8 @@ def bench(rng: np.random.Generator) -> list[Part]:
 
 
 def mushroom(rng: np.random.Generator) -> list[Part]:
-    stem, radius = rng.uniform(0.45, 0.6), rng.uniform(0.15, 0.22)
-    cap, flat = rng.uniform(0.3, 0.42), rng.uniform(0.5, 0.8)
+    stem, radius = rng.uniform(0.5, 0.65), rng.uniform(0.17, 0.24)
+    cap, flat = rng.uniform(0.27, 0.35), rng.uniform(0.5, 0.8)
     angles = np.linspace(0.0, math.pi / 2, 10)
     profile = [(0.0, 0.0)] + [(cap * math.cos(a), cap * flat * math.sin(a)) for a in angles]
     cap_mesh = lathe(profile)

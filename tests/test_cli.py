@@ -1,0 +1,66 @@
+"""The command line as a user runs it: files written, errors in one line, non-zero exits."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+from PIL import Image
+
+
+def reinead(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "reinead", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=300)
+
+
+def test_render_writes_a_contact_sheet(tmp_path):
+    out = tmp_path / "sheets" / "sheet.png"
+    result = reinead("render", "--out", str(out), "--size", "32")
+    assert result.returncode == 0, result.stderr
+    assert str(out) in result.stdout
+    sheet = Image.open(out)
+    assert sheet.height > 12 * 32 and sheet.width > 10 * 32  # 12 classes x (5 views x 2)
+
+
+def test_demo_writes_into_its_report_folder(tmp_path):
+    result = reinead("demo", "--size", "32", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "reports" / "demo" / "contact_sheet.png").exists()
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--shape", "blob"], "unknown patch shape 'blob'"),
+    (["--fraction", "0.7"], "patch fraction must lie in (0, 0.6]"),
+    (["--fraction", "0"], "patch fraction must lie in (0, 0.6]"),
+    (["--yaw-range", "10", "-10"], "yaw_range is inverted"),
+    (["--pitch-range", "30", "0"], "pitch_range is inverted"),
+    (["--size", "8"], "image size must be at least 16"),
+    (["--source", "/no/such/folder"], "does not exist"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, args, message):
+    out = tmp_path / "sheet.png"
+    result = reinead("render", "--out", str(out), *args)
+    assert result.returncode == 2
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in result.stderr
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_unknown_class_folder_and_faceless_mesh(tmp_path):
+    (tmp_path / "empty").mkdir()
+    result = reinead("render", "--out", str(tmp_path / "a.png"), "--source", str(tmp_path / "empty"))
+    assert result.returncode == 2 and "no class subfolder" in result.stderr
+    (tmp_path / "meshes" / "thing").mkdir(parents=True)
+    (tmp_path / "meshes" / "thing" / "points.obj").write_text("v 0 0 0\nv 1 0 0\n")
+    result = reinead("render", "--out", str(tmp_path / "b.png"), "--source", str(tmp_path / "meshes"))
+    assert result.returncode == 2 and "test split of the world holds no scene" in result.stderr
+    result = reinead("render", "--out", str(tmp_path / "b.png"), "--source", str(tmp_path / "meshes"),
+                     "--split", "train")
+    assert result.returncode == 2 and "no faces" in result.stderr
+
+
+def test_bench_render_prints_json_on_the_last_line():
+    result = reinead("bench", "render", "--json", "--batch", "8", "--runs", "2")
+    assert result.returncode == 0, result.stderr
+    figures = json.loads(result.stdout.strip().splitlines()[-1])
+    assert figures["observations_per_second"] > 0 and figures["ratio_to_raycast"] > 1
