@@ -64,8 +64,9 @@ def test_reset_options_choose_scene_patch_and_texture(env):
     black = np.zeros((32, 32, 3))
     _, info = env.reset(seed=0, options={"scene": 2, "patched": False})
     assert info["scene"] == 2 and not info["patched"] and info["patch_visible_fraction"] == 0
-    image, info = env.reset(seed=0, options={"scene": 2, "patch": black, "state": (0, 0)})
-    assert info["patched"]
+    dark, info = env.reset(seed=0, options={"scene": 2, "patch": black, "state": (0, 0)})
+    bright, _ = env.reset(seed=0, options={"scene": 2, "patch": black + 1, "state": (0, 0)})
+    assert info["patched"] and bright.mean() > dark.mean()
     with pytest.raises(ConfigError, match="patch texture must be"):
         env.reset(options={"patch": np.zeros((8, 8, 3))})
 

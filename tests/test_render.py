@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 import torch
-import trimesh
 
 from reinead.world.camera import Camera
 from reinead.world.mesh import TexturedMesh

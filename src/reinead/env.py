@@ -15,7 +15,7 @@ for that).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -168,7 +168,7 @@ class EmbodiedEnv(gym.Env[np.ndarray, np.ndarray]):
     `scene`, `patched`, `patch` (h x w x 3 in [0, 1]) and `state`; see `OrbitEpisodes.start`.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(self, world: World | WorldConfig | None = None, split: str = "train",
                  dynamics: OrbitDynamics | None = None, patch_probability: float = 1.0,
@@ -211,7 +211,8 @@ class EmbodiedVectorEnv(gym.vector.VectorEnv):
     Info values are arrays over the sub-environments, each with its `_key` mask.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP}
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["rgb_array"], "autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, world: World | WorldConfig | None = None, split: str = "train",
                  dynamics: OrbitDynamics | None = None, patch_probability: float = 1.0,

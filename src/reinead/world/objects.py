@@ -196,7 +196,7 @@ def rocket(rng: np.random.Generator) -> list[Part]:
         fin_meshes.append(fin)
     window = cylinder(radius * 0.45, 0.04, (0, body * 0.65, radius), axis="z")
     return [part(rng, [cylinder(radius, body, (0, body / 2, 0))], "cylinder"),
-            part(rng, [cone(radius, nose, (0, body, 0))] + fin_meshes, "cylinder"),
+            part(rng, [cone(radius, nose, (0, body, 0)), *fin_meshes], "cylinder"),
             part(rng, [window])]
 
 

@@ -188,7 +188,7 @@ def shade(
 ) -> RenderOutput:
     """Texture lookup, shading and compositing in torch, then the supersampling average."""
     batch, samples = fragments.hit.shape
-    side = int(round(samples**0.5))
+    side = round(samples**0.5)
 
     def planes(array: np.ndarray) -> torch.Tensor:  # B x N x C -> B x C x R x R
         tensor = torch.from_numpy(array).reshape(batch, side, side, -1)
