@@ -72,3 +72,9 @@ def test_fraction_outside_range_is_refused(small_world, fraction):
 def test_unknown_shape_is_refused(small_world):
     with pytest.raises(ConfigError, match="unknown patch shape 'blob'"):
         small_world.scene("train", 0, shape="blob")
+
+
+def test_world_patch_mask_is_the_shape_on_the_texture_grid(small_world):
+    mask = small_world.patch_mask("ellipse")
+    assert mask.shape == (1, 32, 32) and mask[0, 16, 16] == 1 and mask[0, 0, 0] == 0
+    assert small_world.patch_mask().all()  # the default rectangle covers its texture

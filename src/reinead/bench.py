@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from reinead.world.raycast import worker_pool
+from reinead.world.raycast import worker_count, worker_pool
 from reinead.world.world import World, WorldConfig
 
 
@@ -63,4 +63,4 @@ def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int
 
     full = median_seconds(render, runs)
     raw = median_seconds(raycast, runs)
-    return RenderBenchmark(batch, image_size, runs, worker_pool()._max_workers, full, raw, batch / full, full / raw)
+    return RenderBenchmark(batch, image_size, runs, worker_count(), full, raw, batch / full, full / raw)

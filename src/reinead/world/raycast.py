@@ -57,7 +57,12 @@ class RayCaster:
         return Hits(face, barycentric, distance)
 
 
+def worker_count() -> int:
+    """Threads of the worker pool: one a core."""
+    return os.cpu_count() or 1
+
+
 @cache
 def worker_pool() -> ThreadPoolExecutor:
-    """The process-wide pool the renderer spreads its per-scene work over, one thread a core."""
-    return ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="reinead-render")
+    """The process-wide pool the renderer spreads its per-scene work over."""
+    return ThreadPoolExecutor(max_workers=worker_count(), thread_name_prefix="reinead-render")
