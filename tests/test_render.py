@@ -6,7 +6,7 @@ import torch
 
 from reinead.world.camera import Camera
 from reinead.world.mesh import TexturedMesh
-from reinead.world.render import Renderer, RenderSettings
+from reinead.world.render import Renderer, RenderSettings, sample_bilinear
 from reinead.world.scene import ObjectAsset, Scene
 
 
@@ -103,7 +103,7 @@ def test_gradient_reaches_the_patch_texture_only_through_patch_pixels(small_worl
 
 def test_gradient_reaches_the_object_texture(small_world):
     scene = small_world.scene("train", 0, patched=False)
-    texture = scene.texture.clone()[None].requires_grad_(True)
+    texture = scene.texture.permute(2, 0, 1)[None].clone().requires_grad_(True)
     out = small_world.render([scene], np.zeros((1, 2)), object_textures=texture)
     out.image.sum().backward()
     assert texture.grad.abs().sum() > 0
@@ -124,3 +124,19 @@ def test_patch_texture_required_for_patched_scenes(small_world):
 
     with pytest.raises(ConfigError, match="patch textures"):
         small_world.render([small_world.scene("train", 0)], np.zeros((1, 2)))
+
+
+def test_bilinear_lookup_matches_grid_sample_values_and_gradients():
+    generator = torch.Generator().manual_seed(0)
+    textures = torch.rand(3, 3, 5, 7, generator=generator, requires_grad=True)
+    grid = torch.rand(3, 40, 2, generator=generator) * 2.4 - 1.2  # also outside [-1, 1]: border
+    reference = torch.nn.functional.grid_sample(textures, grid[:, None], mode="bilinear",
+                                                padding_mode="border", align_corners=False)[:, :, 0]
+    which = torch.arange(3).repeat_interleave(40)
+    ours = sample_bilinear(textures.permute(0, 2, 3, 1), which, grid.reshape(-1, 2))
+    assert torch.allclose(ours, reference.permute(0, 2, 1).reshape(-1, 3), atol=1e-6)
+    weights = torch.rand(120, 3, generator=generator)
+    (expected,) = torch.autograd.grad((reference.permute(0, 2, 1).reshape(-1, 3) * weights).sum(), textures)
+    (got,) = torch.autograd.grad((sample_bilinear(textures.permute(0, 2, 3, 1), which, grid.reshape(-1, 2))
+                                  * weights).sum(), textures)
+    assert torch.allclose(got, expected, atol=1e-5)

@@ -19,18 +19,19 @@ from embreex.mesh_construction import TriangleMesh
 
 @dataclass(frozen=True)
 class Hits:
-    """What the rays hit.
+    """What N rays hit.
 
     Attributes:
-        face_index: N int64 index of the triangle hit, -1 where the ray misses.
-        barycentric: N x 2 float32 Embree weights (u, v) of the hit triangle's corners 1 and
-            2; corner 0 weighs 1 - u - v.
-        distance: N float32 ray parameter t of the hit (0 on a miss); with the camera's
-            unnormalised directions this is the depth along the optical axis.
+        face_index: N int32 index of the triangle hit, -1 where the ray misses.
+        u, v: N float32 Embree barycentric weights of the hit triangle's corners 1 and 2;
+            corner 0 weighs 1 - u - v.
+        distance: N float32 ray parameter t of the hit (meaningless on a miss); with the
+            camera's unnormalised directions this is the depth along the optical axis.
     """
 
     face_index: np.ndarray
-    barycentric: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
     distance: np.ndarray
 
 
@@ -49,12 +50,8 @@ class RayCaster:
             np.ascontiguousarray(directions, np.float32),
             output=1,
         )
-        face = result["primID"].astype(np.int64)
-        hit = result["geomID"] >= 0
-        face[~hit] = -1
-        barycentric = np.stack([result["u"], result["v"]], axis=-1).astype(np.float32)
-        distance = np.where(hit, result["tfar"], 0.0).astype(np.float32)
-        return Hits(face, barycentric, distance)
+        face = np.where(result["geomID"] >= 0, result["primID"], -1).astype(np.int32)
+        return Hits(face, result["u"], result["v"], result["tfar"])
 
 
 def worker_count() -> int:

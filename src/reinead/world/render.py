@@ -1,15 +1,17 @@
 """The batched renderer: rasterize by ray casting, interpolate, texture, shade, resolve.
 
-The split is nvdiffrast's. Visibility is found by Embree (`raycast`), which is exact and fast
-on the CPU but has no gradient; interpolation of the hit triangles' tables is plain numpy,
-per scene, on the worker threads. Only the last stages run in torch, where the gradient is
-needed: texture lookup (`grid_sample`, bilinear) of the object texture and the patch
-texture, Lambert plus ambient shading, compositing over the background and the
-supersampling average. So the image is differentiable with respect to both textures,
-while the geometry (where each pixel lands) is a constant of the render.
+The split is nvdiffrast's. Visibility is found by Embree (`raycast`, one task per scene on
+the worker threads), which is exact and fast on the CPU but has no gradient; interpolation
+of the hit triangles' tables is plain numpy, vectorised over the whole batch and only over
+the samples that hit something (the background costs nothing). Only the last stages run
+in torch, where the gradient is needed: bilinear texture lookup of the object and patch
+textures (`sample_bilinear`, grid_sample's arithmetic on the hit samples only), shading,
+compositing over the background and the supersampling average. So the image is
+differentiable with respect to both textures, while the geometry (where each pixel lands)
+is a constant of the render.
 
 Shapes: B scenes, R = image size x supersample pixels per side, N = R * R samples per
-scene, T x T object textures, h x w patch textures.
+scene, S samples that hit over the batch, T x T object textures, h x w patch textures.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import torch.nn.functional as F
 from reinead.errors import ConfigError
 from reinead.world.camera import Camera
 from reinead.world.raycast import Hits, worker_pool
-from reinead.world.scene import Scene, SceneGeometry
+from reinead.world.scene import Scene, SceneGeometry, corner_planes
 
 
 @dataclass(frozen=True)
@@ -54,23 +56,35 @@ class RenderSettings:
 
 @dataclass(frozen=True)
 class Fragments:
-    """What every sample sees, the data between the numpy stages and the torch stages.
+    """The S samples of a batch whose ray hits a surface: the data between numpy and torch.
 
     Attributes:
-        hit: B x N bool, the ray hits the object or the patch.
-        patch_hit: B x N bool, the ray's first hit is the patch.
-        grid: B x N x 2 float32 texture lookup in grid_sample's [-1, 1], into the object
-            texture where `patch_hit` is false and into the patch texture where it is true.
-        shading: B x N x C float32 Lambert plus ambient light, times the vertex colour when
-            a scene has one (C = 3; else C = 1), 0 on misses.
-        depth: B x N float32 depth along the optical axis, 0 on misses.
+        batch, samples: B scenes of N samples each.
+        index: S int64 position of each hit among the B * N samples (scene-major, raster order).
+        scene: S int64 the scene of each hit.
+        grid: S x 2 float32 texture lookup in grid_sample's [-1, 1], into the patch texture
+            where `patch` is true and into the object texture elsewhere.
+        patch: S bool, the hit is the front of the patch.
+        shading: S x C float32 Lambert plus ambient light, times the vertex colour when a
+            scene has one (C = 3; else C = 1).
+        depth: S float32 depth along the optical axis.
     """
 
-    hit: np.ndarray
-    patch_hit: np.ndarray
+    batch: int
+    samples: int
+    index: np.ndarray
+    scene: np.ndarray
     grid: np.ndarray
+    patch: np.ndarray
     shading: np.ndarray
     depth: np.ndarray
+
+    def plane(self, values: np.ndarray | None = None) -> torch.Tensor:
+        """B x 1 x R x R float32 image of per-hit values (1 where None), 0 on the background."""
+        canvas = np.zeros(self.batch * self.samples, np.float32)
+        canvas[self.index] = 1.0 if values is None else values
+        side = round(self.samples**0.5)
+        return torch.from_numpy(canvas).view(self.batch, 1, side, side)
 
 
 @dataclass(frozen=True)
@@ -90,46 +104,6 @@ class RenderOutput:
     depth: torch.Tensor
 
 
-def face_shading(geometry: SceneGeometry, camera_position: np.ndarray, light: np.ndarray,
-                 ambient: float) -> tuple[np.ndarray, np.ndarray]:
-    """Lambert plus ambient light of every face seen from a camera position, and its side.
-
-    A face is lit on the side the camera sees: for a planar triangle that side is the same
-    at every point, so it is decided once per face (open meshes are lit on both sides).
-
-    Returns:
-        F float32 light, and F bool: the camera sees the side the normal points to.
-    """
-    normals = geometry.face_normals
-    facing = np.sign(((camera_position - geometry.face_points) * normals).sum(axis=1))
-    lambert = np.clip(facing * (normals @ light), 0.0, None)
-    return (ambient + (1.0 - ambient) * lambert).astype(np.float32), facing > 0
-
-
-def interpolate(geometry: SceneGeometry, hits: Hits, shading: np.ndarray, front: np.ndarray,
-                out: Fragments, row: int) -> None:
-    """Barycentric interpolation of one scene's hits into row `row` of `out`.
-
-    Only the samples that hit are computed (the background keeps the zeros `out` starts
-    with), and the row is written in place, so the worker threads share one batch. The
-    patch is printed on its front only: where a sticker that overhangs the object is seen
-    from behind, its back takes the object's texture and is not counted as patch.
-    """
-    index = np.flatnonzero(hits.face_index >= 0)
-    face = hits.face_index[index]
-    u, v = hits.barycentric[index, :1], hits.barycentric[index, 1:]
-    planes = geometry.grid_planes[face]
-    out.hit[row, index] = True
-    out.patch_hit[row, index] = (face >= geometry.object_faces) & front[face]
-    out.grid[row, index] = planes[:, 0:2] + u * planes[:, 2:4] + v * planes[:, 4:6]
-    light = shading[face][:, None]
-    if geometry.tint_planes is not None:
-        tints = geometry.tint_planes[face]
-        light = light * (tints[:, 0:3] + u * tints[:, 3:6] + v * tints[:, 6:9])
-    out.shading[row, index] = light
-    out.depth[row, index] = hits.distance[index]
-
-
 @cache
 def _pixel_directions(camera: Camera, resolution: int) -> np.ndarray:
     """(R * R) x 3 camera-frame ray directions through the pixel centres, raster order."""
@@ -139,80 +113,140 @@ def _pixel_directions(camera: Camera, resolution: int) -> np.ndarray:
     return directions
 
 
-def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, settings: RenderSettings) -> Fragments:
-    """Cast one ray per sample for every scene and interpolate what it hits (numpy stages).
+def cast_rays(geometries: Sequence[SceneGeometry], rotations: np.ndarray, cameras: np.ndarray,
+              local: np.ndarray) -> list[Hits]:
+    """Embree hits of every scene's rays, one task per scene on the worker threads."""
 
-    Each scene is one task on the worker threads (its rays, Embree, its interpolation),
-    writing its own row of the batch's fragments.
+    def cast(row: int) -> Hits:
+        directions = local @ rotations[row].T.astype(np.float32)
+        origins = np.broadcast_to(cameras[row].astype(np.float32), directions.shape)
+        return geometries[row].caster.cast(origins, directions)
+
+    return list(worker_pool().map(cast, range(len(geometries))))
+
+
+def interpolate(geometries: Sequence[SceneGeometry], hits: Sequence[Hits], cameras: np.ndarray,
+                lights: np.ndarray, ambient: float) -> Fragments:
+    """Barycentric interpolation and shading of the batch's hits from the per-face tables.
+
+    The scenes' tables are concatenated, so the batch is a handful of vectorised gathers
+    over the rays that hit. A face is lit on the side the camera sees (for a planar
+    triangle one side for all its points), so open meshes are lit on both sides; the patch
+    is printed on its front only: where a sticker that overhangs the object is seen from
+    behind, its back shows the object's texture and does not count as patch.
+
+    Args:
+        geometries: B scene geometries.
+        hits: their B `Hits`, N rays each.
+        cameras, lights: B x 3 camera positions and world directions towards the light.
     """
+    counts = np.array([len(g.face_normals) for g in geometries])
+    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    faces = np.concatenate([h.face_index for h in hits])
+    index = np.flatnonzero(faces >= 0)
+    samples = len(hits[0].face_index)
+    scene = index // samples
+    local_face = faces[index]
+    face = local_face + offsets[scene]
+    u = np.concatenate([h.u for h in hits])[index, None]
+    v = np.concatenate([h.v for h in hits])[index, None]
+    normals = np.concatenate([g.face_normals for g in geometries])[face]
+    points = np.concatenate([g.face_points for g in geometries])[face]
+    facing = np.einsum("ij,ij->i", cameras[scene] - points, normals) > 0
+    lambert = np.clip(np.where(facing, 1.0, -1.0) * np.einsum("ij,ij->i", normals, lights[scene]), 0.0, None)
+    shading = (ambient + (1.0 - ambient) * lambert)[:, None]
+    planes = np.concatenate([g.grid_planes for g in geometries])[face]
+    grid = planes[:, 0:2] + u * planes[:, 2:4] + v * planes[:, 4:6]
+    if any(g.tint_planes is not None for g in geometries):
+        white = corner_planes(np.ones((1, 3, 3), np.float32))
+        tints = np.concatenate([np.broadcast_to(white, (n, 9)) if g.tint_planes is None else g.tint_planes
+                                for g, n in zip(geometries, counts, strict=True)])[face]
+        shading = shading * (tints[:, 0:3] + u * tints[:, 3:6] + v * tints[:, 6:9])
+    object_faces = np.array([g.object_faces for g in geometries])
+    patch = (local_face >= object_faces[scene]) & facing
+    depth = np.concatenate([h.distance for h in hits])[index]
+    return Fragments(len(hits), samples, index, scene, grid.astype(np.float32), patch,
+                     shading.astype(np.float32), depth)
+
+
+def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, settings: RenderSettings) -> Fragments:
+    """Cast one ray per sample for every scene and interpolate what it hits (numpy stages)."""
     local = _pixel_directions(camera, camera.image_size * settings.supersample)
-    light_camera = np.asarray(settings.light, dtype=np.float64)
-    light_camera = light_camera / np.linalg.norm(light_camera)
+    rotations = np.stack([camera.rotation(yaw, pitch) for yaw, pitch in states])
+    cameras = np.stack([camera.position(yaw, pitch) for yaw, pitch in states])
     geometries = [scene.geometry for scene in scenes]
-    batch, samples = len(scenes), len(local)
-    channels = 1 if all(g.tint_planes is None for g in geometries) else 3
-    out = Fragments(
-        hit=np.zeros((batch, samples), bool),
-        patch_hit=np.zeros((batch, samples), bool),
-        grid=np.zeros((batch, samples, 2), np.float32),
-        shading=np.zeros((batch, samples, channels), np.float32),
-        depth=np.zeros((batch, samples), np.float32),
-    )
-
-    def one(row: int) -> None:
-        rotation = camera.rotation(*states[row])
-        position = camera.position(*states[row])
-        directions = local @ rotation.T.astype(np.float32)
-        origins = np.broadcast_to(position.astype(np.float32), directions.shape)
-        hits = geometries[row].caster.cast(origins, directions)
-        shading, front = face_shading(geometries[row], position, rotation @ light_camera, settings.ambient)
-        interpolate(geometries[row], hits, shading, front, out, row)
-
-    list(worker_pool().map(one, range(batch)))
-    return out
+    hits = cast_rays(geometries, rotations, cameras, local)
+    light = np.asarray(settings.light, dtype=np.float64)
+    lights = rotations @ (light / np.linalg.norm(light))
+    return interpolate(geometries, hits, cameras, lights, settings.ambient)
 
 
-def _batched(texture: torch.Tensor, batch: int, name: str) -> torch.Tensor:
-    if texture.dim() == 3:
-        texture = texture.unsqueeze(0).expand(batch, -1, -1, -1)
-    if texture.dim() != 4 or texture.shape[0] != batch or texture.shape[1] != 3:
-        raise ConfigError(f"{name} must be 3 x h x w or {batch} x 3 x h x w, got {tuple(texture.shape)}")
-    return texture
+def sample_bilinear(texels: torch.Tensor, which: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    """S x C bilinear lookups, texture `which[s]` at `grid[s]`, as grid_sample computes them.
+
+    The arithmetic of `F.grid_sample(mode="bilinear", padding_mode="border",
+    align_corners=False)`, evaluated only where a ray hit, so the background costs nothing;
+    differentiable with respect to `texels` (K x H x W x C, channels last).
+    """
+    count, height, width, channels = texels.shape
+    flat = texels.reshape(count * height * width, channels)
+    x = (((grid[:, 0] + 1.0) * width - 1.0) / 2.0).clamp(0, width - 1)
+    y = (((grid[:, 1] + 1.0) * height - 1.0) / 2.0).clamp(0, height - 1)
+    x0, y0 = x.floor(), y.floor()
+    wx, wy = x - x0, y - y0
+    x0, y0 = x0.long(), y0.long()
+    x1, y1 = (x0 + 1).clamp(max=width - 1), (y0 + 1).clamp(max=height - 1)
+    rows0, rows1 = which * height + y0, which * height + y1
+    corners = torch.stack([rows0 * width + x0, rows0 * width + x1, rows1 * width + x0, rows1 * width + x1], 1)
+    weights = torch.stack([(1 - wx) * (1 - wy), wx * (1 - wy), (1 - wx) * wy, wx * wy], 1)
+    gathered = flat.index_select(0, corners.reshape(-1)).view(len(grid), 4, channels)
+    return (gathered * weights[..., None]).sum(1)
 
 
-def shade(
-    fragments: Fragments,
-    object_textures: torch.Tensor,
-    patch_textures: torch.Tensor | None,
-    settings: RenderSettings,
-) -> RenderOutput:
-    """Texture lookup, shading and compositing in torch, then the supersampling average."""
-    batch, samples = fragments.hit.shape
-    side = round(samples**0.5)
+def _textures_for(textures: torch.Tensor, batch: int, name: str) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """K x h x w x 3 texels (channels last) of 3 x h x w or B x 3 x h x w textures, and the
+    texture index of each scene (None: one texture shared by all)."""
+    if textures.dim() == 3 and textures.shape[0] == 3:
+        return textures.permute(1, 2, 0)[None], None
+    if textures.dim() == 4 and textures.shape[0] == batch and textures.shape[1] == 3:
+        return textures.permute(0, 2, 3, 1), torch.arange(batch)
+    raise ConfigError(f"{name} must be 3 x h x w or {batch} x 3 x h x w, got {tuple(textures.shape)}")
 
-    def planes(array: np.ndarray) -> torch.Tensor:  # B x N x C -> B x C x R x R
-        tensor = torch.from_numpy(array).reshape(batch, side, side, -1)
-        return tensor.permute(0, 3, 1, 2).float()
 
-    hit = planes(fragments.hit[..., None])
-    patch = planes(fragments.patch_hit[..., None])
-    lookup = {"mode": "bilinear", "padding_mode": "border", "align_corners": False}
-    grid = torch.from_numpy(fragments.grid).reshape(batch, side, side, 2)
-    albedo = F.grid_sample(_batched(object_textures, batch, "object textures"), grid, **lookup)
-    if fragments.patch_hit.any():
+def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tensor],
+          patch_textures: torch.Tensor | None, settings: RenderSettings) -> RenderOutput:
+    """Texture lookup, shading and compositing in torch, then the supersampling average.
+
+    Args:
+        fragments: the batch's hits.
+        object_textures: K x T x T x 3 texels and the B indices of each scene's texture.
+        patch_textures: 3 x h x w (shared) or B x 3 x h x w.
+    """
+    textures, texture_of = object_textures
+    scene = torch.from_numpy(fragments.scene)
+    grid = torch.from_numpy(fragments.grid)
+    color = sample_bilinear(textures, texture_of[scene], grid)
+    if fragments.patch.any():
         if patch_textures is None:
             raise ConfigError("the scenes carry patches: give their patch textures")
-        patch_color = F.grid_sample(_batched(patch_textures, batch, "patch textures"), grid, **lookup)
-        albedo = albedo + patch * (patch_color - albedo)
-    background = torch.tensor(settings.background, dtype=torch.float32).view(1, 3, 1, 1)
-    image = background + hit * (planes(fragments.shading) * albedo - background)
-    depth = planes(fragments.depth[..., None])
+        patches, patch_of = _textures_for(patch_textures, fragments.batch, "patch textures")
+        on_patch = torch.from_numpy(np.flatnonzero(fragments.patch))
+        which = torch.zeros_like(on_patch) if patch_of is None else scene[on_patch]
+        color = color.index_put((on_patch,), sample_bilinear(patches, which, grid[on_patch]))
+    color = color * torch.from_numpy(fragments.shading)
+    background = torch.tensor(settings.background, dtype=torch.float32)
+    canvas = background.expand(fragments.batch * fragments.samples, 3)
+    canvas = canvas.index_put((torch.from_numpy(fragments.index),), color)
+    side = round(fragments.samples**0.5)
+    image = canvas.view(fragments.batch, side, side, 3).permute(0, 3, 1, 2)
+    hit, depth = fragments.plane(), fragments.plane(fragments.depth)
+    patch = fragments.plane(fragments.patch.astype(np.float32))
     factor = settings.supersample
     if factor > 1:
         coverage = F.avg_pool2d(hit, factor)
         depth = F.avg_pool2d(depth, factor) / coverage.clamp_min(1e-6)
         return RenderOutput(F.avg_pool2d(image, factor), coverage, F.avg_pool2d(patch, factor), depth)
-    return RenderOutput(image, hit, patch, depth)
+    return RenderOutput(image.contiguous(), hit, patch, depth)
 
 
 class Renderer:
@@ -242,11 +276,18 @@ class Renderer:
         if len(states) != len(scenes):
             raise ConfigError(f"got {len(scenes)} scenes but {len(states)} states")
         if object_textures is None:
-            object_textures = stack_textures(scenes)
+            textures = scene_textures(scenes)
+        else:
+            textures, texture_of = _textures_for(object_textures, len(scenes), "object textures")
+            textures = (textures, torch.zeros(len(scenes), dtype=torch.long) if texture_of is None else texture_of)
         fragments = rasterize(scenes, states, self.camera, self.settings)
-        return shade(fragments, object_textures, patch_textures, self.settings)
+        return shade(fragments, textures, patch_textures, self.settings)
 
 
-def stack_textures(scenes: Sequence[Scene]) -> torch.Tensor:
-    """B x 3 x T x T float32 tensor of the scenes' own object textures."""
-    return torch.stack([scene.texture for scene in scenes])
+def scene_textures(scenes: Sequence[Scene]) -> tuple[torch.Tensor, torch.Tensor]:
+    """The distinct object textures of the scenes (K x T x T x 3 texels) and each scene's
+    index into them: a scene seen from many views is stacked once."""
+    slots: dict[int, int] = {}
+    which = [slots.setdefault(id(scene.texture), len(slots)) for scene in scenes]
+    distinct = {id(scene.texture): scene.texture for scene in scenes}
+    return torch.stack(list(distinct.values())), torch.tensor(which)

@@ -77,8 +77,8 @@ class Scene:
 
     @cached_property
     def texture(self) -> torch.Tensor:
-        """3 x T x T float32 object texture."""
-        return torch.from_numpy(self.asset.mesh.texture).permute(2, 0, 1).contiguous()
+        """T x T x 3 float32 object texels, channels last as the renderer samples them."""
+        return torch.from_numpy(np.ascontiguousarray(self.asset.mesh.texture, dtype=np.float32))
 
     @cached_property
     def geometry(self) -> SceneGeometry:
