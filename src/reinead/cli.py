@@ -67,10 +67,17 @@ def command_render(args: argparse.Namespace) -> None:
 
 
 def command_demo(args: argparse.Namespace) -> None:
+    from reinead.pipeline import override, preset, run_pipeline
+
     start = time.perf_counter()
-    path = _render_sheet(args, Path(args.out) / "contact_sheet.png")
-    print(f"demo: contact sheet of the embedded world written to {path} "
-          f"in {time.perf_counter() - start:.1f} s")
+    folder = Path(args.out)
+    config = override(preset(args.preset), args.set)
+    _render_sheet(args, folder / "contact_sheet.png")
+    outcome = run_pipeline(config, folder)
+    print()
+    print(outcome["table"])
+    print(f"demo: report written to {folder} (results.json, results.md, accuracy_per_step.png, episode.png, "
+          f"contact_sheet.png) in {time.perf_counter() - start:.0f} s")
 
 
 def command_bench(args: argparse.Namespace) -> None:
@@ -93,9 +100,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="reinead", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
 
-    demo = commands.add_parser("demo", help="the main job on the embedded default world")
+    demo = commands.add_parser("demo", help="the main job: train Rein-EAD on the embedded world, attack, report")
     _add_sheet_arguments(demo)
-    demo.add_argument("--out", default=str(DEMO_DIR), help="report folder")
+    demo.add_argument("--out", default=str(DEMO_DIR), help="report folder (checkpoints are kept inside)")
+    demo.add_argument("--preset", default="demo", help="demo, full or tiny")
+    demo.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                      help="override a config field, e.g. --set online.iterations=50")
     demo.set_defaults(run=command_demo)
 
     render = commands.add_parser("render", help="a contact sheet: classes x views, with and without patch")

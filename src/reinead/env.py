@@ -67,6 +67,15 @@ class OrbitDynamics:
     def high(self) -> np.ndarray:
         return np.array([self.yaw_range[1], self.pitch_range[1]])
 
+    def sample_states(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        """count x 2 states drawn uniformly from the feasible region."""
+        return rng.uniform(self.low, self.high, size=(count, 2))
+
+    def initial_states(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        """count x 2 initial states: the front view plus a uniform offset, clipped to the region."""
+        spread = np.asarray(self.initial_spread)
+        return np.clip(rng.uniform(-spread, spread, size=(count, 2)), self.low, self.high)
+
     def transition(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """T(s, a) = clip(s + clip(a)), with the action clipped to its bounds first."""
         bound = np.asarray(self.max_step)
@@ -107,8 +116,7 @@ class OrbitEpisodes:
         if texture.shape != (size, size, 3):
             raise ConfigError(f"patch texture must be {size} x {size} x 3, got {tuple(texture.shape)}")
         self.patch_textures[i] = texture.permute(2, 0, 1)
-        spread = np.asarray(self.dynamics.initial_spread)
-        state = options.get("state", rng.uniform(-spread, spread))
+        state = options.get("state", self.dynamics.initial_states(rng, 1)[0])
         self.states[i] = np.clip(np.asarray(state, dtype=np.float64), self.dynamics.low, self.dynamics.high)
         self.steps[i] = 0
 

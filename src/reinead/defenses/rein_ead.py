@@ -1,0 +1,24 @@
+"""Rein-EAD as a defense: the trained active defender, moving with its policy's mean actions."""
+
+from __future__ import annotations
+
+import torch
+
+from reinead.defenses.base import Defense
+from reinead.models.defender import ActiveDefender
+from reinead.rollout import rollout
+
+
+class ReinEAD(Defense):
+    """The perception and policy models of the paper; horizon 0 is the `rein_ead_single_view`
+    control: the same trained model stopped after its first observation."""
+
+    def __init__(self, world, backbone, task, dynamics, defender: ActiveDefender, horizon: int,
+                 name: str = "rein_ead") -> None:
+        super().__init__(world, backbone, task, dynamics)
+        self.defender, self.horizon, self.name = defender, horizon, name
+
+    def predict(self, scenes, patches, initial_states, generator=None, actions=None) -> torch.Tensor:
+        policy = "mean" if actions is None else actions
+        return rollout(self.world, self.backbone, self.defender, scenes, patches, initial_states,
+                       self.dynamics, self.horizon, policy, generator).outputs

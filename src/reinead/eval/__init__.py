@@ -1,0 +1,1 @@
+"""Evaluation: defenders against attacks on held-out scenes, as tables and figures."""

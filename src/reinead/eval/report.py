@@ -1,0 +1,76 @@
+"""The report of an evaluation: results.json, a Markdown table, and figures (PNG, matplotlib)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from PIL import Image, ImageDraw  # noqa: E402
+
+from reinead.eval.evaluate import DefenderResult  # noqa: E402
+from reinead.io import write_atomically, write_json  # noqa: E402
+
+
+def results_json(results: dict[str, DefenderResult], meta: dict) -> dict:
+    """The shape the demo promises: {"defenders": {NAME: {"clean_accuracy", "asr": {ATTACK: ...}}}}."""
+    return {"defenders": {name: asdict(result) for name, result in results.items()}, **meta}
+
+
+def markdown_table(results: dict[str, DefenderResult]) -> str:
+    """Defenders x (clean accuracy, ASR per attack), in percent, the paper's layout."""
+    attacks = list(next(iter(results.values())).asr)
+    lines = ["| defender | Acc (%) | " + " | ".join(f"ASR {a.upper()} (%)" for a in attacks) + " |",
+             "| --- | ---: | " + " | ".join("---:" for _ in attacks) + " |"]
+    for name, result in results.items():
+        cells = [f"{100 * result.asr[a]:.1f}" for a in attacks]
+        lines.append(f"| {name} | {100 * result.clean_accuracy:.1f} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_accuracy_per_step(results: dict[str, DefenderResult], attack: str, path: Path) -> Path:
+    """Accuracy after each decision step, clean (dashed) and under `attack` (solid)."""
+    figure, axis = plt.subplots(figsize=(6, 4))
+    for name, result in results.items():
+        steps = np.arange(len(result.clean_accuracy_per_step))
+        line, = axis.plot(steps, 100 * np.array(result.attacked_accuracy_per_step[attack]), marker="o", label=name)
+        axis.plot(steps, 100 * np.array(result.clean_accuracy_per_step), linestyle="--", color=line.get_color())
+    axis.set(xlabel="decision step t", ylabel="accuracy (%)", title=f"accuracy along the steps (solid: {attack}, dashed: clean)")
+    axis.grid(alpha=0.3)
+    axis.legend()
+    figure.tight_layout()
+    write_atomically(path, lambda target: figure.savefig(target, format="png", dpi=120))
+    plt.close(figure)
+    return path
+
+
+def episode_picture(images: torch.Tensor, states: np.ndarray, predictions: list[str], truth: str, path: Path) -> Path:
+    """What the agent saw at each step (T x 3 x H x W), with its state and prediction."""
+    steps, _, height, width = images.shape
+    scale = 2
+    sheet = Image.new("RGB", (steps * width * scale, height * scale + 30), "white")
+    draw = ImageDraw.Draw(sheet)
+    for t in range(steps):
+        array = (images[t].permute(1, 2, 0).numpy() * 255).round().clip(0, 255).astype(np.uint8)
+        tile = Image.fromarray(array).resize((width * scale, height * scale), Image.Resampling.NEAREST)
+        sheet.paste(tile, (t * width * scale, 0))
+        color = "green" if predictions[t] == truth else "red"
+        draw.text((t * width * scale + 2, height * scale + 2), f"t={t} {predictions[t]}", fill=color)
+        draw.text((t * width * scale + 2, height * scale + 15), f"({states[t][0]:.0f}, {states[t][1]:.0f})", fill="black")
+    return write_atomically(path, lambda target: sheet.save(target, format="PNG"))
+
+
+def write_report(folder: Path, results: dict[str, DefenderResult], meta: dict) -> str:
+    """results.json, results.md and accuracy_per_step.png in `folder`; returns the table."""
+    table = markdown_table(results)
+    write_json(folder / "results.json", results_json(results, meta))
+    write_atomically(folder / "results.md", lambda target: target.write_text(table))
+    attacks = list(next(iter(results.values())).asr)
+    if attacks:
+        plot_accuracy_per_step(results, "eot" if "eot" in attacks else attacks[0], folder / "accuracy_per_step.png")
+    return table

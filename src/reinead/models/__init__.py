@@ -1,0 +1,1 @@
+"""Models: backbones (frozen feature extractors) and the Rein-EAD active defender."""

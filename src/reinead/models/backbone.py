@@ -1,0 +1,117 @@
+"""Backbones: the frozen visual feature extractors of Rein-EAD, registered by name.
+
+Like timm's models, a backbone exposes `forward_features` (images to a feature vector),
+`forward_head` (features to the task's outputs) and `num_features`. The default is a small
+CNN trained here on clean renders (`train.backbone`); `timm:NAME` builds any timm model
+with `pretrained=False` (weights only from a local file, nothing is downloaded).
+Images enter as B x 3 x H x W floats in [0, 1]; each backbone normalises them itself.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from reinead.errors import ConfigError
+
+
+class Backbone(nn.Module):
+    """A feature extractor with a linear head."""
+
+    num_features: int
+
+    def forward_features(self, images: torch.Tensor) -> torch.Tensor:
+        """B x num_features features of B x 3 x H x W images in [0, 1]."""
+        raise NotImplementedError
+
+    def forward_head(self, features: torch.Tensor) -> torch.Tensor:
+        """B x num_outputs outputs of the features."""
+        raise NotImplementedError
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.forward_head(self.forward_features(images))
+
+
+def _block(channels_in: int, channels_out: int, stride: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(channels_in, channels_out, 3, stride=stride, padding=1, bias=False),
+        nn.BatchNorm2d(channels_out),
+        nn.ReLU(inplace=True),
+    )
+
+
+class SmallCNN(Backbone):
+    """Four stages of two 3 x 3 convolutions, each halving the resolution, then average pooling."""
+
+    def __init__(self, num_outputs: int, width: int = 32) -> None:
+        super().__init__()
+        widths = (width, 2 * width, 4 * width, 4 * width)
+        layers, channels = [], 3
+        for out in widths:
+            layers += [_block(channels, out, 2), _block(out, out, 1)]
+            channels = out
+        self.features = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten())
+        self.head = nn.Linear(channels, num_outputs)
+        self.num_features = channels
+
+    def forward_features(self, images: torch.Tensor) -> torch.Tensor:
+        return self.features((images - 0.5) / 0.25)
+
+    def forward_head(self, features: torch.Tensor) -> torch.Tensor:
+        return self.head(features)
+
+
+class TimmBackbone(Backbone):
+    """Any timm model by name, built with pretrained=False and ImageNet normalisation."""
+
+    def __init__(self, name: str, num_outputs: int) -> None:
+        super().__init__()
+        try:
+            import timm
+        except ImportError as error:  # timm needs torchvision, which not every torch build has
+            raise ConfigError(f"backbone timm:{name} needs timm (pip install 'reinead[timm]'): {error}") from error
+        try:
+            self.model = timm.create_model(name, pretrained=False, num_classes=num_outputs)
+        except RuntimeError as error:
+            raise ConfigError(f"timm cannot build {name!r}: {error}") from error
+        self.num_features = self.model.num_features
+        config = self.model.pretrained_cfg
+        self.register_buffer("mean", torch.tensor(config.get("mean", (0.485, 0.456, 0.406))).view(1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor(config.get("std", (0.229, 0.224, 0.225))).view(1, 3, 1, 1))
+
+    def forward_features(self, images: torch.Tensor) -> torch.Tensor:
+        features = self.model.forward_features((images - self.mean) / self.std)
+        return self.model.forward_head(features, pre_logits=True)
+
+    def forward_head(self, features: torch.Tensor) -> torch.Tensor:
+        return self.model.get_classifier()(features)
+
+
+BACKBONES: dict[str, Callable[[int], Backbone]] = {"small_cnn": SmallCNN}
+
+
+def create_backbone(name: str, num_outputs: int, weights: str | Path | None = None) -> Backbone:
+    """Build a registered backbone (or `timm:NAME`), optionally loading a local state dict."""
+    if name.startswith("timm:"):
+        backbone = TimmBackbone(name.removeprefix("timm:"), num_outputs)
+    elif name in BACKBONES:
+        backbone = BACKBONES[name](num_outputs)
+    else:
+        raise ConfigError(f"unknown backbone {name!r}; choose from {', '.join(BACKBONES)} or timm:NAME")
+    if weights is not None:
+        path = Path(weights)
+        if not path.is_file():
+            raise ConfigError(f"backbone weights {path} do not exist")
+        backbone.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    return backbone
+
+
+def freeze(backbone: Backbone) -> Backbone:
+    """Evaluation mode and no gradients for the parameters: Rein-EAD keeps its backbone frozen."""
+    backbone.eval()
+    for parameter in backbone.parameters():
+        parameter.requires_grad_(False)
+    return backbone

@@ -1,0 +1,178 @@
+"""The Rein-EAD active defender: a causal transformer over (feature, camera state, last action) steps.
+
+Each step t is one token built from the frozen backbone's feature f_t (dim D), the camera state
+s_t = (yaw, pitch) in degrees normalised to [-1, 1] over the feasible region, and the previous
+action a_{t-1} normalised by the per-step bound (zeros at t = 0). Three heads read the
+transformer's output at t: the task output (class logits), the mean of the next camera action
+(degrees, within +-max_step) and the value for PPO. The module never sees images: the caller
+runs the backbone and passes features.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+from torch.distributions import Normal
+
+from reinead.errors import ConfigError
+from reinead.models.transformer import CausalTransformer, KVCache, TransformerConfig
+
+
+@dataclass(frozen=True)
+class DefenderConfig:
+    """Settings of `ActiveDefender`."""
+
+    transformer: TransformerConfig = field(default_factory=TransformerConfig)
+    """Size of the causal transformer that fuses the steps."""
+    action_std: float = 0.3
+    """Fixed exploration std of the action distribution, as a fraction of the per-step bound."""
+    head_hidden: int = 128
+    """Hidden width of the action and value MLP heads."""
+
+    def __post_init__(self) -> None:
+        if self.action_std <= 0:
+            raise ConfigError(f"action_std must be positive, got {self.action_std}")
+        if self.head_hidden <= 0:
+            raise ConfigError(f"head_hidden must be positive, got {self.head_hidden}")
+
+
+class DefenderOutput(NamedTuple):
+    """What the defender predicts at each step (leading B, or B x T for `forward`)."""
+
+    outputs: Tensor
+    """Task head output: B x K (step) or B x T x K (forward)."""
+    action_mean: Tensor
+    """Mean of the next camera action (d_yaw, d_pitch) in degrees: B x 2 or B x T x 2."""
+    value: Tensor
+    """Value estimate: B or B x T."""
+
+
+class ActiveDefender(nn.Module):
+    """Perception and policy in one causal model over the steps of an episode.
+
+    Args:
+        feature_dim: D, the size of the backbone features.
+        num_outputs: K, the size of the task output (number of classes).
+        max_step: largest |d_yaw|, |d_pitch| of one action in degrees.
+        state_low: (yaw, pitch) lower corner of the feasible region in degrees.
+        state_high: (yaw, pitch) upper corner of the feasible region in degrees.
+        config: model sizes and the exploration std.
+    """
+
+    def __init__(
+        self,
+        feature_dim: int,
+        num_outputs: int,
+        max_step: tuple[float, float],
+        state_low: tuple[float, float],
+        state_high: tuple[float, float],
+        config: DefenderConfig = DefenderConfig(),
+    ) -> None:
+        super().__init__()
+        if feature_dim <= 0 or num_outputs <= 0:
+            raise ConfigError(f"feature_dim and num_outputs must be positive, got {feature_dim}, {num_outputs}")
+        if len(max_step) != 2 or min(max_step) <= 0:
+            raise ConfigError(f"max_step must be two positive numbers, got {max_step}")
+        if len(state_low) != 2 or len(state_high) != 2 or any(
+            h <= lo for lo, h in zip(state_low, state_high, strict=True)
+        ):
+            raise ConfigError(f"state_high {state_high} must exceed state_low {state_low} in both dims")
+        self.config = config
+        self.feature_dim = feature_dim
+        d = config.transformer.d_model
+        self.register_buffer("max_step", torch.tensor(max_step, dtype=torch.float32))
+        self.register_buffer("state_low", torch.tensor(state_low, dtype=torch.float32))
+        self.register_buffer("state_high", torch.tensor(state_high, dtype=torch.float32))
+
+        # Token embedding. Backbone features can have any scale, hence the LayerNorm.
+        self.feature_norm = nn.LayerNorm(feature_dim)
+        self.feature_proj = nn.Linear(feature_dim, d)
+        self.context_proj = nn.Linear(4, d)  # normalised (yaw, pitch, d_yaw, d_pitch)
+        self.transformer = CausalTransformer(config.transformer)
+
+        h = config.head_hidden
+        self.task_head = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, num_outputs))
+        self.action_head = nn.Sequential(nn.Linear(d, h), nn.GELU(), nn.Linear(h, 2))
+        self.value_head = nn.Sequential(nn.Linear(d, h), nn.GELU(), nn.Linear(h, 1))
+
+    def embed(self, features: Tensor, states: Tensor, previous_actions: Tensor) -> Tensor:
+        """Tokens from features ... x D, states ... x 2 and previous actions ... x 2 (degrees) -> ... x d."""
+        state = 2 * (states - self.state_low) / (self.state_high - self.state_low) - 1
+        action = previous_actions / self.max_step
+        context = torch.cat((state, action), dim=-1)
+        return self.feature_proj(self.feature_norm(features)) + self.context_proj(context)
+
+    def _heads(self, h: Tensor) -> DefenderOutput:
+        action_mean = torch.tanh(self.action_head(h)) * self.max_step
+        return DefenderOutput(self.task_head(h), action_mean, self.value_head(h).squeeze(-1))
+
+    def forward(self, features: Tensor, states: Tensor, previous_actions: Tensor) -> DefenderOutput:
+        """Predict at every step of a prefix (causal: step t sees only steps <= t).
+
+        Args:
+            features: B x T x D backbone features.
+            states: B x T x 2 camera (yaw, pitch) in degrees.
+            previous_actions: B x T x 2 action taken before each step in degrees (zeros at t = 0).
+
+        Returns:
+            `DefenderOutput` with outputs B x T x K, action_mean B x T x 2, value B x T.
+        """
+        self._check(features, states, previous_actions, batch_dims=2)
+        return self._heads(self.transformer(self.embed(features, states, previous_actions)))
+
+    def step(
+        self, features: Tensor, state: Tensor, previous_action: Tensor, cache: KVCache | None = None
+    ) -> tuple[DefenderOutput, KVCache]:
+        """Predict at the next step of an episode, reusing the cached earlier steps.
+
+        Args:
+            features: B x D backbone features of the new observation.
+            state: B x 2 camera (yaw, pitch) in degrees.
+            previous_action: B x 2 last action in degrees (zeros at the first step).
+            cache: the cache returned by the previous call; None starts a new episode.
+
+        Returns:
+            `DefenderOutput` with outputs B x K, action_mean B x 2, value B; and the new cache.
+        """
+        self._check(features, state, previous_action, batch_dims=1)
+        h, cache = self.transformer.step(
+            self.embed(features, state, previous_action), KVCache.empty() if cache is None else cache
+        )
+        return self._heads(h), cache
+
+    def action_distribution(self, action_mean: Tensor) -> Normal:
+        """Normal over actions (degrees) around action_mean (... x 2), std = action_std * max_step (fixed).
+
+        Sampled actions may exceed the bound; the environment clips them.
+        """
+        std = (self.config.action_std * self.max_step).expand_as(action_mean)
+        return Normal(action_mean, std)
+
+    def log_prob(self, action_mean: Tensor, actions: Tensor) -> Tensor:
+        """Log-density of actions ... x 2 under `action_distribution(action_mean)`, summed over the 2 dims -> ..."""
+        return self.action_distribution(action_mean).log_prob(actions).sum(-1)
+
+    def policy_parameters(self) -> list[nn.Parameter]:
+        """The action head's parameters."""
+        return list(self.action_head.parameters())
+
+    def value_parameters(self) -> list[nn.Parameter]:
+        """The value head's parameters."""
+        return list(self.value_head.parameters())
+
+    def perception_parameters(self) -> list[nn.Parameter]:
+        """Everything except the action and value heads: token embedding, transformer, task head."""
+        heads = {id(p) for p in self.policy_parameters() + self.value_parameters()}
+        return [p for p in self.parameters() if id(p) not in heads]
+
+    def _check(self, features: Tensor, states: Tensor, actions: Tensor, batch_dims: int) -> None:
+        lead = features.shape[:-1]
+        if features.dim() != batch_dims + 1 or features.shape[-1] != self.feature_dim:
+            raise ValueError(f"features must be {'B x T' if batch_dims == 2 else 'B'} x {self.feature_dim}, "
+                             f"got {tuple(features.shape)}")
+        for name, x in (("states", states), ("previous actions", actions)):
+            if x.shape != (*lead, 2):
+                raise ValueError(f"{name} must be {(*lead, 2)}, got {tuple(x.shape)}")

@@ -1,0 +1,220 @@
+"""The whole chain on one world: backbone, OAPA, offline phase, online phase, then the evaluation.
+
+`run_pipeline` is what `reinead demo` and `reinead train` do; every stage writes its
+artefact atomically into the run's checkpoint folder and a later run reuses what is there,
+so a stopped run continues at the first stage it had not finished.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from reinead.defenses.base import Undefended
+from reinead.defenses.random_movement import RandomMovement
+from reinead.defenses.rein_ead import ReinEAD
+from reinead.env import OrbitDynamics
+from reinead.errors import ConfigError
+from reinead.eval.evaluate import evaluate, test_set
+from reinead.eval.report import episode_picture, write_report
+from reinead.io import write_atomically
+from reinead.models.backbone import create_backbone, freeze
+from reinead.models.defender import ActiveDefender, DefenderConfig
+from reinead.rollout import rollout
+from reinead.tasks.classification import Classification
+from reinead.train.backbone import BackboneConfig, train_backbone
+from reinead.train.oapa import OAPAConfig, PatchBank, build_patch_bank
+from reinead.train.offline import OfflineConfig, train_offline
+from reinead.train.online import OnlineConfig, train_online
+from reinead.world.world import World, WorldConfig
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a run needs; the presets below are instances of it.
+
+    Attributes:
+        world: the objects, the image size and the patch.
+        dynamics: feasible region, action bound, horizon H.
+        backbone, oapa, defender, offline, online: the stages.
+        attacks: registry name -> parameters, for the evaluation.
+        test_limit: evaluate on the first N test scenes only (None: all).
+        seed: seeds everything not seeded by a stage's own config.
+    """
+
+    world: WorldConfig = field(default_factory=lambda: WorldConfig(patch_fraction=0.4))
+    dynamics: OrbitDynamics = field(default_factory=lambda: OrbitDynamics(horizon=4))
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    oapa: OAPAConfig = field(default_factory=OAPAConfig)
+    defender: DefenderConfig = field(default_factory=DefenderConfig)
+    offline: OfflineConfig = field(default_factory=OfflineConfig)
+    online: OnlineConfig = field(default_factory=OnlineConfig)
+    attacks: dict = field(default_factory=lambda: {"mim": {"steps": 50}, "eot": {"steps": 50, "samples": 4},
+                                                   "usp": {"steps": 50, "samples": 2}})
+    test_limit: int | None = None
+    seed: int = 0
+
+
+PRESETS: dict[str, RunConfig] = {
+    "demo": RunConfig(backbone=BackboneConfig(epochs=6)),
+    "full": RunConfig(
+        dynamics=OrbitDynamics(horizon=8),
+        backbone=BackboneConfig(epochs=15, views_per_instance=8),
+        oapa=OAPAConfig(patches_per_instance=2),
+        offline=OfflineConfig(iterations=600),
+        online=OnlineConfig(iterations=500),
+        attacks={"mim": {"steps": 100}, "eot": {"steps": 100, "samples": 8}, "usp": {"steps": 100, "samples": 4}},
+    ),
+    "tiny": RunConfig(
+        world=WorldConfig(classes=("mug", "car", "tree", "house"), train_instances=4, test_instances=3,
+                          patch_fraction=0.4),
+        dynamics=OrbitDynamics(horizon=2),
+        backbone=BackboneConfig(epochs=3, views_per_instance=6),
+        oapa=OAPAConfig(steps=3),
+        offline=OfflineConfig(iterations=20, batch=16),
+        online=OnlineConfig(iterations=4, batch=16),
+        attacks={"mim": {"steps": 3}, "eot": {"steps": 3, "samples": 2}, "usp": {"steps": 3, "samples": 1}},
+    ),
+}
+
+
+def preset(name: str) -> RunConfig:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+def _save(path: Path, state: dict) -> None:
+    write_atomically(path, lambda target: torch.save(state, target))
+
+
+def _load(path: Path) -> dict | None:
+    return torch.load(path, map_location="cpu", weights_only=True) if path.is_file() else None
+
+
+def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) -> ActiveDefender:
+    dynamics = config.dynamics
+    return ActiveDefender(backbone.num_features, num_outputs, dynamics.max_step, tuple(dynamics.low),
+                          tuple(dynamics.high), config.defender)
+
+
+def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = print) -> dict:
+    """Train what is missing in `folder/checkpoints`, evaluate, write the report into `folder`."""
+    start = time.perf_counter()
+    checkpoints = folder / "checkpoints"
+    metrics_log = folder / "metrics.jsonl"
+    folder.mkdir(parents=True, exist_ok=True)
+
+    def record(entry: dict) -> None:
+        with metrics_log.open("a") as handle:
+            handle.write(json.dumps(entry) + "\n")
+
+    torch.manual_seed(config.seed)
+    world = World(config.world)
+    task = Classification(len(world.class_names))
+    timings: dict[str, float] = {}
+
+    stage = time.perf_counter()
+    saved = _load(checkpoints / "backbone.pt")
+    if saved is None:
+        backbone, backbone_metrics = train_backbone(world, task, config.dynamics, config.backbone, record)
+        _save(checkpoints / "backbone.pt", {"state": backbone.state_dict(), "metrics": backbone_metrics})
+    else:
+        backbone = create_backbone(config.backbone.name, task.num_outputs)
+        backbone.load_state_dict(saved["state"])
+        backbone_metrics = saved["metrics"]
+    backbone = freeze(backbone)
+    timings["backbone"] = time.perf_counter() - stage
+    log(f"backbone: clean single-view test accuracy {100 * backbone_metrics['clean_test_accuracy']:.1f} % "
+        f"({timings['backbone']:.0f} s)")
+
+    stage = time.perf_counter()
+    bank_path = checkpoints / "patch_bank.pt"
+    if bank_path.is_file():
+        bank = PatchBank.load(bank_path)
+    else:
+        bank = build_patch_bank(world, backbone, task, config.dynamics, config.oapa)
+        bank.save(bank_path)
+    timings["oapa"] = time.perf_counter() - stage
+    log(f"OAPA: {len(bank.patches)} {bank.attack} patches, mean backbone loss {bank.losses.mean():.2f} "
+        f"({timings['oapa']:.0f} s)")
+
+    rng = np.random.default_rng(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)
+    defender = build_defender(world, backbone, config, task.num_outputs)
+    for phase, train, phase_config in (("offline", train_offline, config.offline),
+                                       ("online", train_online, config.online)):
+        stage = time.perf_counter()
+        path = checkpoints / f"defender_{phase}.pt"
+        saved = _load(path)
+        if saved is None:
+            train(world, backbone, defender, task, bank, config.dynamics, config.dynamics.horizon, phase_config,
+                  rng, generator, record)
+            _save(path, {"state": defender.state_dict()})
+        else:
+            defender.load_state_dict(saved["state"])
+        timings[phase] = time.perf_counter() - stage
+        log(f"{phase} phase done ({timings[phase]:.0f} s)")
+    defender.eval()
+
+    stage = time.perf_counter()
+    horizon = config.dynamics.horizon
+    defenses = [Undefended(world, backbone, task, config.dynamics),
+                RandomMovement(world, backbone, task, config.dynamics, horizon),
+                ReinEAD(world, backbone, task, config.dynamics, defender, 0, "rein_ead_single_view"),
+                ReinEAD(world, backbone, task, config.dynamics, defender, horizon)]
+    data = test_set(world, config.dynamics, config.seed + 7, config.test_limit)
+    results = evaluate(world, defenses, config.attacks, data, config.seed, log)
+    timings["evaluation"] = time.perf_counter() - stage
+    timings["total"] = time.perf_counter() - start
+    meta = {"backbone": backbone_metrics, "patch_fraction": config.world.patch_fraction, "horizon": horizon,
+            "test_scenes": len(data.labels), "seconds": timings, "config": json.loads(json.dumps(asdict(config),
+                                                                                                default=str))}
+    table = write_report(folder, results, meta)
+    _episode(world, backbone, defender, config, data, folder / "episode.png")
+    return {"table": table, "results": results, "seconds": timings}
+
+
+def _episode(world: World, backbone, defender: ActiveDefender, config: RunConfig, data, path: Path) -> None:
+    """The picture of one test episode with a random-noise patch: what Rein-EAD saw and said."""
+    scene = data.patched[0]
+    patch = torch.rand(1, 3, world.config.patch_texture_size, world.config.patch_texture_size,
+                       generator=torch.Generator().manual_seed(config.seed))
+    with torch.no_grad():
+        trajectory = rollout(world, backbone, defender, [scene], patch, data.initial_states[:1], config.dynamics,
+                             config.dynamics.horizon, "mean")
+        states = trajectory.states[:, 0].numpy()
+        images = world.render([scene] * len(states), states, patch.expand(len(states), -1, -1, -1)).image
+    names = world.class_names
+    predictions = [names[int(step[0].argmax())] for step in trajectory.outputs]
+    episode_picture(images, states, predictions, names[scene.label], path)
+
+
+def override(config: RunConfig, assignments: list[str]) -> RunConfig:
+    """Apply `section.field=value` overrides (values parsed as JSON, else kept as text)."""
+    for assignment in assignments:
+        key, _, text = assignment.partition("=")
+        if not _:
+            raise ConfigError(f"override {assignment!r} is not of the form section.field=value")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        section, _, name = key.partition(".")
+        if not hasattr(config, section):
+            raise ConfigError(f"unknown config section {section!r}")
+        if not name:
+            config = replace(config, **{section: value})
+            continue
+        part = getattr(config, section)
+        if not hasattr(part, name):
+            raise ConfigError(f"config section {section!r} has no field {name!r}")
+        value = tuple(value) if isinstance(getattr(part, name), tuple) else value
+        config = replace(config, **{section: replace(part, **{name: value})})
+    return config

@@ -1,0 +1,115 @@
+"""Episodes of the active defender in the world, batched: the loop of the paper's figure 1.
+
+    o_t = render(s_t, x, patch) -> f_t = backbone(o_t) -> {y_t, a_t, V_t} = defender(f_t, s_t, a_{t-1})
+    s_{t+1} = clip(s_t + a_t)
+
+for t = 0..H: H + 1 observations and predictions, H actions. The same function serves the
+trainer (actions sampled from the policy, no gradient), the evaluation (mean actions) and
+the adaptive attacks (actions given, gradients flowing from the predictions back to the
+patch textures through the defender, the backbone and the renderer).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from reinead.env import OrbitDynamics
+from reinead.models.backbone import Backbone
+from reinead.models.defender import ActiveDefender
+from reinead.world.scene import Scene
+from reinead.world.world import World
+
+POLICIES = ("mean", "sample", "uniform")
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A batch of B episodes of horizon H.
+
+    Attributes:
+        features: (H + 1) x B x D backbone features of the observations.
+        states: (H + 1) x B x 2 camera states (yaw, pitch) in degrees.
+        previous_actions: (H + 1) x B x 2 action before each step (zeros at t = 0).
+        actions: H x B x 2 actions taken (as sampled, before the environment clips them).
+        outputs: (H + 1) x B x K task outputs y_t.
+        values: (H + 1) x B value estimates.
+        log_probs: H x B log-probabilities of the actions under the policy when sampled.
+    """
+
+    features: torch.Tensor
+    states: torch.Tensor
+    previous_actions: torch.Tensor
+    actions: torch.Tensor
+    outputs: torch.Tensor
+    values: torch.Tensor
+    log_probs: torch.Tensor
+
+
+def observe(world: World, backbone: Backbone, scenes: Sequence[Scene], states: np.ndarray,
+            patch_textures: torch.Tensor | None) -> torch.Tensor:
+    """B x D backbone features of the scenes seen from the states (gradients reach the patches)."""
+    return backbone.forward_features(world.render(scenes, states, patch_textures).image)
+
+
+def uniform_actions(generator: torch.Generator, horizon: int, batch: int, dynamics: OrbitDynamics) -> torch.Tensor:
+    """H x B x 2 actions uniform over the action bounds (the uniform superset policy of appendix C.3)."""
+    bound = torch.tensor(dynamics.max_step, dtype=torch.float32)
+    return (2 * torch.rand(horizon, batch, 2, generator=generator) - 1) * bound
+
+
+def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: Sequence[Scene],
+            patch_textures: torch.Tensor | None, initial_states: np.ndarray, dynamics: OrbitDynamics,
+            horizon: int, policy: str | torch.Tensor = "mean", generator: torch.Generator | None = None) -> Trajectory:
+    """Run B episodes of `horizon` actions.
+
+    Args:
+        policy: "mean" (test time), "sample" (training: Gaussian exploration with the
+            defender's fixed std), "uniform" (actions uniform over the bounds), or an
+            H x B x 2 tensor of actions to take.
+        generator: the random source of "sample" and "uniform".
+    """
+    if isinstance(policy, str) and policy not in POLICIES:
+        raise ValueError(f"unknown policy {policy!r}; choose from {POLICIES} or give actions")
+    batch = len(scenes)
+    given = uniform_actions(generator, horizon, batch, dynamics) if policy == "uniform" else policy
+    states = np.asarray(initial_states, dtype=np.float64)
+    previous = torch.zeros(batch, 2)
+    cache = None
+    record: dict[str, list[torch.Tensor]] = {key: [] for key in ("features", "states", "previous", "actions",
+                                                                  "outputs", "values", "log_probs")}
+    for t in range(horizon + 1):
+        features = observe(world, backbone, scenes, states, patch_textures)
+        state = torch.as_tensor(states, dtype=torch.float32)
+        out, cache = defender.step(features, state, previous, cache)
+        for key, value in (("features", features), ("states", state), ("previous", previous),
+                           ("outputs", out.outputs), ("values", out.value)):
+            record[key].append(value)
+        if t == horizon:
+            break
+        if isinstance(given, torch.Tensor):
+            action = given[t]
+        elif policy == "sample":
+            noise = torch.randn(out.action_mean.shape, generator=generator)
+            action = out.action_mean + noise * defender.action_distribution(out.action_mean).stddev
+        else:
+            action = out.action_mean
+        record["log_probs"].append(defender.log_prob(out.action_mean, action.detach()))
+        record["actions"].append(action)
+        bound = np.asarray(dynamics.max_step)
+        applied = np.clip(action.detach().numpy().astype(np.float64), -bound, bound)
+        states = dynamics.transition(states, applied)
+        previous = torch.as_tensor(applied, dtype=torch.float32)
+    empty = torch.zeros(0, batch, 2)
+    return Trajectory(
+        features=torch.stack(record["features"]),
+        states=torch.stack(record["states"]),
+        previous_actions=torch.stack(record["previous"]),
+        actions=torch.stack(record["actions"]) if record["actions"] else empty,
+        outputs=torch.stack(record["outputs"]),
+        values=torch.stack(record["values"]),
+        log_probs=torch.stack(record["log_probs"]) if record["log_probs"] else torch.zeros(0, batch),
+    )

@@ -1,0 +1,46 @@
+"""The task interface the trainer, the attacks and the evaluation talk to.
+
+A task says what the perception model's output y_t is and how it is judged: the loss
+L(y_t, y) of the paper's objective and reward, the predictive entropy H(y_t) of its
+regulariser, the probability the model gives the target (the binary-outcome reward of
+appendix C.10), the loss an untargeted attack raises, whether a prediction is correct,
+and how predictions from several views are combined (the random-movement baseline).
+Verification and detection implement the same methods, so nothing else changes.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import torch
+
+
+class Task(ABC):
+    """A perception task; every method works on a batch and returns one value per sample."""
+
+    name: str
+    num_outputs: int
+
+    @abstractmethod
+    def loss(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+        """B losses L(y_t, y) of B x num_outputs outputs against B targets."""
+
+    @abstractmethod
+    def entropy(self, outputs: torch.Tensor) -> torch.Tensor:
+        """B predictive entropies H(y_t)."""
+
+    @abstractmethod
+    def target_probability(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+        """B probabilities the outputs give the targets."""
+
+    @abstractmethod
+    def correct(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+        """B booleans: the prediction is right."""
+
+    def attack_loss(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+        """B values an untargeted attack maximises; the task loss unless a task says otherwise."""
+        return self.loss(outputs, targets)
+
+    @abstractmethod
+    def fuse(self, outputs: torch.Tensor) -> torch.Tensor:
+        """B x num_outputs prediction from V x B x num_outputs predictions of V views."""

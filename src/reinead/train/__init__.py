@@ -1,0 +1,1 @@
+"""Training: backbone pre-training, OAPA, the offline and online phases of Rein-EAD."""

@@ -1,0 +1,103 @@
+"""Pre-training the default backbone on clean renders of random feasible views, then freezing it.
+
+The paper fine-tunes a pretrained Swin on its training objects; nothing can be downloaded
+here, so the small CNN learns from scratch. Every epoch renders fresh random views of every
+training instance (rendering is cheap next to the network), which is the augmentation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from reinead.env import OrbitDynamics
+from reinead.models.backbone import Backbone, create_backbone
+from reinead.progress import progress
+from reinead.tasks.base import Task
+from reinead.world.world import World
+
+
+@dataclass(frozen=True)
+class BackboneConfig:
+    """Pre-training of the backbone.
+
+    Attributes:
+        name: registered backbone name, or timm:NAME.
+        epochs: passes over the training instances, each with fresh views.
+        views_per_instance: random feasible views of every instance per epoch.
+        batch_size: images per optimiser step.
+        lr: AdamW learning rate (cosine decay to 0).
+        weight_decay: AdamW weight decay.
+        seed: seeds the views and the initialisation.
+    """
+
+    name: str = "small_cnn"
+    epochs: int = 10
+    views_per_instance: int = 6
+    batch_size: int = 64
+    lr: float = 2e-3
+    weight_decay: float = 5e-4
+    seed: int = 0
+
+
+def render_clean(world: World, split: str, indices: np.ndarray, states: np.ndarray,
+                 chunk: int = 256) -> torch.Tensor:
+    """N x 3 x H x W clean renders of scenes `indices` from `states`, without gradient."""
+    images = []
+    with torch.no_grad():
+        for start in range(0, len(indices), chunk):
+            scenes = [world.scene(split, int(i), patched=False) for i in indices[start:start + chunk]]
+            images.append(world.render(scenes, states[start:start + chunk]).image)
+    return torch.cat(images)
+
+
+def view_dataset(world: World, split: str, views: int, dynamics: OrbitDynamics,
+                 rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """Images and labels of `views` random feasible views of every scene of the split."""
+    indices = np.repeat(np.arange(world.num_scenes(split)), views)
+    images = render_clean(world, split, indices, dynamics.sample_states(rng, len(indices)))
+    return images, torch.from_numpy(world.library.labels(split)[indices])
+
+
+def accuracy(backbone: Backbone, task: Task, images: torch.Tensor, labels: torch.Tensor,
+             batch_size: int = 256) -> float:
+    """Share of images the backbone classifies right (single view)."""
+    backbone.eval()
+    right = 0
+    with torch.no_grad():
+        for start in range(0, len(images), batch_size):
+            outputs = backbone(images[start:start + batch_size])
+            right += int(task.correct(outputs, labels[start:start + batch_size]).sum())
+    return right / len(images)
+
+
+def train_backbone(world: World, task: Task, dynamics: OrbitDynamics, config: BackboneConfig,
+                   log: Callable[[dict], None] | None = None) -> tuple[Backbone, dict[str, float]]:
+    """Train the backbone on clean views of the training split; report clean test accuracy."""
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    backbone = create_backbone(config.name, task.num_outputs)
+    optimizer = torch.optim.AdamW(backbone.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    steps_per_epoch = -(-world.num_scenes("train") * config.views_per_instance // config.batch_size)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.lr, total_steps=config.epochs * steps_per_epoch)
+    for epoch in progress(range(config.epochs), "backbone"):
+        images, labels = view_dataset(world, "train", config.views_per_instance, dynamics, rng)
+        backbone.train()
+        order = torch.randperm(len(images))
+        total = 0.0
+        for start in range(0, len(images), config.batch_size):
+            batch = order[start:start + config.batch_size]
+            loss = task.loss(backbone(images[batch]), labels[batch]).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            schedule.step()
+            total += loss.item() * len(batch)
+        if log is not None:
+            log({"phase": "backbone", "epoch": epoch, "loss": total / len(images)})
+    test_images, test_labels = view_dataset(world, "test", 4, dynamics, np.random.default_rng(config.seed + 1))
+    metrics = {"clean_test_accuracy": accuracy(backbone, task, test_images, test_labels)}
+    return backbone, metrics

@@ -1,0 +1,108 @@
+"""OAPA, the offline adversarial patch approximation (paper section 3.4).
+
+Before the defender is trained, and only once, PGD (alpha = 8/255, N = 30; FGSM as the
+ablation) attacks the frozen backbone with a patch on every training instance, each in a
+single random feasible view. The patches are kept as a bank; a share r_patch of the
+training episodes carries one of its scene's bank patches, so the defender learns from
+adversarial patterns without generating any during training.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from reinead.attacks import AttackTarget, create_attack
+from reinead.defenses.base import Undefended
+from reinead.env import OrbitDynamics
+from reinead.errors import ConfigError
+from reinead.io import write_atomically
+from reinead.models.backbone import Backbone
+from reinead.progress import progress
+from reinead.tasks.base import Task
+from reinead.world.world import World
+
+
+@dataclass(frozen=True)
+class OAPAConfig:
+    """How the patch bank is made.
+
+    Attributes:
+        attack: "pgd" (the paper) or "fgsm" (its ablation).
+        steps: gradient steps (PGD's N = 30; FGSM takes one).
+        alpha: step size (8/255 for PGD; FGSM steps by 1 from a random start).
+        patches_per_instance: bank patches per training instance, each from its own view.
+        batch_size: scenes attacked together.
+        seed: seeds the views and the random starts.
+    """
+
+    attack: str = "pgd"
+    steps: int = 30
+    alpha: float = 8 / 255
+    patches_per_instance: int = 1
+    batch_size: int = 128
+    seed: int = 0
+
+    def attack_params(self) -> dict[str, float | int]:
+        return {"steps": 1, "alpha": 1.0} if self.attack == "fgsm" else {"steps": self.steps, "alpha": self.alpha}
+
+
+@dataclass(frozen=True)
+class PatchBank:
+    """K patch textures with the training scene and view each was made for.
+
+    Attributes:
+        patches: K x 3 x h x w textures in [0, 1].
+        scenes: K indices into the training split.
+        states: K x 2 views (yaw, pitch) the patches were optimised in.
+        losses: K backbone losses the patches reached.
+        attack: the attack that made them.
+    """
+
+    patches: torch.Tensor
+    scenes: torch.Tensor
+    states: torch.Tensor
+    losses: torch.Tensor
+    attack: str
+
+    def save(self, path: Path) -> Path:
+        data = {**asdict(self)}
+        return write_atomically(path, lambda target: torch.save(data, target))
+
+    @classmethod
+    def load(cls, path: Path) -> PatchBank:
+        if not path.is_file():
+            raise ConfigError(f"patch bank {path} does not exist")
+        return cls(**torch.load(path, map_location="cpu", weights_only=True))
+
+    def patch_for(self, scene: int, rng: np.random.Generator) -> torch.Tensor:
+        """One of the scene's bank patches, chosen at random."""
+        choices = torch.nonzero(self.scenes == scene)[:, 0]
+        if len(choices) == 0:
+            raise ConfigError(f"the patch bank has no patch for training scene {scene}")
+        return self.patches[int(choices[rng.integers(len(choices))])]
+
+
+def build_patch_bank(world: World, backbone: Backbone, task: Task, dynamics: OrbitDynamics,
+                     config: OAPAConfig) -> PatchBank:
+    """Attack the frozen backbone with a patch on every training instance, in single views."""
+    rng = np.random.default_rng(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)
+    attack = create_attack(config.attack, **config.attack_params())
+    defense = Undefended(world, backbone, task, dynamics)
+    scenes = np.tile(np.arange(world.num_scenes("train")), config.patches_per_instance)
+    states = dynamics.sample_states(rng, len(scenes))
+    labels = torch.from_numpy(world.library.labels("train")[scenes])
+    patches, losses = [], []
+    for start in progress(range(0, len(scenes), config.batch_size), "OAPA patch bank"):
+        part = slice(start, start + config.batch_size)
+        target = AttackTarget(defense, [world.scene("train", int(i)) for i in scenes[part]], labels[part],
+                              states[part], world.patch_mask(), generator)
+        result = attack.run(target, world.config.patch_texture_size)
+        patches.append(result.patches)
+        losses.append(result.objective)
+    return PatchBank(torch.cat(patches), torch.from_numpy(scenes), torch.from_numpy(states).float(),
+                     torch.cat(losses), config.attack)

@@ -1,0 +1,69 @@
+"""The offline phase (appendix C.5, "curriculum training"): perception first, from a random policy.
+
+Episodes are rolled out with actions uniform over the bounds; the perception model (token
+embedding, transformer, task head) is trained on J_percep over every step. The policy and
+value heads are untouched, so the online phase starts from a perception model that can
+already supervise it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from reinead.env import OrbitDynamics
+from reinead.models.backbone import Backbone
+from reinead.models.defender import ActiveDefender
+from reinead.progress import progress
+from reinead.rollout import rollout
+from reinead.tasks.base import Task
+from reinead.train.episodes import sample_episodes
+from reinead.train.oapa import PatchBank
+from reinead.train.perception import perception_objective
+from reinead.world.world import World
+
+
+@dataclass(frozen=True)
+class OfflineConfig:
+    """The offline phase.
+
+    Attributes:
+        iterations: optimiser steps, each on a fresh batch of random-policy episodes.
+        batch: episodes per step.
+        lr: AdamW learning rate of the perception model.
+        entropy_weight: lambda, the weight of the predictive entropy in J_percep.
+        r_patch: share of episodes carrying an OAPA bank patch.
+    """
+
+    iterations: int = 150
+    batch: int = 64
+    lr: float = 1e-3
+    entropy_weight: float = 0.1
+    r_patch: float = 0.8
+
+
+def train_offline(world: World, backbone: Backbone, defender: ActiveDefender, task: Task, bank: PatchBank | None,
+                  dynamics: OrbitDynamics, horizon: int, config: OfflineConfig, rng: np.random.Generator,
+                  generator: torch.Generator, log: Callable[[dict], None] | None = None, start: int = 0) -> None:
+    """Train the perception model on random-policy episodes (iterations start..config.iterations)."""
+    optimizer = torch.optim.AdamW(defender.perception_parameters(), lr=config.lr)
+    for iteration in progress(range(start, config.iterations), "offline phase"):
+        episodes = sample_episodes(world, bank, config.batch, config.r_patch, dynamics, rng)
+        with torch.no_grad():
+            trajectory = rollout(world, backbone, defender, episodes.scenes, episodes.patches,
+                                 episodes.initial_states, dynamics, horizon, "uniform", generator)
+        defender.train()
+        out = defender(trajectory.features.transpose(0, 1), trajectory.states.transpose(0, 1),
+                       trajectory.previous_actions.transpose(0, 1))
+        loss = perception_objective(task, out.outputs.transpose(0, 1), episodes.labels, config.entropy_weight)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        defender.eval()
+        if log is not None:
+            final = task.correct(out.outputs[:, -1], episodes.labels).float().mean()
+            log({"phase": "offline", "iteration": iteration, "losses/perception": loss.item(),
+                 "charts/final_accuracy": final.item()})

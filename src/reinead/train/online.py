@@ -1,0 +1,114 @@
+"""The online phase, algorithm 1: roll out the current policy, reward, GAE, PPO and J_percep.
+
+Every iteration rolls out B episodes with Gaussian exploration around the policy's mean,
+computes the dense reward r_t = L(y_{t-1}, y) - gamma L(y_t, y) from the perception model's
+own losses (or an alternative of appendix C.10), estimates advantages with GAE (episodes end
+at the horizon), and takes n updates: PPO-clip on the policy head, a value loss on the value
+head, and J_percep on the perception model, each loss on its own parameters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from reinead.env import OrbitDynamics
+from reinead.models.backbone import Backbone
+from reinead.models.defender import ActiveDefender
+from reinead.progress import progress
+from reinead.rollout import Trajectory, rollout
+from reinead.tasks.base import Task
+from reinead.train.episodes import sample_episodes
+from reinead.train.gae import generalized_advantage_estimate
+from reinead.train.oapa import PatchBank
+from reinead.train.perception import perception_objective
+from reinead.train.ppo import normalize_advantages, policy_loss, value_loss
+from reinead.train.rewards import compute_rewards
+from reinead.world.world import World
+
+
+@dataclass(frozen=True)
+class OnlineConfig:
+    """The online phase (algorithm 1; paper table: gamma 0.95, n = 2).
+
+    Attributes:
+        iterations: roll-out and update rounds.
+        batch: episodes per round.
+        lr: AdamW learning rate of all three parts.
+        updates: n, updates per round on the same episodes.
+        gamma: the return attenuation factor of the reward and of GAE.
+        gae_lambda: GAE's lambda.
+        clip: PPO's epsilon.
+        value_weight: weight of the value loss.
+        entropy_weight: lambda of J_percep.
+        r_patch: share of episodes carrying an OAPA bank patch.
+        reward: "dense" (eq. 11), "entropy" or "binary" (appendix C.10).
+        kappa: the binary reward's confidence threshold.
+    """
+
+    iterations: int = 100
+    batch: int = 64
+    lr: float = 3e-4
+    updates: int = 2
+    gamma: float = 0.95
+    gae_lambda: float = 0.95
+    clip: float = 0.2
+    value_weight: float = 0.5
+    entropy_weight: float = 0.1
+    r_patch: float = 0.8
+    reward: str = "dense"
+    kappa: float = 0.95
+
+
+def episode_rewards(task: Task, trajectory: Trajectory, labels: torch.Tensor, config: OnlineConfig) -> torch.Tensor:
+    """H x B rewards of the trajectory's H + 1 predictions."""
+    steps, batch = trajectory.outputs.shape[:2]
+    flat, targets = trajectory.outputs.reshape(steps * batch, -1), labels.repeat(steps)
+    per_step = [f(flat, targets).view(steps, batch) for f in (task.loss, lambda o, _: task.entropy(o),
+                                                             task.target_probability)]
+    return compute_rewards(config.reward, *per_step, config.gamma, config.kappa)
+
+
+def _apply(parameters: list[torch.nn.Parameter], loss: torch.Tensor) -> None:
+    gradients = torch.autograd.grad(loss, parameters, retain_graph=True, allow_unused=True)
+    for parameter, gradient in zip(parameters, gradients, strict=True):
+        parameter.grad = gradient
+
+
+def train_online(world: World, backbone: Backbone, defender: ActiveDefender, task: Task, bank: PatchBank | None,
+                 dynamics: OrbitDynamics, horizon: int, config: OnlineConfig, rng: np.random.Generator,
+                 generator: torch.Generator, log: Callable[[dict], None] | None = None, start: int = 0) -> None:
+    """Algorithm 1 for iterations start..config.iterations."""
+    perception, policy = defender.perception_parameters(), defender.policy_parameters() + defender.value_parameters()
+    optimizer = torch.optim.AdamW(defender.parameters(), lr=config.lr)
+    for iteration in progress(range(start, config.iterations), "online phase"):
+        episodes = sample_episodes(world, bank, config.batch, config.r_patch, dynamics, rng)
+        with torch.no_grad():
+            trajectory = rollout(world, backbone, defender, episodes.scenes, episodes.patches,
+                                 episodes.initial_states, dynamics, horizon, "sample", generator)
+            rewards = episode_rewards(task, trajectory, episodes.labels, config)
+            advantages, returns = generalized_advantage_estimate(
+                rewards, trajectory.values[:horizon], torch.zeros(config.batch), config.gamma, config.gae_lambda)
+            advantages = normalize_advantages(advantages)
+        defender.train()
+        for _ in range(config.updates):
+            out = defender(trajectory.features.transpose(0, 1), trajectory.states.transpose(0, 1),
+                           trajectory.previous_actions.transpose(0, 1))
+            log_prob = defender.log_prob(out.action_mean[:, :horizon], trajectory.actions.transpose(0, 1))
+            ppo, stats = policy_loss(log_prob, trajectory.log_probs.transpose(0, 1), advantages.T, config.clip)
+            critic = value_loss(out.value[:, :horizon], returns.T)
+            percep = perception_objective(task, out.outputs.transpose(0, 1), episodes.labels, config.entropy_weight)
+            optimizer.zero_grad()
+            _apply(perception, percep)
+            _apply(policy, ppo + config.value_weight * critic)
+            optimizer.step()
+        defender.eval()
+        if log is not None:
+            final = task.correct(trajectory.outputs[-1], episodes.labels).float().mean()
+            log({"phase": "online", "iteration": iteration, "losses/policy": ppo.item(), "losses/value": critic.item(),
+                 "losses/perception": percep.item(), "losses/clip_fraction": stats.clip_fraction,
+                 "losses/approx_kl": stats.approx_kl, "charts/mean_reward": rewards.sum(0).mean().item(),
+                 "charts/final_accuracy": final.item()})
