@@ -140,3 +140,14 @@ def test_bilinear_lookup_matches_grid_sample_values_and_gradients():
     (got,) = torch.autograd.grad((sample_bilinear(textures.permute(0, 2, 3, 1), which, grid.reshape(-1, 2))
                                   * weights).sum(), textures)
     assert torch.allclose(got, expected, atol=1e-5)
+
+
+def test_thousands_of_scenes_share_one_embree_device():
+    # A device per scene crashed the process after about a thousand scenes.
+    from reinead.world.raycast import RayCaster
+
+    triangle = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], np.float32)
+    casters = [RayCaster(triangle) for _ in range(1500)]
+    origins = np.array([[0.2, 0.2, 1.0]], np.float32)
+    hits = casters[-1].cast(origins, np.array([[0, 0, -1.0]], np.float32))
+    assert hits.face_index.tolist() == [0] and hits.distance[0] == pytest.approx(1.0)

@@ -67,11 +67,11 @@ def command_render(args: argparse.Namespace) -> None:
 
 
 def command_demo(args: argparse.Namespace) -> None:
-    from reinead.pipeline import override, preset, run_pipeline
+    from reinead.pipeline import load_run_config, run_pipeline
 
     start = time.perf_counter()
     folder = Path(args.out)
-    config = override(preset(args.preset), args.set)
+    config = load_run_config(args.preset, None, args.set)
     _render_sheet(args, folder / "contact_sheet.png")
     outcome = run_pipeline(config, folder)
     print()

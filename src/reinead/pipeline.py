@@ -10,12 +10,13 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from reinead.config import apply_overrides, from_dict, load_yaml, to_dict
 from reinead.defenses.base import Undefended
 from reinead.defenses.random_movement import RandomMovement
 from reinead.defenses.rein_ead import ReinEAD
@@ -174,8 +175,7 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     timings["evaluation"] = time.perf_counter() - stage
     timings["total"] = time.perf_counter() - start
     meta = {"backbone": backbone_metrics, "patch_fraction": config.world.patch_fraction, "horizon": horizon,
-            "test_scenes": len(data.labels), "seconds": timings, "config": json.loads(json.dumps(asdict(config),
-                                                                                                default=str))}
+            "test_scenes": len(data.labels), "seconds": timings, "config": to_dict(config)}
     table = write_report(folder, results, meta)
     _episode(world, backbone, defender, config, data, folder / "episode.png")
     return {"table": table, "results": results, "seconds": timings}
@@ -196,25 +196,9 @@ def _episode(world: World, backbone, defender: ActiveDefender, config: RunConfig
     episode_picture(images, states, predictions, names[scene.label], path)
 
 
-def override(config: RunConfig, assignments: list[str]) -> RunConfig:
-    """Apply `section.field=value` overrides (values parsed as JSON, else kept as text)."""
-    for assignment in assignments:
-        key, _, text = assignment.partition("=")
-        if not _:
-            raise ConfigError(f"override {assignment!r} is not of the form section.field=value")
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
-        section, _, name = key.partition(".")
-        if not hasattr(config, section):
-            raise ConfigError(f"unknown config section {section!r}")
-        if not name:
-            config = replace(config, **{section: value})
-            continue
-        part = getattr(config, section)
-        if not hasattr(part, name):
-            raise ConfigError(f"config section {section!r} has no field {name!r}")
-        value = tuple(value) if isinstance(getattr(part, name), tuple) else value
-        config = replace(config, **{section: replace(part, **{name: value})})
-    return config
+def load_run_config(preset_name: str, path: Path | None, assignments: list[str]) -> RunConfig:
+    """A preset, then a YAML file's sections on top, then `section.field=value` overrides."""
+    config = preset(preset_name)
+    if path is not None:
+        config = from_dict(RunConfig, load_yaml(path), str(path), config)
+    return apply_overrides(RunConfig, config, assignments)

@@ -20,6 +20,7 @@ from reinead.models.defender import ActiveDefender
 from reinead.progress import progress
 from reinead.rollout import rollout
 from reinead.tasks.base import Task
+from reinead.train.checkpoint import Resumable, resume_state, snapshot
 from reinead.train.episodes import sample_episodes
 from reinead.train.oapa import PatchBank
 from reinead.train.perception import perception_objective
@@ -47,9 +48,11 @@ class OfflineConfig:
 
 def train_offline(world: World, backbone: Backbone, defender: ActiveDefender, task: Task, bank: PatchBank | None,
                   dynamics: OrbitDynamics, horizon: int, config: OfflineConfig, rng: np.random.Generator,
-                  generator: torch.Generator, log: Callable[[dict], None] | None = None, start: int = 0) -> None:
+                  generator: torch.Generator, log: Callable[[dict], None] | None = None,
+                  resumable: Resumable | None = None) -> None:
     """Train the perception model on random-policy episodes (iterations start..config.iterations)."""
     optimizer = torch.optim.AdamW(defender.perception_parameters(), lr=config.lr)
+    start = resume_state(resumable, defender, optimizer, rng, generator)
     for iteration in progress(range(start, config.iterations), "offline phase"):
         episodes = sample_episodes(world, bank, config.batch, config.r_patch, dynamics, rng)
         with torch.no_grad():
@@ -63,6 +66,7 @@ def train_offline(world: World, backbone: Backbone, defender: ActiveDefender, ta
         loss.backward()
         optimizer.step()
         defender.eval()
+        snapshot(resumable, iteration + 1, defender, optimizer, rng, generator)
         if log is not None:
             final = task.correct(out.outputs[:, -1], episodes.labels).float().mean()
             log({"phase": "offline", "iteration": iteration, "losses/perception": loss.item(),

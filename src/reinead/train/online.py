@@ -21,6 +21,7 @@ from reinead.models.defender import ActiveDefender
 from reinead.progress import progress
 from reinead.rollout import Trajectory, rollout
 from reinead.tasks.base import Task
+from reinead.train.checkpoint import Resumable, resume_state, snapshot
 from reinead.train.episodes import sample_episodes
 from reinead.train.gae import generalized_advantage_estimate
 from reinead.train.oapa import PatchBank
@@ -80,10 +81,12 @@ def _apply(parameters: list[torch.nn.Parameter], loss: torch.Tensor) -> None:
 
 def train_online(world: World, backbone: Backbone, defender: ActiveDefender, task: Task, bank: PatchBank | None,
                  dynamics: OrbitDynamics, horizon: int, config: OnlineConfig, rng: np.random.Generator,
-                 generator: torch.Generator, log: Callable[[dict], None] | None = None, start: int = 0) -> None:
+                 generator: torch.Generator, log: Callable[[dict], None] | None = None,
+                 resumable: Resumable | None = None) -> None:
     """Algorithm 1 for iterations start..config.iterations."""
     perception, policy = defender.perception_parameters(), defender.policy_parameters() + defender.value_parameters()
     optimizer = torch.optim.AdamW(defender.parameters(), lr=config.lr)
+    start = resume_state(resumable, defender, optimizer, rng, generator)
     for iteration in progress(range(start, config.iterations), "online phase"):
         episodes = sample_episodes(world, bank, config.batch, config.r_patch, dynamics, rng)
         with torch.no_grad():
@@ -106,6 +109,7 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
             _apply(policy, ppo + config.value_weight * critic)
             optimizer.step()
         defender.eval()
+        snapshot(resumable, iteration + 1, defender, optimizer, rng, generator)
         if log is not None:
             final = task.correct(trajectory.outputs[-1], episodes.labels).float().mean()
             log({"phase": "online", "iteration": iteration, "losses/policy": ppo.item(), "losses/value": critic.item(),

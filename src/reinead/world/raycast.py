@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
-from embreex import rtcore_scene
+from embreex import rtcore, rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 
@@ -35,12 +35,18 @@ class Hits:
     distance: np.ndarray
 
 
+@cache
+def embree_device() -> rtcore.EmbreeDevice:
+    """The one Embree device all scenes share: a device per scene fails after about a thousand."""
+    return rtcore.EmbreeDevice()
+
+
 class RayCaster:
     """An Embree scene of one triangle soup, built once and queried many times."""
 
     def __init__(self, triangles: np.ndarray) -> None:
         """Args: triangles, F x 3 x 3 corner positions."""
-        self._scene = rtcore_scene.EmbreeScene()
+        self._scene = rtcore_scene.EmbreeScene(embree_device())
         self._mesh = TriangleMesh(self._scene, np.ascontiguousarray(triangles, dtype=np.float32))
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> Hits:

@@ -1,0 +1,49 @@
+"""Resumable training phases: the state a killed run needs to continue where it stopped.
+
+Every `every` iterations a phase writes its defender, optimiser and random generators,
+with the run's config inside, atomically (temporary file, then rename); a resumed phase
+loads them (with `weights_only=True`) and continues at the next iteration with the same
+random draws it would have made.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from reinead.io import write_atomically
+
+
+@dataclass(frozen=True)
+class Resumable:
+    """Where a phase keeps its partial state, how often it writes it, and the config to store."""
+
+    path: Path
+    every: int = 25
+    config: dict = field(default_factory=dict)
+
+
+def resume_state(resumable: Resumable | None, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
+                 rng: np.random.Generator, generator: torch.Generator) -> int:
+    """Load a partial state if there is one; returns the iteration to start at."""
+    if resumable is None or not resumable.path.is_file():
+        return 0
+    state = torch.load(resumable.path, map_location="cpu", weights_only=True)
+    model.load_state_dict(state["model"])
+    optimizer.load_state_dict(state["optimizer"])
+    rng.bit_generator.state = state["rng"]
+    generator.set_state(state["generator"])
+    return int(state["iteration"])
+
+
+def snapshot(resumable: Resumable | None, iteration: int, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
+             rng: np.random.Generator, generator: torch.Generator) -> None:
+    """Write the state after `iteration` iterations, every `resumable.every` of them."""
+    if resumable is None or iteration % resumable.every:
+        return
+    state = {"iteration": iteration, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+             "rng": rng.bit_generator.state, "generator": generator.get_state(), "config": resumable.config}
+    write_atomically(resumable.path, lambda target: torch.save(state, target))

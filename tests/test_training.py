@@ -1,0 +1,78 @@
+"""Training that really learns, on a tiny world, and OAPA patches that really hurt the backbone."""
+
+import numpy as np
+import pytest
+import torch
+
+from reinead.env import OrbitDynamics
+from reinead.models.backbone import freeze
+from reinead.pipeline import build_defender, preset
+from reinead.rollout import rollout
+from reinead.tasks import Classification
+from reinead.train.backbone import BackboneConfig, accuracy, train_backbone, view_dataset
+from reinead.train.oapa import OAPAConfig, PatchBank, build_patch_bank
+from reinead.train.offline import OfflineConfig, train_offline
+from reinead.train.online import OnlineConfig, train_online
+from reinead.world.world import World, WorldConfig
+
+
+@pytest.fixture(scope="module")
+def trained():
+    world = World(WorldConfig(classes=("mug", "car", "tree", "house"), train_instances=4, test_instances=3))
+    task = Classification(4)
+    dynamics = OrbitDynamics(horizon=2)
+    backbone, metrics = train_backbone(world, task, dynamics, BackboneConfig(epochs=6, views_per_instance=12))
+    return world, task, dynamics, freeze(backbone), metrics
+
+
+def test_backbone_learns_above_chance(trained):
+    *_, metrics = trained
+    assert metrics["clean_test_accuracy"] > 0.5  # chance is 0.25
+
+
+def test_oapa_bank_patch_raises_the_backbone_loss(trained, tmp_path):
+    world, task, dynamics, backbone, _ = trained
+    bank = build_patch_bank(world, backbone, task, dynamics, OAPAConfig(steps=10, batch_size=16))
+    assert bank.patches.shape == (16, 3, 32, 32) and bank.patches.min() >= 0 and bank.patches.max() <= 1
+    scenes = [world.scene("train", int(i)) for i in bank.scenes]
+    labels = torch.from_numpy(world.library.labels("train")[bank.scenes.numpy()])
+    with torch.no_grad():
+        def loss(patches):
+            return task.loss(backbone(world.render(scenes, bank.states.numpy(), patches).image), labels).mean()
+        assert loss(bank.patches) > loss(torch.rand(bank.patches.shape, generator=torch.Generator().manual_seed(1)))
+    path = bank.save(tmp_path / "bank.pt")
+    assert torch.equal(PatchBank.load(path).patches, bank.patches)
+
+
+def test_offline_then_online_training_learns(trained):
+    world, task, dynamics, backbone, _ = trained
+    config = preset("tiny")
+    defender = build_defender(world, backbone, config, task.num_outputs)
+    rng, generator = np.random.default_rng(0), torch.Generator().manual_seed(0)
+    test = [world.scene("test", i, patched=False) for i in range(world.num_scenes("test"))]
+    labels = torch.from_numpy(world.library.labels("test"))
+    start = dynamics.initial_states(np.random.default_rng(3), len(test))
+
+    def test_accuracy() -> float:
+        with torch.no_grad():
+            outputs = rollout(world, backbone, defender, test, None, start, dynamics, 2, "mean").outputs
+        return task.correct(outputs[-1], labels).float().mean().item()
+
+    train_offline(world, backbone, defender, task, None, dynamics, 2, OfflineConfig(iterations=40, batch=16),
+                  rng, generator)
+    assert test_accuracy() > 0.5  # chance 0.25
+    policy_before = [p.clone() for p in defender.policy_parameters()]
+    logs = []
+    train_online(world, backbone, defender, task, None, dynamics, 2, OnlineConfig(iterations=3, batch=16),
+                 rng, generator, logs.append)
+    assert any(not torch.equal(a, b) for a, b in zip(policy_before, defender.policy_parameters(), strict=True))
+    assert {"losses/policy", "losses/value", "charts/mean_reward"} <= set(logs[-1])
+    assert test_accuracy() > 0.5
+
+
+def test_backbone_accuracy_helper_counts_right_answers(trained):
+    world, task, dynamics, backbone, _ = trained
+    images, labels = view_dataset(world, "test", 1, dynamics, np.random.default_rng(0))
+    with torch.no_grad():
+        expected = (backbone(images).argmax(1) == labels).float().mean().item()
+    assert accuracy(backbone, task, images, labels) == pytest.approx(expected)
