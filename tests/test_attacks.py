@@ -9,8 +9,9 @@ from reinead.attacks.sign_gradient import backbone_loss
 from reinead.defenses.base import Undefended
 from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
-from reinead.models.backbone import SmallCNN, freeze
+from reinead.models.backbone import freeze
 from reinead.tasks import Classification
+from reinead.train.backbone import BackboneConfig, train_backbone
 
 QUICK = {"fgsm": {}, "pgd": {"steps": 5}, "mim": {"steps": 5}, "eot": {"steps": 5, "samples": 2},
          "usp": {"steps": 5, "samples": 1}}
@@ -18,9 +19,9 @@ QUICK = {"fgsm": {}, "pgd": {"steps": 5}, "mim": {"steps": 5}, "eot": {"steps": 
 
 @pytest.fixture(scope="module")
 def target_factory(small_world):
-    torch.manual_seed(0)
-    backbone = freeze(SmallCNN(3, width=8))
     task = Classification(3)
+    backbone, _ = train_backbone(small_world, task, OrbitDynamics(), BackboneConfig(epochs=2, views_per_instance=8))
+    backbone = freeze(backbone)
     defense = Undefended(small_world, backbone, task, OrbitDynamics())
     scenes = [small_world.scene("test", i, shape="star") for i in range(4)]
     labels = torch.from_numpy(small_world.library.labels("test")[:4])

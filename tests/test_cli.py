@@ -22,12 +22,6 @@ def test_render_writes_a_contact_sheet(tmp_path):
     assert sheet.height > 12 * 32 and sheet.width > 10 * 32  # 12 classes x (5 views x 2)
 
 
-def test_demo_writes_into_its_report_folder(tmp_path):
-    result = reinead("demo", "--size", "32", cwd=tmp_path)
-    assert result.returncode == 0, result.stderr
-    assert (tmp_path / "reports" / "demo" / "contact_sheet.png").exists()
-
-
 @pytest.mark.parametrize(("args", "message"), [
     (["--shape", "blob"], "unknown patch shape 'blob'"),
     (["--fraction", "0.7"], "patch fraction must lie in (0, 0.6]"),

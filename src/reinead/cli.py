@@ -80,11 +80,38 @@ def command_demo(args: argparse.Namespace) -> None:
           f"contact_sheet.png) in {time.perf_counter() - start:.0f} s")
 
 
-def command_bench(args: argparse.Namespace) -> None:
-    from reinead.bench import bench_render
+def command_train(args: argparse.Namespace) -> None:
+    from reinead.pipeline import load_run_config, train_stages
 
+    folder = Path(args.out)
+    config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set)
+    if (folder / "checkpoints").is_dir() and any((folder / "checkpoints").iterdir()) and not args.resume:
+        raise ConfigError(f"{folder} already holds checkpoints: pass --resume to continue that run, "
+                          "or choose another --out")
+    start = time.perf_counter()
+    trained = train_stages(config, folder)
+    print(f"train: checkpoints in {folder / 'checkpoints'}, metrics in {folder / 'metrics.jsonl'} "
+          f"({time.perf_counter() - start:.0f} s; backbone clean accuracy "
+          f"{100 * trained.backbone_metrics['clean_test_accuracy']:.1f} %)")
+
+
+def command_bench(args: argparse.Namespace) -> None:
+    from reinead.bench import bench_defender, bench_render
+
+    if args.what == "defender":
+        figures = bench_defender(runs=args.runs)
+        print(f"defender benchmark: median of {args.runs} runs, untrained weights")
+        for batch in (1, 64):
+            backbone, both = getattr(figures, f"backbone_ms_batch{batch}"), getattr(figures, f"defender_ms_batch{batch}")
+            print(f"  batch {batch:2d}: backbone {backbone:7.2f} ms, backbone + defender step {both:7.2f} ms, "
+                  f"ratio {both / backbone:.2f}")
+        print("  step t with the cache (ms):   " + " ".join(f"{v:.2f}" for v in figures.step_ms_by_t[::4]))
+        print("  prefix 0..t without it (ms):  " + " ".join(f"{v:.2f}" for v in figures.prefix_ms_by_t[::4]))
+        if args.json:
+            print(json.dumps(asdict(figures)))
+        return
     if args.what != "render":
-        raise ConfigError(f"unknown benchmark {args.what!r}; choose from: render")
+        raise ConfigError(f"unknown benchmark {args.what!r}; choose from: render, defender")
     result = bench_render(batch=args.batch, image_size=args.size, runs=args.runs)
     print(f"render benchmark: batch {result.batch}, {result.image_size} x {result.image_size}, "
           f"median of {result.runs} runs, {result.threads} worker threads")
@@ -108,13 +135,22 @@ def build_parser() -> argparse.ArgumentParser:
                       help="override a config field, e.g. --set online.iterations=50")
     demo.set_defaults(run=command_demo)
 
+    train = commands.add_parser("train", help="train the backbone, OAPA bank and Rein-EAD defender")
+    train.add_argument("--config", help="YAML file of config sections on top of the preset")
+    train.add_argument("--preset", default="demo", help="demo, full or tiny")
+    train.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                       help="override a config field, e.g. --set online.iterations=50")
+    train.add_argument("--out", default="runs/train", help="run folder: checkpoints/ and metrics.jsonl")
+    train.add_argument("--resume", action="store_true", help="continue the run in --out where it stopped")
+    train.set_defaults(run=command_train)
+
     render = commands.add_parser("render", help="a contact sheet: classes x views, with and without patch")
     _add_sheet_arguments(render)
     render.add_argument("--out", required=True, help="PNG file to write")
     render.set_defaults(run=command_render)
 
     bench = commands.add_parser("bench", help="benchmarks that print figures")
-    bench.add_argument("what", help="what to measure: render")
+    bench.add_argument("what", help="what to measure: render or defender")
     bench.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
     bench.add_argument("--batch", type=int, default=64)
     bench.add_argument("--size", type=int, default=64)

@@ -46,7 +46,7 @@ def from_dict(cls: type, data: dict, where: str = "config", base: Any = None) ->
     values = {}
     for name, value in data.items():
         current = getattr(base, name) if base is not None else None
-        if dataclasses.is_dataclass(hints[name]) and isinstance(value, dict):
+        if dataclasses.is_dataclass(hints[name]):
             values[name] = from_dict(hints[name], value, f"{where}.{name}", current)
         else:
             values[name] = _convert(hints[name], value, f"{where}.{name}")

@@ -30,6 +30,7 @@ from reinead.models.defender import ActiveDefender, DefenderConfig
 from reinead.rollout import rollout
 from reinead.tasks.classification import Classification
 from reinead.train.backbone import BackboneConfig, train_backbone
+from reinead.train.checkpoint import Resumable
 from reinead.train.oapa import OAPAConfig, PatchBank, build_patch_bank
 from reinead.train.offline import OfflineConfig, train_offline
 from reinead.train.online import OnlineConfig, train_online
@@ -76,7 +77,7 @@ PRESETS: dict[str, RunConfig] = {
         world=WorldConfig(classes=("mug", "car", "tree", "house"), train_instances=4, test_instances=3,
                           patch_fraction=0.4),
         dynamics=OrbitDynamics(horizon=2),
-        backbone=BackboneConfig(epochs=3, views_per_instance=6),
+        backbone=BackboneConfig(epochs=6, views_per_instance=12),
         oapa=OAPAConfig(steps=3),
         offline=OfflineConfig(iterations=20, batch=16),
         online=OnlineConfig(iterations=4, batch=16),
@@ -91,12 +92,17 @@ def preset(name: str) -> RunConfig:
     return PRESETS[name]
 
 
-def _save(path: Path, state: dict) -> None:
-    write_atomically(path, lambda target: torch.save(state, target))
+@dataclass
+class Trained:
+    """The artefacts of the training stages, and what each stage took."""
 
-
-def _load(path: Path) -> dict | None:
-    return torch.load(path, map_location="cpu", weights_only=True) if path.is_file() else None
+    world: World
+    task: Classification
+    backbone: torch.nn.Module
+    bank: PatchBank
+    defender: ActiveDefender
+    backbone_metrics: dict
+    seconds: dict[str, float]
 
 
 def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) -> ActiveDefender:
@@ -105,46 +111,68 @@ def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) 
                           tuple(dynamics.high), config.defender)
 
 
-def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = print) -> dict:
-    """Train what is missing in `folder/checkpoints`, evaluate, write the report into `folder`."""
-    start = time.perf_counter()
-    checkpoints = folder / "checkpoints"
-    metrics_log = folder / "metrics.jsonl"
+class Checkpoints:
+    """The run's checkpoint folder: each stage's artefact, saved atomically with the config inside."""
+
+    def __init__(self, folder: Path, config: RunConfig) -> None:
+        self.folder, self.config = folder, to_dict(config)
+
+    def path(self, name: str) -> Path:
+        return self.folder / f"{name}.pt"
+
+    def load(self, name: str) -> dict | None:
+        """The stage's saved state, or None; refuses one made with another config."""
+        path = self.path(name)
+        if not path.is_file():
+            return None
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        if state.get("config") != self.config:
+            raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
+        return state
+
+    def save(self, name: str, state: dict) -> None:
+        write_atomically(self.path(name), lambda target: torch.save({**state, "config": self.config}, target))
+
+
+def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = print) -> Trained:
+    """Backbone, OAPA, offline and online phases; each stage reuses its checkpoint when there is one,
+    and a killed phase resumes from its last partial checkpoint."""
     folder.mkdir(parents=True, exist_ok=True)
+    checkpoints = Checkpoints(folder / "checkpoints", config)
 
     def record(entry: dict) -> None:
-        with metrics_log.open("a") as handle:
+        with (folder / "metrics.jsonl").open("a") as handle:
             handle.write(json.dumps(entry) + "\n")
 
     torch.manual_seed(config.seed)
     world = World(config.world)
     task = Classification(len(world.class_names))
-    timings: dict[str, float] = {}
+    seconds: dict[str, float] = {}
 
     stage = time.perf_counter()
-    saved = _load(checkpoints / "backbone.pt")
+    saved = checkpoints.load("backbone")
     if saved is None:
         backbone, backbone_metrics = train_backbone(world, task, config.dynamics, config.backbone, record)
-        _save(checkpoints / "backbone.pt", {"state": backbone.state_dict(), "metrics": backbone_metrics})
+        checkpoints.save("backbone", {"state": backbone.state_dict(), "metrics": backbone_metrics})
     else:
         backbone = create_backbone(config.backbone.name, task.num_outputs)
         backbone.load_state_dict(saved["state"])
         backbone_metrics = saved["metrics"]
     backbone = freeze(backbone)
-    timings["backbone"] = time.perf_counter() - stage
+    seconds["backbone"] = time.perf_counter() - stage
     log(f"backbone: clean single-view test accuracy {100 * backbone_metrics['clean_test_accuracy']:.1f} % "
-        f"({timings['backbone']:.0f} s)")
+        f"({seconds['backbone']:.0f} s)")
 
     stage = time.perf_counter()
-    bank_path = checkpoints / "patch_bank.pt"
-    if bank_path.is_file():
-        bank = PatchBank.load(bank_path)
-    else:
+    saved = checkpoints.load("patch_bank")
+    if saved is None:
         bank = build_patch_bank(world, backbone, task, config.dynamics, config.oapa)
-        bank.save(bank_path)
-    timings["oapa"] = time.perf_counter() - stage
+        checkpoints.save("patch_bank", {"bank": bank.state()})
+    else:
+        bank = PatchBank(**saved["bank"])
+    seconds["oapa"] = time.perf_counter() - stage
     log(f"OAPA: {len(bank.patches)} {bank.attack} patches, mean backbone loss {bank.losses.mean():.2f} "
-        f"({timings['oapa']:.0f} s)")
+        f"({seconds['oapa']:.0f} s)")
 
     rng = np.random.default_rng(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
@@ -152,18 +180,29 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     for phase, train, phase_config in (("offline", train_offline, config.offline),
                                        ("online", train_online, config.online)):
         stage = time.perf_counter()
-        path = checkpoints / f"defender_{phase}.pt"
-        saved = _load(path)
+        saved = checkpoints.load(f"defender_{phase}")
         if saved is None:
+            partial = Resumable(checkpoints.path(f"{phase}_partial"), config=checkpoints.config)
             train(world, backbone, defender, task, bank, config.dynamics, config.dynamics.horizon, phase_config,
-                  rng, generator, record)
-            _save(path, {"state": defender.state_dict()})
+                  rng, generator, record, partial)
+            checkpoints.save(f"defender_{phase}", {"state": defender.state_dict(), "rng": rng.bit_generator.state,
+                                                   "generator": generator.get_state()})
+            partial.path.unlink(missing_ok=True)
         else:
             defender.load_state_dict(saved["state"])
-        timings[phase] = time.perf_counter() - stage
-        log(f"{phase} phase done ({timings[phase]:.0f} s)")
+            rng.bit_generator.state = saved["rng"]
+            generator.set_state(saved["generator"])
+        seconds[phase] = time.perf_counter() - stage
+        log(f"{phase} phase done ({seconds[phase]:.0f} s)")
     defender.eval()
+    return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds)
 
+
+def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = print) -> dict:
+    """Train what is missing in `folder/checkpoints`, evaluate, write the report into `folder`."""
+    start = time.perf_counter()
+    trained = train_stages(config, folder, log)
+    world, task, backbone, defender = trained.world, trained.task, trained.backbone, trained.defender
     stage = time.perf_counter()
     horizon = config.dynamics.horizon
     defenses = [Undefended(world, backbone, task, config.dynamics),
@@ -172,13 +211,12 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
                 ReinEAD(world, backbone, task, config.dynamics, defender, horizon)]
     data = test_set(world, config.dynamics, config.seed + 7, config.test_limit)
     results = evaluate(world, defenses, config.attacks, data, config.seed, log)
-    timings["evaluation"] = time.perf_counter() - stage
-    timings["total"] = time.perf_counter() - start
-    meta = {"backbone": backbone_metrics, "patch_fraction": config.world.patch_fraction, "horizon": horizon,
-            "test_scenes": len(data.labels), "seconds": timings, "config": to_dict(config)}
+    seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage, "total": time.perf_counter() - start}
+    meta = {"backbone": trained.backbone_metrics, "patch_fraction": config.world.patch_fraction, "horizon": horizon,
+            "test_scenes": len(data.labels), "seconds": seconds, "config": to_dict(config)}
     table = write_report(folder, results, meta)
     _episode(world, backbone, defender, config, data, folder / "episode.png")
-    return {"table": table, "results": results, "seconds": timings}
+    return {"table": table, "results": results, "seconds": seconds}
 
 
 def _episode(world: World, backbone, defender: ActiveDefender, config: RunConfig, data, path: Path) -> None:

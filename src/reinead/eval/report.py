@@ -8,13 +8,13 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from PIL import Image, ImageDraw  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from PIL import Image, ImageDraw
 
-from reinead.eval.evaluate import DefenderResult  # noqa: E402
-from reinead.io import write_atomically, write_json  # noqa: E402
+from reinead.eval.evaluate import DefenderResult
+from reinead.io import write_atomically, write_json
 
 
 def results_json(results: dict[str, DefenderResult], meta: dict) -> dict:
@@ -38,9 +38,11 @@ def plot_accuracy_per_step(results: dict[str, DefenderResult], attack: str, path
     figure, axis = plt.subplots(figsize=(6, 4))
     for name, result in results.items():
         steps = np.arange(len(result.clean_accuracy_per_step))
-        line, = axis.plot(steps, 100 * np.array(result.attacked_accuracy_per_step[attack]), marker="o", label=name)
+        attacked = 100 * np.array(result.attacked_accuracy_per_step[attack])
+        (line,) = axis.plot(steps, attacked, marker="o", label=name)
         axis.plot(steps, 100 * np.array(result.clean_accuracy_per_step), linestyle="--", color=line.get_color())
-    axis.set(xlabel="decision step t", ylabel="accuracy (%)", title=f"accuracy along the steps (solid: {attack}, dashed: clean)")
+    axis.set(xlabel="decision step t", ylabel="accuracy (%)",
+             title=f"accuracy along the steps (solid: {attack}, dashed: clean)")
     axis.grid(alpha=0.3)
     axis.legend()
     figure.tight_layout()
@@ -61,7 +63,8 @@ def episode_picture(images: torch.Tensor, states: np.ndarray, predictions: list[
         sheet.paste(tile, (t * width * scale, 0))
         color = "green" if predictions[t] == truth else "red"
         draw.text((t * width * scale + 2, height * scale + 2), f"t={t} {predictions[t]}", fill=color)
-        draw.text((t * width * scale + 2, height * scale + 15), f"({states[t][0]:.0f}, {states[t][1]:.0f})", fill="black")
+        state = f"({states[t][0]:.0f}, {states[t][1]:.0f})"
+        draw.text((t * width * scale + 2, height * scale + 15), state, fill="black")
     return write_atomically(path, lambda target: sheet.save(target, format="PNG"))
 
 

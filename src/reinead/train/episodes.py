@@ -32,6 +32,7 @@ def sample_episodes(world: World, bank: PatchBank | None, batch: int, r_patch: f
     patches = torch.zeros(batch, 3, size, size)
     for i in np.flatnonzero(patched):
         patches[i] = bank.patch_for(int(indices[i]), rng)
-    scenes = [world.scene("train", int(index), patched=bool(flag)) for index, flag in zip(indices, patched, strict=True)]
+    scenes = [world.scene("train", int(index), patched=bool(flag))
+              for index, flag in zip(indices, patched, strict=True)]
     labels = torch.from_numpy(world.library.labels("train")[indices])
     return EpisodeBatch(scenes, patches, dynamics.initial_states(rng, batch), labels)

@@ -68,9 +68,12 @@ class PatchBank:
     losses: torch.Tensor
     attack: str
 
+    def state(self) -> dict:
+        """The bank as plain tensors and text (what `torch.load(weights_only=True)` reads back)."""
+        return asdict(self)
+
     def save(self, path: Path) -> Path:
-        data = {**asdict(self)}
-        return write_atomically(path, lambda target: torch.save(data, target))
+        return write_atomically(path, lambda target: torch.save(self.state(), target))
 
     @classmethod
     def load(cls, path: Path) -> PatchBank:

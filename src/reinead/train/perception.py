@@ -8,7 +8,8 @@ import torch
 from reinead.tasks.base import Task
 
 
-def perception_objective(task: Task, outputs: torch.Tensor, labels: torch.Tensor, entropy_weight: float) -> torch.Tensor:
+def perception_objective(task: Task, outputs: torch.Tensor, labels: torch.Tensor,
+                         entropy_weight: float) -> torch.Tensor:
     """Mean over T steps and B episodes of L(y_t, y) + lambda H(y_t); outputs T x B x K, labels B."""
     steps, batch = outputs.shape[:2]
     flat = outputs.reshape(steps * batch, -1)
