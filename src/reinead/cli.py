@@ -102,7 +102,8 @@ def command_bench(args: argparse.Namespace) -> None:
         figures = bench_defender(runs=args.runs)
         print(f"defender benchmark: median of {args.runs} runs, untrained weights")
         for batch in (1, 64):
-            backbone, both = getattr(figures, f"backbone_ms_batch{batch}"), getattr(figures, f"defender_ms_batch{batch}")
+            backbone = getattr(figures, f"backbone_ms_batch{batch}")
+            both = getattr(figures, f"defender_ms_batch{batch}")
             print(f"  batch {batch:2d}: backbone {backbone:7.2f} ms, backbone + defender step {both:7.2f} ms, "
                   f"ratio {both / backbone:.2f}")
         print("  step t with the cache (ms):   " + " ".join(f"{v:.2f}" for v in figures.step_ms_by_t[::4]))
