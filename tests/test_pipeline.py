@@ -19,7 +19,7 @@ def reinead(*args, cwd=None):
 @pytest.mark.slow
 def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path):
     out = tmp_path / "demo"
-    result = reinead("demo", "--preset", "tiny", "--out", str(out), "--size", "32")
+    result = reinead("demo", "--preset", "tiny", "--out", str(out), "--set", "world.image_size=32")
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((out / "results.json").read_text())
     assert set(report["defenders"]) == {"undefended", "random_movement", "rein_ead_single_view", "rein_ead"}

@@ -29,27 +29,24 @@ def _world_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seeds the objects and the patch texture")
 
 
-def _world(args: argparse.Namespace):
+def _world_config(args: argparse.Namespace):
     from reinead.world.render import RenderSettings
-    from reinead.world.world import World, WorldConfig
+    from reinead.world.world import WorldConfig
 
-    config = WorldConfig(source=args.source, image_size=args.size, patch_shape=args.shape,
-                         patch_fraction=args.fraction, seed=args.seed,
-                         render=RenderSettings(supersample=args.supersample))
-    return World(config)
+    return WorldConfig(source=args.source, image_size=args.size, patch_shape=args.shape, patch_fraction=args.fraction,
+                       seed=args.seed, render=RenderSettings(supersample=args.supersample))
 
 
-def _render_sheet(args: argparse.Namespace, out: Path) -> Path:
-    from reinead.env import OrbitDynamics
+def write_sheet(config, dynamics, out: Path, split: str = "test", instance: int = 0, seed: int = 0) -> Path:
+    """The contact sheet of a world over a feasible region, as a PNG written atomically."""
     from reinead.io import write_atomically
     from reinead.world.contact_sheet import contact_sheet, sheet_states
+    from reinead.world.world import World
 
     if out.suffix.lower() != ".png":
         raise ConfigError(f"the contact sheet is a PNG: give --out a .png path, got {out}")
-    dynamics = OrbitDynamics(yaw_range=tuple(args.yaw_range), pitch_range=tuple(args.pitch_range))
-    world = _world(args)
-    sheet = contact_sheet(world, sheet_states(dynamics.yaw_range, dynamics.pitch_range),
-                          split=args.split, instance=args.instance, seed=args.seed)
+    sheet = contact_sheet(World(config), sheet_states(dynamics.yaw_range, dynamics.pitch_range), split=split,
+                          instance=instance, seed=seed)
     return write_atomically(out, lambda target: sheet.save(target, format="PNG"))
 
 
@@ -62,7 +59,10 @@ def _add_sheet_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def command_render(args: argparse.Namespace) -> None:
-    path = _render_sheet(args, Path(args.out))
+    from reinead.env import OrbitDynamics
+
+    dynamics = OrbitDynamics(yaw_range=tuple(args.yaw_range), pitch_range=tuple(args.pitch_range))
+    path = write_sheet(_world_config(args), dynamics, Path(args.out), args.split, args.instance, args.seed)
     print(f"contact sheet written to {path}")
 
 
@@ -71,8 +71,8 @@ def command_demo(args: argparse.Namespace) -> None:
 
     start = time.perf_counter()
     folder = Path(args.out)
-    config = load_run_config(args.preset, None, args.set)
-    _render_sheet(args, folder / "contact_sheet.png")
+    config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set)
+    write_sheet(config.world, config.dynamics, folder / "contact_sheet.png", seed=config.seed)
     outcome = run_pipeline(config, folder)
     print()
     print(outcome["table"])
@@ -129,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
 
     demo = commands.add_parser("demo", help="the main job: train Rein-EAD on the embedded world, attack, report")
-    _add_sheet_arguments(demo)
+    demo.add_argument("--config", help="YAML file of config sections on top of the preset")
     demo.add_argument("--out", default=str(DEMO_DIR), help="report folder (checkpoints are kept inside)")
     demo.add_argument("--preset", default="demo", help="demo, full or tiny")
     demo.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",

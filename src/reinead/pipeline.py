@@ -111,8 +111,17 @@ def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) 
                           tuple(dynamics.high), config.defender)
 
 
+STAGE_SECTIONS = {
+    "backbone": ("seed", "world", "dynamics", "backbone"),
+    "patch_bank": ("seed", "world", "dynamics", "backbone", "oapa"),
+    "offline": ("seed", "world", "dynamics", "backbone", "oapa", "defender", "offline"),
+    "online": ("seed", "world", "dynamics", "backbone", "oapa", "defender", "offline", "online"),
+}
+
+
 class Checkpoints:
-    """The run's checkpoint folder: each stage's artefact, saved atomically with the config inside."""
+    """The run's checkpoint folder: each stage's artefact, saved atomically with the config it
+    depends on inside, so a run with other settings for later stages reuses the earlier ones."""
 
     def __init__(self, folder: Path, config: RunConfig) -> None:
         self.folder, self.config = folder, to_dict(config)
@@ -120,18 +129,23 @@ class Checkpoints:
     def path(self, name: str) -> Path:
         return self.folder / f"{name}.pt"
 
-    def load(self, name: str) -> dict | None:
-        """The stage's saved state, or None; refuses one made with another config."""
+    def stage_config(self, stage: str) -> dict:
+        """The parts of the config that the stage's result depends on."""
+        return {section: self.config[section] for section in STAGE_SECTIONS[stage]}
+
+    def load(self, name: str, stage: str) -> dict | None:
+        """The stage's saved state, or None; refuses one made with other settings."""
         path = self.path(name)
         if not path.is_file():
             return None
         state = torch.load(path, map_location="cpu", weights_only=True)
-        if state.get("config") != self.config:
+        if state.get("config") != self.stage_config(stage):
             raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
         return state
 
-    def save(self, name: str, state: dict) -> None:
-        write_atomically(self.path(name), lambda target: torch.save({**state, "config": self.config}, target))
+    def save(self, name: str, stage: str, state: dict) -> None:
+        data = {**state, "config": self.stage_config(stage)}
+        write_atomically(self.path(name), lambda target: torch.save(data, target))
 
 
 def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = print) -> Trained:
@@ -150,10 +164,10 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     seconds: dict[str, float] = {}
 
     stage = time.perf_counter()
-    saved = checkpoints.load("backbone")
+    saved = checkpoints.load("backbone", "backbone")
     if saved is None:
         backbone, backbone_metrics = train_backbone(world, task, config.dynamics, config.backbone, record)
-        checkpoints.save("backbone", {"state": backbone.state_dict(), "metrics": backbone_metrics})
+        checkpoints.save("backbone", "backbone", {"state": backbone.state_dict(), "metrics": backbone_metrics})
     else:
         backbone = create_backbone(config.backbone.name, task.num_outputs)
         backbone.load_state_dict(saved["state"])
@@ -164,10 +178,10 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
         f"({seconds['backbone']:.0f} s)")
 
     stage = time.perf_counter()
-    saved = checkpoints.load("patch_bank")
+    saved = checkpoints.load("patch_bank", "patch_bank")
     if saved is None:
         bank = build_patch_bank(world, backbone, task, config.dynamics, config.oapa)
-        checkpoints.save("patch_bank", {"bank": bank.state()})
+        checkpoints.save("patch_bank", "patch_bank", {"bank": bank.state()})
     else:
         bank = PatchBank(**saved["bank"])
     seconds["oapa"] = time.perf_counter() - stage
@@ -180,13 +194,13 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     for phase, train, phase_config in (("offline", train_offline, config.offline),
                                        ("online", train_online, config.online)):
         stage = time.perf_counter()
-        saved = checkpoints.load(f"defender_{phase}")
+        saved = checkpoints.load(f"defender_{phase}", phase)
         if saved is None:
-            partial = Resumable(checkpoints.path(f"{phase}_partial"), config=checkpoints.config)
+            partial = Resumable(checkpoints.path(f"{phase}_partial"), config=checkpoints.stage_config(phase))
             train(world, backbone, defender, task, bank, config.dynamics, config.dynamics.horizon, phase_config,
                   rng, generator, record, partial)
-            checkpoints.save(f"defender_{phase}", {"state": defender.state_dict(), "rng": rng.bit_generator.state,
-                                                   "generator": generator.get_state()})
+            state = {"state": defender.state_dict(), "rng": rng.bit_generator.state, "generator": generator.get_state()}
+            checkpoints.save(f"defender_{phase}", phase, state)
             partial.path.unlink(missing_ok=True)
         else:
             defender.load_state_dict(saved["state"])

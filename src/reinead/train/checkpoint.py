@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from reinead.errors import ConfigError
 from reinead.io import write_atomically
 
 
@@ -32,6 +33,8 @@ def resume_state(resumable: Resumable | None, model: torch.nn.Module, optimizer:
     if resumable is None or not resumable.path.is_file():
         return 0
     state = torch.load(resumable.path, map_location="cpu", weights_only=True)
+    if state.get("config") != resumable.config:
+        raise ConfigError(f"{resumable.path} was made with another config: use another output folder or delete it")
     model.load_state_dict(state["model"])
     optimizer.load_state_dict(state["optimizer"])
     rng.bit_generator.state = state["rng"]

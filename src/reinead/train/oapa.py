@@ -9,14 +9,14 @@ adversarial patterns without generating any during training.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from reinead.attacks import AttackTarget, create_attack
-from reinead.defenses.base import Undefended
+from reinead.defenses.base import Defense, Undefended
 from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.io import write_atomically
@@ -109,3 +109,20 @@ def build_patch_bank(world: World, backbone: Backbone, task: Task, dynamics: Orb
         losses.append(result.objective)
     return PatchBank(torch.cat(patches), torch.from_numpy(scenes), torch.from_numpy(states).float(),
                      torch.cat(losses), config.attack)
+
+
+def refresh_patch_bank(bank: PatchBank, world: World, defense: Defense, count: int, steps: int,
+                       rng: np.random.Generator, generator: torch.Generator) -> PatchBank:
+    """Re-make `count` random bank patches by USP against the current defender (an option
+    beyond the paper: the bank follows the defender instead of staying what the backbone
+    alone is weak to). Each patch is attacked from its scene's first views near the front."""
+    rows = rng.choice(len(bank.patches), size=min(count, len(bank.patches)), replace=False)
+    indices = bank.scenes[rows].numpy()
+    target = AttackTarget(defense, [world.scene("train", int(i)) for i in indices],
+                          torch.from_numpy(world.library.labels("train")[indices]),
+                          defense.dynamics.initial_states(rng, len(rows)), world.patch_mask(), generator)
+    result = create_attack("usp", steps=steps, samples=1).run(target, world.config.patch_texture_size)
+    patches, losses = bank.patches.clone(), bank.losses.clone()
+    patches[torch.from_numpy(rows)] = result.patches
+    losses[torch.from_numpy(rows)] = result.objective
+    return replace(bank, patches=patches, losses=losses)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from reinead.defenses.rein_ead import ReinEAD
 from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
@@ -24,7 +25,7 @@ from reinead.tasks.base import Task
 from reinead.train.checkpoint import Resumable, resume_state, snapshot
 from reinead.train.episodes import sample_episodes
 from reinead.train.gae import generalized_advantage_estimate
-from reinead.train.oapa import PatchBank
+from reinead.train.oapa import PatchBank, refresh_patch_bank
 from reinead.train.perception import perception_objective
 from reinead.train.ppo import normalize_advantages, policy_loss, value_loss
 from reinead.train.rewards import compute_rewards
@@ -48,6 +49,10 @@ class OnlineConfig:
         r_patch: share of episodes carrying an OAPA bank patch.
         reward: "dense" (eq. 11), "entropy" or "binary" (appendix C.10).
         kappa: the binary reward's confidence threshold.
+        refresh_every: beyond the paper, off at 0: every this many iterations, re-make
+            `refresh_count` bank patches by USP (`refresh_steps` steps) against the current
+            defender. Refreshed patches live in this phase only (a resumed run starts again
+            from the OAPA bank).
     """
 
     iterations: int = 100
@@ -62,6 +67,9 @@ class OnlineConfig:
     r_patch: float = 0.8
     reward: str = "dense"
     kappa: float = 0.95
+    refresh_every: int = 0
+    refresh_count: int = 128
+    refresh_steps: int = 10
 
 
 def episode_rewards(task: Task, trajectory: Trajectory, labels: torch.Tensor, config: OnlineConfig) -> torch.Tensor:
@@ -88,6 +96,10 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
     optimizer = torch.optim.AdamW(defender.parameters(), lr=config.lr)
     start = resume_state(resumable, defender, optimizer, rng, generator)
     for iteration in progress(range(start, config.iterations), "online phase"):
+        if bank is not None and config.refresh_every and iteration % config.refresh_every == 0:
+            defense = ReinEAD(world, backbone, task, dynamics, defender, horizon)
+            bank = refresh_patch_bank(bank, world, defense, config.refresh_count, config.refresh_steps, rng,
+                                      generator)
         episodes = sample_episodes(world, bank, config.batch, config.r_patch, dynamics, rng)
         with torch.no_grad():
             trajectory = rollout(world, backbone, defender, episodes.scenes, episodes.patches,
