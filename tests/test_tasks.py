@@ -21,4 +21,4 @@ def test_loss_entropy_probability_and_correct_by_hand():
 def test_fuse_averages_probabilities_over_views():
     task = Classification(2)
     views = torch.log(torch.tensor([[[0.9, 0.1]], [[0.3, 0.7]]]))
-    assert torch.exp(task.fuse(views)).tolist() == pytest.approx([[0.6, 0.4]])
+    assert torch.exp(task.fuse(views))[0].tolist() == pytest.approx([0.6, 0.4])
