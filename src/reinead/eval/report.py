@@ -43,6 +43,7 @@ def plot_accuracy_per_step(results: dict[str, DefenderResult], attack: str, path
         axis.plot(steps, 100 * np.array(result.clean_accuracy_per_step), linestyle="--", color=line.get_color())
     axis.set(xlabel="decision step t", ylabel="accuracy (%)",
              title=f"accuracy along the steps (solid: {attack}, dashed: clean)")
+    axis.set_xticks(range(max(len(r.clean_accuracy_per_step) for r in results.values())))
     axis.grid(alpha=0.3)
     axis.legend()
     figure.tight_layout()
