@@ -53,6 +53,7 @@ def test_attack_raises_loss_above_a_random_patch(target_factory, name):
     outside = ~target.mask.bool().expand_as(patches)
     assert torch.equal(patches[outside], start[outside])  # texels outside the star are never touched
     assert result.cost.iterations == max(1, QUICK[name].get("steps", 1)) and result.cost.seconds > 0
+    assert len(result.history) == result.cost.iterations + 1 and result.history[-1] > result.history[0]
 
 
 def test_unknown_attack_and_parameters_are_refused():

@@ -12,6 +12,7 @@ import tracemalloc
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -53,12 +54,25 @@ class AttackCost:
     peak_memory_mb: float
 
 
-@dataclass(frozen=True)
-class AttackResult:
-    """B x 3 x h x w patch textures in [0, 1], the final objective per scene and the cost."""
+class Optimised(NamedTuple):
+    """What `Attack.optimise` returns: patches, final objective per scene, the mean objective
+    before each iteration and after the last (to judge convergence), iterations and queries."""
 
     patches: torch.Tensor
     objective: torch.Tensor
+    history: list[float]
+    iterations: int
+    queries: int
+
+
+@dataclass(frozen=True)
+class AttackResult:
+    """B x 3 x h x w patch textures in [0, 1], the final objective per scene, the mean objective
+    along the iterations, and the cost."""
+
+    patches: torch.Tensor
+    objective: torch.Tensor
+    history: list[float]
     cost: AttackCost
 
 
@@ -68,19 +82,19 @@ class Attack(ABC):
     name: str
 
     @abstractmethod
-    def optimise(self, target: AttackTarget, patches: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, int, int]:
-        """Improve the patches; returns patches, final objective, iterations, queries."""
+    def optimise(self, target: AttackTarget, patches: torch.Tensor) -> Optimised:
+        """Improve the patches."""
 
     def run(self, target: AttackTarget, size: int = 32) -> AttackResult:
         """Attack from uniform-noise patches of `size` x `size` texels."""
         start = time.perf_counter()
         tracemalloc.start()
         init = torch.rand(len(target.scenes), 3, size, size, generator=target.generator)
-        patches, objective, iterations, queries = self.optimise(target, init)
+        done = self.optimise(target, init)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
-        cost = AttackCost(iterations, queries, time.perf_counter() - start, peak / 2**20)
-        return AttackResult(patches.detach(), objective.detach(), cost)
+        cost = AttackCost(done.iterations, done.queries, time.perf_counter() - start, peak / 2**20)
+        return AttackResult(done.patches.detach(), done.objective.detach(), done.history, cost)
 
 
 ATTACKS: dict[str, type[Attack]] = {}

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from reinead.attacks.base import Attack, AttackTarget, register
+from reinead.attacks.base import Attack, AttackTarget, Optimised, register
 from reinead.errors import ConfigError
 from reinead.rollout import uniform_actions
 
@@ -38,13 +38,16 @@ def _check(steps: int, alpha: float, samples: int, momentum: float) -> None:
 
 
 def sign_gradient_ascent(objective, patches: torch.Tensor, mask: torch.Tensor, steps: int, alpha: float,
-                         momentum: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Maximise objective(patches) -> B values; returns the patches and their last objective."""
+                         momentum: float) -> tuple[torch.Tensor, torch.Tensor, list[float]]:
+    """Maximise objective(patches) -> B values; returns the patches, their last objective and the
+    mean objective before every step and after the last."""
     patches = patches.clone()
     velocity = torch.zeros_like(patches)
+    history = []
     for _ in range(steps):
         patches.requires_grad_(True)
         value = objective(patches)
+        history.append(value.mean().item())
         (gradient,) = torch.autograd.grad(value.sum(), patches)
         scale = gradient.abs().mean(dim=(1, 2, 3), keepdim=True).clamp_min(1e-12)
         velocity = momentum * velocity + gradient / scale
@@ -52,7 +55,8 @@ def sign_gradient_ascent(objective, patches: torch.Tensor, mask: torch.Tensor, s
             stepped = (patches + alpha * velocity.sign()).clamp(0.0, 1.0)
             patches = torch.where(mask.bool(), stepped, patches)
     with torch.no_grad():
-        return patches, objective(patches)
+        final = objective(patches)
+    return patches, final, [*history, final.mean().item()]
 
 
 class SignGradientAttack(Attack):
@@ -70,9 +74,9 @@ class SignGradientAttack(Attack):
         raise NotImplementedError
 
     def optimise(self, target, patches):
-        patches, value = sign_gradient_ascent(lambda p: self.objective(target, p), patches, target.mask,
-                                              self.steps, self.alpha, self.momentum)
-        return patches, value, self.steps, (self.steps + 1) * self.samples * len(target.scenes)
+        patches, value, history = sign_gradient_ascent(lambda p: self.objective(target, p), patches, target.mask,
+                                                       self.steps, self.alpha, self.momentum)
+        return Optimised(patches, value, history, self.steps, (self.steps + 1) * self.samples * len(target.scenes))
 
 
 def backbone_loss(target: AttackTarget, patches: torch.Tensor, states: np.ndarray) -> torch.Tensor:

@@ -30,6 +30,7 @@ class DefenderResult:
     clean_accuracy_per_step: list[float]
     asr: dict[str, float] = field(default_factory=dict)
     attacked_accuracy_per_step: dict[str, list[float]] = field(default_factory=dict)
+    attack_objective: dict[str, list[float]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -81,11 +82,15 @@ def evaluate(world: World, defenses: Sequence[Defense], attacks: dict[str, dict]
                 target = AttackTarget(defense, data.patched, data.labels, data.initial_states, mask,
                                       torch.Generator().manual_seed(seed + 1))
                 result = attack.run(target, world.config.patch_texture_size)
+                curve = result.history
+                tail = curve[-1] - curve[-1 - max(1, len(curve) // 10)]
                 log(f"  {name} against {'the backbone' if name not in ADAPTIVE else defense.name}: "
-                    f"{result.cost.iterations} iterations, {result.cost.seconds:.0f} s")
+                    f"{result.cost.iterations} iterations, {result.cost.seconds:.0f} s, mean objective "
+                    f"{curve[0]:.2f} -> {curve[-1]:.2f} (last 10 % of iterations: {tail:+.3f})")
                 shared = result.patches
             steps = correct_per_step(defense, data.patched, shared, data, seed)
             entry = results[defense.name]
             entry.asr[name] = attack_success_rate(clean[defense.name], steps[-1])
             entry.attacked_accuracy_per_step[name] = steps.float().mean(1).tolist()
+            entry.attack_objective[name] = curve
     return results
