@@ -60,3 +60,11 @@ def test_config_file_and_overrides(tmp_path):
     path.write_text("online: [1, 2]\n")
     with pytest.raises(ConfigError, match="mapping"):
         load_run_config("tiny", path, [])
+
+
+def test_a_device_this_machine_lacks_is_refused_before_anything_is_written(tmp_path):
+    result = reinead("demo", "--preset", "tiny", "--out", str(tmp_path / "d"), "--device", "cuda:7")
+    assert result.returncode == 2 and "device" in result.stderr
+    assert not (tmp_path / "d").exists()
+    result = reinead("train", "--preset", "tiny", "--out", str(tmp_path / "t"), "--device", "tpu")
+    assert result.returncode == 2 and "device" in result.stderr

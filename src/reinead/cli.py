@@ -70,26 +70,38 @@ def command_demo(args: argparse.Namespace) -> None:
     from reinead.pipeline import load_run_config, run_pipeline
 
     start = time.perf_counter()
-    folder = Path(args.out)
+    folder, device = Path(args.out), _device(args.device)
     config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set)
     write_sheet(config.world, config.dynamics, folder / "contact_sheet.png", seed=config.seed)
-    outcome = run_pipeline(config, folder)
+    outcome = run_pipeline(config, folder, device=device)
     print()
     print(outcome["table"])
     print(f"demo: report written to {folder} (results.json, results.md, accuracy_per_step.png, episode.png, "
           f"contact_sheet.png) in {time.perf_counter() - start:.0f} s")
 
 
+def _device(name: str) -> str:
+    import torch
+
+    try:
+        device = torch.device(name)
+    except RuntimeError as error:
+        raise ConfigError(f"unknown device {name!r}: {error}") from error
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device {name!r} asked for, but this torch build sees no CUDA device")
+    return name
+
+
 def command_train(args: argparse.Namespace) -> None:
     from reinead.pipeline import load_run_config, train_stages
 
-    folder = Path(args.out)
+    folder, device = Path(args.out), _device(args.device)
     config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set)
     if (folder / "checkpoints").is_dir() and any((folder / "checkpoints").iterdir()) and not args.resume:
         raise ConfigError(f"{folder} already holds checkpoints: pass --resume to continue that run, "
                           "or choose another --out")
     start = time.perf_counter()
-    trained = train_stages(config, folder)
+    trained = train_stages(config, folder, device=device)
     print(f"train: checkpoints in {folder / 'checkpoints'}, metrics in {folder / 'metrics.jsonl'} "
           f"({time.perf_counter() - start:.0f} s; backbone clean accuracy "
           f"{100 * trained.backbone_metrics['clean_test_accuracy']:.1f} %)")
@@ -134,6 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--preset", default="demo", help="demo, full or tiny")
     demo.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override a config field, e.g. --set online.iterations=50")
+    demo.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
     demo.set_defaults(run=command_demo)
 
     train = commands.add_parser("train", help="train the backbone, OAPA bank and Rein-EAD defender")
@@ -143,6 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="override a config field, e.g. --set online.iterations=50")
     train.add_argument("--out", default="runs/train", help="run folder: checkpoints/ and metrics.jsonl")
     train.add_argument("--resume", action="store_true", help="continue the run in --out where it stopped")
+    train.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
     train.set_defaults(run=command_train)
 
     render = commands.add_parser("render", help="a contact sheet: classes x views, with and without patch")

@@ -148,9 +148,11 @@ class Checkpoints:
         write_atomically(self.path(name), lambda target: torch.save(data, target))
 
 
-def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = print) -> Trained:
+def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = print,
+                 device: str = "cpu") -> Trained:
     """Backbone, OAPA, offline and online phases; each stage reuses its checkpoint when there is one,
-    and a killed phase resumes from its last partial checkpoint."""
+    and a killed phase resumes from its last partial checkpoint. The networks run on `device`;
+    the renderer always runs on the CPU."""
     folder.mkdir(parents=True, exist_ok=True)
     checkpoints = Checkpoints(folder / "checkpoints", config)
 
@@ -166,10 +168,10 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     stage = time.perf_counter()
     saved = checkpoints.load("backbone", "backbone")
     if saved is None:
-        backbone, backbone_metrics = train_backbone(world, task, config.dynamics, config.backbone, record)
+        backbone, backbone_metrics = train_backbone(world, task, config.dynamics, config.backbone, record, device)
         checkpoints.save("backbone", "backbone", {"state": backbone.state_dict(), "metrics": backbone_metrics})
     else:
-        backbone = create_backbone(config.backbone.name, task.num_outputs)
+        backbone = create_backbone(config.backbone.name, task.num_outputs).to(device)
         backbone.load_state_dict(saved["state"])
         backbone_metrics = saved["metrics"]
     backbone = freeze(backbone)
@@ -190,7 +192,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
 
     rng = np.random.default_rng(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
-    defender = build_defender(world, backbone, config, task.num_outputs)
+    defender = build_defender(world, backbone, config, task.num_outputs).to(device)
     for phase, train, phase_config in (("offline", train_offline, config.offline),
                                        ("online", train_online, config.online)):
         stage = time.perf_counter()
@@ -212,10 +214,10 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds)
 
 
-def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = print) -> dict:
+def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = print, device: str = "cpu") -> dict:
     """Train what is missing in `folder/checkpoints`, evaluate, write the report into `folder`."""
     start = time.perf_counter()
-    trained = train_stages(config, folder, log)
+    trained = train_stages(config, folder, log, device)
     world, task, backbone, defender = trained.world, trained.task, trained.backbone, trained.defender
     stage = time.perf_counter()
     horizon = config.dynamics.horizon

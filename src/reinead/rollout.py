@@ -91,19 +91,19 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
         if t == horizon:
             break
         if isinstance(given, torch.Tensor):
-            action = given[t]
+            action = given[t].to(out.action_mean.device)
         elif policy == "sample":
-            noise = torch.randn(out.action_mean.shape, generator=generator)
+            noise = torch.randn(out.action_mean.shape, generator=generator).to(out.action_mean.device)
             action = out.action_mean + noise * defender.action_distribution(out.action_mean).stddev
         else:
             action = out.action_mean
         record["log_probs"].append(defender.log_prob(out.action_mean, action.detach()))
         record["actions"].append(action)
         bound = np.asarray(dynamics.max_step)
-        applied = np.clip(action.detach().numpy().astype(np.float64), -bound, bound)
+        applied = np.clip(action.detach().cpu().numpy().astype(np.float64), -bound, bound)
         states = dynamics.transition(states, applied)
         previous = torch.as_tensor(applied, dtype=torch.float32)
-    empty = torch.zeros(0, batch, 2)
+    empty = torch.zeros(0, batch, 2, device=features.device)
     return Trajectory(
         features=torch.stack(record["features"]),
         states=torch.stack(record["states"]),
@@ -111,5 +111,5 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
         actions=torch.stack(record["actions"]) if record["actions"] else empty,
         outputs=torch.stack(record["outputs"]),
         values=torch.stack(record["values"]),
-        log_probs=torch.stack(record["log_probs"]) if record["log_probs"] else torch.zeros(0, batch),
+        log_probs=torch.stack(record["log_probs"]) if record["log_probs"] else empty[..., 0],
     )

@@ -28,5 +28,5 @@ class RandomMovement(Defense):
             views.append(self.backbone(self.world.render(scenes, states, patches).image))
             fused.append(self.task.fuse(torch.stack(views)))
             if t < self.horizon:
-                states = self.dynamics.transition(states, actions[t].detach().numpy().astype(np.float64))
+                states = self.dynamics.transition(states, actions[t].detach().cpu().numpy().astype(np.float64))
         return torch.stack(fused)

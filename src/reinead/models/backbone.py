@@ -23,8 +23,13 @@ class Backbone(nn.Module):
 
     num_features: int
 
+    @property
+    def device(self) -> torch.device:
+        """Where the parameters live; images rendered on the CPU are moved there."""
+        return next(self.parameters()).device
+
     def forward_features(self, images: torch.Tensor) -> torch.Tensor:
-        """B x num_features features of B x 3 x H x W images in [0, 1]."""
+        """B x num_features features of B x 3 x H x W images in [0, 1], on the backbone's device."""
         raise NotImplementedError
 
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:
@@ -58,7 +63,7 @@ class SmallCNN(Backbone):
         self.num_features = channels
 
     def forward_features(self, images: torch.Tensor) -> torch.Tensor:
-        return self.features((images - 0.5) / 0.25)
+        return self.features((images.to(self.device) - 0.5) / 0.25)
 
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:
         return self.head(features)
@@ -83,7 +88,7 @@ class TimmBackbone(Backbone):
         self.register_buffer("std", torch.tensor(config.get("std", (0.229, 0.224, 0.225))).view(1, 3, 1, 1))
 
     def forward_features(self, images: torch.Tensor) -> torch.Tensor:
-        features = self.model.forward_features((images - self.mean) / self.std)
+        features = self.model.forward_features((images.to(self.device) - self.mean) / self.std)
         return self.model.forward_head(features, pre_logits=True)
 
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:

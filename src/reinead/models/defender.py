@@ -100,6 +100,7 @@ class ActiveDefender(nn.Module):
 
     def embed(self, features: Tensor, states: Tensor, previous_actions: Tensor) -> Tensor:
         """Tokens from features ... x D, states ... x 2 and previous actions ... x 2 (degrees) -> ... x d."""
+        states, previous_actions = states.to(features.device), previous_actions.to(features.device)
         state = 2 * (states - self.state_low) / (self.state_high - self.state_low) - 1
         action = previous_actions / self.max_step
         context = torch.cat((state, action), dim=-1)

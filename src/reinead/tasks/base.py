@@ -16,7 +16,11 @@ import torch
 
 
 class Task(ABC):
-    """A perception task; every method works on a batch and returns one value per sample."""
+    """A perception task; every method works on a batch and returns one value per sample.
+
+    Targets may live on the CPU while outputs live on the model's device: losses come back on
+    the outputs' device, `correct` on the CPU.
+    """
 
     name: str
     num_outputs: int

@@ -19,17 +19,17 @@ class Classification(Task):
         self.num_outputs = num_classes
 
     def loss(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        return F.cross_entropy(outputs, targets, reduction="none")
+        return F.cross_entropy(outputs, targets.to(outputs.device), reduction="none")
 
     def entropy(self, outputs: torch.Tensor) -> torch.Tensor:
         log_p = F.log_softmax(outputs, dim=-1)
         return -(log_p.exp() * log_p).sum(dim=-1)
 
     def target_probability(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        return F.softmax(outputs, dim=-1).gather(-1, targets[:, None])[:, 0]
+        return F.softmax(outputs, dim=-1).gather(-1, targets.to(outputs.device)[:, None])[:, 0]
 
     def correct(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        return outputs.argmax(dim=-1) == targets
+        return outputs.argmax(dim=-1).cpu() == targets.cpu()
 
     def fuse(self, outputs: torch.Tensor) -> torch.Tensor:
         """Log of the mean class probabilities over the views (a multi-view ensemble)."""

@@ -75,11 +75,12 @@ def accuracy(backbone: Backbone, task: Task, images: torch.Tensor, labels: torch
 
 
 def train_backbone(world: World, task: Task, dynamics: OrbitDynamics, config: BackboneConfig,
-                   log: Callable[[dict], None] | None = None) -> tuple[Backbone, dict[str, float]]:
+                   log: Callable[[dict], None] | None = None,
+                   device: str | torch.device = "cpu") -> tuple[Backbone, dict[str, float]]:
     """Train the backbone on clean views of the training split; report clean test accuracy."""
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    backbone = create_backbone(config.name, task.num_outputs)
+    backbone = create_backbone(config.name, task.num_outputs).to(device)
     optimizer = torch.optim.AdamW(backbone.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     steps_per_epoch = -(-world.num_scenes("train") * config.views_per_instance // config.batch_size)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.lr, total_steps=config.epochs * steps_per_epoch)

@@ -106,7 +106,8 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
                                  episodes.initial_states, dynamics, horizon, "sample", generator)
             rewards = episode_rewards(task, trajectory, episodes.labels, config)
             advantages, returns = generalized_advantage_estimate(
-                rewards, trajectory.values[:horizon], torch.zeros(config.batch), config.gamma, config.gae_lambda)
+                rewards, trajectory.values[:horizon], torch.zeros_like(trajectory.values[-1]), config.gamma,
+                config.gae_lambda)
             advantages = normalize_advantages(advantages)
         defender.train()
         for _ in range(config.updates):
