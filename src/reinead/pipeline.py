@@ -22,7 +22,7 @@ from reinead.defenses.random_movement import RandomMovement
 from reinead.defenses.rein_ead import ReinEAD
 from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
-from reinead.eval.evaluate import evaluate, test_set
+from reinead.eval.evaluate import evaluate, held_out_scenes
 from reinead.eval.report import episode_picture, write_report
 from reinead.io import write_atomically
 from reinead.models.backbone import create_backbone, freeze
@@ -225,7 +225,7 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
                 RandomMovement(world, backbone, task, config.dynamics, horizon),
                 ReinEAD(world, backbone, task, config.dynamics, defender, 0, "rein_ead_single_view"),
                 ReinEAD(world, backbone, task, config.dynamics, defender, horizon)]
-    data = test_set(world, config.dynamics, config.seed + 7, config.test_limit)
+    data = held_out_scenes(world, config.dynamics, config.seed + 7, config.test_limit)
     results = evaluate(world, defenses, config.attacks, data, config.seed, log)
     seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage, "total": time.perf_counter() - start}
     meta = {"backbone": trained.backbone_metrics, "patch_fraction": config.world.patch_fraction, "horizon": horizon,

@@ -34,7 +34,7 @@ class DefenderResult:
 
 
 @dataclass(frozen=True)
-class TestSet:
+class HeldOutScenes:
     """The held-out scenes of an evaluation, their labels and fixed first views."""
 
     clean: list
@@ -43,15 +43,15 @@ class TestSet:
     initial_states: np.ndarray
 
 
-def test_set(world: World, dynamics, seed: int, limit: int | None = None) -> TestSet:
+def held_out_scenes(world: World, dynamics, seed: int, limit: int | None = None) -> HeldOutScenes:
     count = world.num_scenes("test") if limit is None else min(limit, world.num_scenes("test"))
     indices = range(count)
-    return TestSet([world.scene("test", i, patched=False) for i in indices], [world.scene("test", i) for i in indices],
+    return HeldOutScenes([world.scene("test", i, patched=False) for i in indices], [world.scene("test", i) for i in indices],
                    torch.from_numpy(world.library.labels("test")[:count]),
                    dynamics.initial_states(np.random.default_rng(seed), count))
 
 
-def correct_per_step(defense: Defense, scenes: Sequence, patches: torch.Tensor | None, data: TestSet,
+def correct_per_step(defense: Defense, scenes: Sequence, patches: torch.Tensor | None, data: HeldOutScenes,
                      seed: int) -> torch.Tensor:
     """(horizon + 1) x B booleans: right after each step."""
     with torch.no_grad():
@@ -65,7 +65,7 @@ def attack_success_rate(clean_correct: torch.Tensor, attacked_correct: torch.Ten
     return float((clean_correct & ~attacked_correct).sum()) / base if base else 0.0
 
 
-def evaluate(world: World, defenses: Sequence[Defense], attacks: dict[str, dict], data: TestSet, seed: int = 0,
+def evaluate(world: World, defenses: Sequence[Defense], attacks: dict[str, dict], data: HeldOutScenes, seed: int = 0,
              log: Callable[[str], None] = print) -> dict[str, DefenderResult]:
     """Every defender clean and under every attack; `attacks` maps registry names to parameters."""
     results, clean = {}, {}
