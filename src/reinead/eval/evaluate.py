@@ -46,7 +46,8 @@ class HeldOutScenes:
 def held_out_scenes(world: World, dynamics, seed: int, limit: int | None = None) -> HeldOutScenes:
     count = world.num_scenes("test") if limit is None else min(limit, world.num_scenes("test"))
     indices = range(count)
-    return HeldOutScenes([world.scene("test", i, patched=False) for i in indices], [world.scene("test", i) for i in indices],
+    return HeldOutScenes([world.scene("test", i, patched=False) for i in indices],
+                         [world.scene("test", i) for i in indices],
                    torch.from_numpy(world.library.labels("test")[:count]),
                    dynamics.initial_states(np.random.default_rng(seed), count))
 
@@ -65,8 +66,8 @@ def attack_success_rate(clean_correct: torch.Tensor, attacked_correct: torch.Ten
     return float((clean_correct & ~attacked_correct).sum()) / base if base else 0.0
 
 
-def evaluate(world: World, defenses: Sequence[Defense], attacks: dict[str, dict], data: HeldOutScenes, seed: int = 0,
-             log: Callable[[str], None] = print) -> dict[str, DefenderResult]:
+def evaluate(world: World, defenses: Sequence[Defense], attacks: dict[str, dict], data: HeldOutScenes,
+             seed: int = 0, log: Callable[[str], None] = print) -> dict[str, DefenderResult]:
     """Every defender clean and under every attack; `attacks` maps registry names to parameters."""
     results, clean = {}, {}
     for defense in defenses:
