@@ -19,7 +19,7 @@ import torch
 
 from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
-from reinead.models.defender import ActiveDefender
+from reinead.models.defender import ActiveDefender, DefenderOutput
 from reinead.world.scene import Scene
 from reinead.world.world import World
 
@@ -47,6 +47,13 @@ class Trajectory:
     outputs: torch.Tensor
     values: torch.Tensor
     log_probs: torch.Tensor
+
+
+def replay(defender: ActiveDefender, trajectory: Trajectory) -> DefenderOutput:
+    """The defender's outputs over every step of a recorded trajectory in one causal pass
+    (batch first: B x (H + 1) x ...), with gradients: what the training updates work on."""
+    return defender(trajectory.features.transpose(0, 1), trajectory.states.transpose(0, 1),
+                    trajectory.previous_actions.transpose(0, 1))
 
 
 def observe(world: World, backbone: Backbone, scenes: Sequence[Scene], states: np.ndarray,

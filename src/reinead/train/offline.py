@@ -18,7 +18,7 @@ from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
 from reinead.progress import progress
-from reinead.rollout import rollout
+from reinead.rollout import replay, rollout
 from reinead.tasks.base import Task
 from reinead.train.checkpoint import Resumable, resume_state, snapshot
 from reinead.train.episodes import sample_episodes
@@ -59,8 +59,7 @@ def train_offline(world: World, backbone: Backbone, defender: ActiveDefender, ta
             trajectory = rollout(world, backbone, defender, episodes.scenes, episodes.patches,
                                  episodes.initial_states, dynamics, horizon, "uniform", generator)
         defender.train()
-        out = defender(trajectory.features.transpose(0, 1), trajectory.states.transpose(0, 1),
-                       trajectory.previous_actions.transpose(0, 1))
+        out = replay(defender, trajectory)
         loss = perception_objective(task, out.outputs.transpose(0, 1), episodes.labels, config.entropy_weight)
         optimizer.zero_grad()
         loss.backward()

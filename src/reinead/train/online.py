@@ -20,7 +20,7 @@ from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
 from reinead.progress import progress
-from reinead.rollout import Trajectory, rollout
+from reinead.rollout import Trajectory, replay, rollout
 from reinead.tasks.base import Task
 from reinead.train.checkpoint import Resumable, resume_state, snapshot
 from reinead.train.episodes import sample_episodes
@@ -111,8 +111,7 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
             advantages = normalize_advantages(advantages)
         defender.train()
         for _ in range(config.updates):
-            out = defender(trajectory.features.transpose(0, 1), trajectory.states.transpose(0, 1),
-                           trajectory.previous_actions.transpose(0, 1))
+            out = replay(defender, trajectory)
             log_prob = defender.log_prob(out.action_mean[:, :horizon], trajectory.actions.transpose(0, 1))
             ppo, stats = policy_loss(log_prob, trajectory.log_probs.transpose(0, 1), advantages.T, config.clip)
             critic = value_loss(out.value[:, :horizon], returns.T)
