@@ -24,6 +24,7 @@ from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
 from reinead.errors import ConfigError
+from reinead.world.render import to_uint8
 from reinead.world.scene import Scene
 from reinead.world.world import World, WorldConfig
 
@@ -76,10 +77,14 @@ class OrbitDynamics:
         spread = np.asarray(self.initial_spread)
         return np.clip(rng.uniform(-spread, spread, size=(count, 2)), self.low, self.high)
 
+    def clip_actions(self, actions: np.ndarray) -> np.ndarray:
+        """The actions clipped to the per-step bounds: what the camera really turns by."""
+        bound = np.asarray(self.max_step)
+        return np.clip(actions, -bound, bound)
+
     def transition(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """T(s, a) = clip(s + clip(a)), with the action clipped to its bounds first."""
-        bound = np.asarray(self.max_step)
-        return np.clip(states + np.clip(actions, -bound, bound), self.low, self.high)
+        return np.clip(states + self.clip_actions(actions), self.low, self.high)
 
 
 class OrbitEpisodes:
@@ -130,7 +135,6 @@ class OrbitEpisodes:
         """B x H x W x 3 uint8 observations and the per-episode info arrays."""
         with torch.no_grad():
             output = self.world.render(self.scenes, self.states, self.patch_textures)
-        images = (output.image.permute(0, 2, 3, 1) * 255.0).round().clamp(0, 255)
         info = {
             "label": np.array([scene.label for scene in self.scenes], dtype=np.int64),
             "state": self.states.astype(np.float32),
@@ -138,7 +142,7 @@ class OrbitEpisodes:
             "scene": self.scene_index.copy(),
             "patched": np.array([scene.patch is not None for scene in self.scenes]),
         }
-        return images.to(torch.uint8).numpy(), info
+        return to_uint8(output.image).numpy(), info
 
 
 def _spaces(world: World, dynamics: OrbitDynamics) -> tuple[spaces.Box, spaces.Box]:

@@ -106,8 +106,7 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
             action = out.action_mean
         record["log_probs"].append(defender.log_prob(out.action_mean, action.detach()))
         record["actions"].append(action)
-        bound = np.asarray(dynamics.max_step)
-        applied = np.clip(action.detach().cpu().numpy().astype(np.float64), -bound, bound)
+        applied = dynamics.clip_actions(action.detach().cpu().numpy().astype(np.float64))
         states = dynamics.transition(states, applied)
         previous = torch.as_tensor(applied, dtype=torch.float32)
     empty = torch.zeros(0, batch, 2, device=features.device)

@@ -15,6 +15,7 @@ from PIL import Image, ImageDraw
 
 from reinead.eval.evaluate import DefenderResult
 from reinead.io import write_atomically, write_json
+from reinead.world.render import to_uint8
 
 
 def results_json(results: dict[str, DefenderResult], meta: dict) -> dict:
@@ -59,8 +60,8 @@ def episode_picture(images: torch.Tensor, states: np.ndarray, predictions: list[
     sheet = Image.new("RGB", (steps * width * scale, height * scale + 30), "white")
     draw = ImageDraw.Draw(sheet)
     for t in range(steps):
-        array = (images[t].permute(1, 2, 0).numpy() * 255).round().clip(0, 255).astype(np.uint8)
-        tile = Image.fromarray(array).resize((width * scale, height * scale), Image.Resampling.NEAREST)
+        tile = Image.fromarray(to_uint8(images[t]).numpy())
+        tile = tile.resize((width * scale, height * scale), Image.Resampling.NEAREST)
         sheet.paste(tile, (t * width * scale, 0))
         color = "green" if predictions[t] == truth else "red"
         draw.text((t * width * scale + 2, height * scale + 2), f"t={t} {predictions[t]}", fill=color)

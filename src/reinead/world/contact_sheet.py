@@ -9,6 +9,7 @@ import torch
 from PIL import Image, ImageDraw
 
 from reinead.errors import ConfigError
+from reinead.world.render import to_uint8
 from reinead.world.world import World
 
 LABEL_WIDTH = 72
@@ -23,8 +24,7 @@ def sheet_states(yaw_range: tuple[float, float], pitch_range: tuple[float, float
 
 
 def _to_pil(image: torch.Tensor) -> Image.Image:
-    array = (image.detach().permute(1, 2, 0).numpy() * 255.0).round().clip(0, 255).astype(np.uint8)
-    return Image.fromarray(array)
+    return Image.fromarray(to_uint8(image).numpy())
 
 
 def contact_sheet(world: World, states: np.ndarray, split: str = "test", instance: int = 0,

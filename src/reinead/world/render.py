@@ -284,6 +284,11 @@ class Renderer:
         return shade(fragments, textures, patch_textures, self.settings)
 
 
+def to_uint8(images: torch.Tensor) -> torch.Tensor:
+    """... x 3 x H x W floats in [0, 1] as ... x H x W x 3 uint8 pixels (for observations and pictures)."""
+    return (images.detach().movedim(-3, -1) * 255.0).round().clamp(0, 255).to(torch.uint8)
+
+
 def scene_textures(scenes: Sequence[Scene]) -> tuple[torch.Tensor, torch.Tensor]:
     """The distinct object textures of the scenes (K x T x T x 3 texels) and each scene's
     index into them: a scene seen from many views is stacked once."""
