@@ -1,59 +1,140 @@
-"""Every registered attack raises its objective above a random patch, stays in range and in its mask."""
+"""Every registered attack raises its objective above a random patch, stays in range, in its
+mask and in its budget; the adaptive ones also run against Rein-EAD."""
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
 
 from reinead.attacks import ATTACKS, AttackTarget, create_attack
-from reinead.attacks.sign_gradient import backbone_loss
+from reinead.attacks.ascent import backbone_loss
 from reinead.defenses.base import Undefended
+from reinead.defenses.rein_ead import ReinEAD
 from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.models.backbone import freeze
+from reinead.models.defender import ActiveDefender, DefenderConfig
+from reinead.models.transformer import TransformerConfig
 from reinead.tasks import Classification
 from reinead.train.backbone import BackboneConfig, train_backbone
 
-QUICK = {"fgsm": {}, "pgd": {"steps": 5}, "mim": {"steps": 5}, "eot": {"steps": 5, "samples": 2},
-         "usp": {"steps": 5, "samples": 1}}
+QUICK = {
+    "fgsm": {}, "pgd": {"steps": 5}, "mim": {"steps": 5}, "eot": {"steps": 5, "samples": 2},
+    "uap": {"steps": 5, "samples": 2}, "sib": {"steps": 5, "samples": 2},
+    "genap": {"steps": 8, "samples": 2, "lr": 0.05},
+    "transfer": {"steps": 5, "samples": 2, "surrogate_epochs": 30},
+    "rgf": {"queries": 61, "samples": 5, "alpha": 0.05}, "nattack": {"queries": 61, "samples": 6},
+    "usp": {"steps": 5, "samples": 1}, "perception": {"steps": 5, "samples": 1}, "policy": {"steps": 5},
+    "full_pipeline": {"steps": 5},
+}
+ADAPTIVE = sorted(name for name, cls in ATTACKS.items() if cls.threat == "adaptive")
 
 
 @pytest.fixture(scope="module")
-def target_factory(small_world):
+def trained(small_world):
     task = Classification(3)
-    backbone, _ = train_backbone(small_world, task, OrbitDynamics(), BackboneConfig(epochs=2, views_per_instance=8))
-    backbone = freeze(backbone)
-    defense = Undefended(small_world, backbone, task, OrbitDynamics())
-    scenes = [small_world.scene("test", i, shape="star") for i in range(4)]
-    labels = torch.from_numpy(small_world.library.labels("test")[:4])
-    states = np.zeros((4, 2))
+    backbone, _ = train_backbone(small_world, task, OrbitDynamics(),
+                                 BackboneConfig(epochs=8, views_per_instance=32))
+    return task, freeze(backbone)
 
-    def make(seed: int = 0) -> AttackTarget:
-        return AttackTarget(defense, scenes, labels, states, small_world.patch_mask("star"),
-                            torch.Generator().manual_seed(seed))
 
-    return make
+def make_target(world, defense, seed: int = 0) -> AttackTarget:
+    scenes = [world.scene("test", i, shape="star") for i in range(4)]
+    labels = torch.from_numpy(world.library.labels("test")[:4])
+    return AttackTarget(defense, scenes, labels, np.zeros((4, 2)), world.patch_mask("star"),
+                        torch.Generator().manual_seed(seed))
+
+
+@pytest.fixture(scope="module")
+def undefended(small_world, trained):
+    task, backbone = trained
+    return Undefended(small_world, backbone, task, OrbitDynamics())
+
+
+@pytest.fixture(scope="module")
+def rein_ead(small_world, trained):
+    task, backbone = trained
+    dynamics = OrbitDynamics(horizon=2)
+    torch.manual_seed(0)
+    defender = ActiveDefender(backbone.num_features, 3, dynamics.max_step, tuple(dynamics.low), tuple(dynamics.high),
+                              DefenderConfig(TransformerConfig(d_model=32, layers=1, heads=2)))
+    for parameter in defender.parameters():
+        parameter.requires_grad_(False)
+    return ReinEAD(small_world, backbone, task, dynamics, defender.eval(), dynamics.horizon)
 
 
 def test_registry_names():
-    assert {"fgsm", "pgd", "mim", "eot", "usp"} <= set(ATTACKS)
+    assert set(ATTACKS) == set(QUICK)
 
 
-@pytest.mark.parametrize("name", sorted(QUICK))
-def test_attack_raises_loss_above_a_random_patch(target_factory, name):
-    target = target_factory()
-    result = create_attack(name, **QUICK[name]).run(target)
+def check_result(target, attack, result):
     patches = result.patches
-    assert patches.min() >= 0 and patches.max() <= 1
-    random = torch.rand(patches.shape, generator=torch.Generator().manual_seed(5))
-    with torch.no_grad():
-        attacked = backbone_loss(target, patches, target.initial_states)
-        baseline = backbone_loss(target, random, target.initial_states)
-    assert attacked.mean() > baseline.mean()
+    assert patches.shape == (4, 3, 32, 32) and patches.min() >= 0 and patches.max() <= 1
     start = torch.rand(patches.shape, generator=torch.Generator().manual_seed(0))  # run()'s start
     outside = ~target.mask.bool().expand_as(patches)
     assert torch.equal(patches[outside], start[outside])  # texels outside the star are never touched
-    assert result.cost.iterations == max(1, QUICK[name].get("steps", 1)) and result.cost.seconds > 0
-    assert len(result.history) == result.cost.iterations + 1 and result.history[-1] > result.history[0]
+    assert result.cost.seconds > 0 and len(result.history) == result.cost.iterations + 1
+    random = torch.rand(patches.shape, generator=torch.Generator().manual_seed(5))
+    with torch.no_grad():  # the same random views and trajectories for both
+        attacked = attack.objective(replace(target, generator=torch.Generator().manual_seed(3)), patches)
+        baseline = attack.objective(replace(target, generator=torch.Generator().manual_seed(3)), random)
+    assert attacked.mean() > baseline.mean()
+
+
+@pytest.mark.parametrize("name", sorted(QUICK))
+def test_attack_raises_its_objective_above_a_random_patch(small_world, undefended, name):
+    target = make_target(small_world, undefended)
+    attack = create_attack(name, **QUICK[name])
+    result = attack.run(target)
+    check_result(make_target(small_world, undefended), attack, result)
+    if "queries" in QUICK[name]:
+        assert 0 < result.cost.queries <= QUICK[name]["queries"]
+
+
+@pytest.mark.parametrize("name", ADAPTIVE)
+def test_adaptive_attack_against_rein_ead(small_world, rein_ead, name):
+    target = make_target(small_world, rein_ead)
+    attack = create_attack(name, **QUICK[name])
+    check_result(make_target(small_world, rein_ead), attack, attack.run(target))
+
+
+def test_uap_is_one_patch_for_all_scenes(small_world, undefended):
+    patches = create_attack("uap", **QUICK["uap"]).run(make_target(small_world, undefended)).patches
+    mask = small_world.patch_mask("star").bool().expand_as(patches[0])
+    assert torch.equal(patches[0][mask], patches[3][mask])
+
+
+def test_transfer_patch_raises_the_target_loss(small_world, undefended):
+    target = make_target(small_world, undefended)
+    patches = create_attack("transfer", **QUICK["transfer"]).run(target).patches
+    random = torch.rand(patches.shape, generator=torch.Generator().manual_seed(5))
+    with torch.no_grad():
+        assert backbone_loss(target, patches, target.initial_states).mean() > \
+            backbone_loss(target, random, target.initial_states).mean()
+
+
+def test_full_pipeline_gradient_is_the_same_with_checkpointing(small_world, rein_ead):
+    target = make_target(small_world, rein_ead)
+    patches = torch.rand(4, 3, 32, 32, generator=torch.Generator().manual_seed(1))
+    gradients = []
+    for checkpointing in (False, True):
+        leaf = patches.clone().requires_grad_(True)
+        value = create_attack("full_pipeline", checkpointing=checkpointing).objective(target, leaf)
+        gradients.append(torch.autograd.grad(value.sum(), leaf)[0])
+    assert gradients[0].abs().sum() > 0
+    torch.testing.assert_close(gradients[0], gradients[1])
+
+
+def test_policy_bisection_searches_c(small_world, rein_ead):
+    attack = create_attack("policy", steps=2, search_steps=3)
+    result = attack.run(make_target(small_world, rein_ead))
+    assert result.cost.iterations == 6
+
+
+def test_query_budget_is_refused_when_it_pays_for_nothing():
+    with pytest.raises(ConfigError, match="budget"):
+        create_attack("rgf", queries=10, samples=20)
 
 
 def test_unknown_attack_and_parameters_are_refused():
@@ -63,3 +144,5 @@ def test_unknown_attack_and_parameters_are_refused():
         create_attack("pgd", epsilon=0.1)
     with pytest.raises(ConfigError, match="alpha"):
         create_attack("mim", alpha=2.0)
+    with pytest.raises(ConfigError, match="method"):
+        create_attack("transfer", method="fgsm")

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch.utils.checkpoint import checkpoint
 
 from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
@@ -36,6 +37,7 @@ class Trajectory:
         previous_actions: (H + 1) x B x 2 action before each step (zeros at t = 0).
         actions: H x B x 2 actions taken (as sampled, before the environment clips them).
         outputs: (H + 1) x B x K task outputs y_t.
+        beliefs: (H + 1) x B x d the defender's beliefs b_t, which the heads read.
         values: (H + 1) x B value estimates.
         log_probs: H x B log-probabilities of the actions under the policy when sampled.
     """
@@ -45,6 +47,7 @@ class Trajectory:
     previous_actions: torch.Tensor
     actions: torch.Tensor
     outputs: torch.Tensor
+    beliefs: torch.Tensor
     values: torch.Tensor
     log_probs: torch.Tensor
 
@@ -57,9 +60,19 @@ def replay(defender: ActiveDefender, trajectory: Trajectory) -> DefenderOutput:
 
 
 def observe(world: World, backbone: Backbone, scenes: Sequence[Scene], states: np.ndarray,
-            patch_textures: torch.Tensor | None) -> torch.Tensor:
-    """B x D backbone features of the scenes seen from the states (gradients reach the patches)."""
-    return backbone.forward_features(world.render(scenes, states, patch_textures).image)
+            patch_textures: torch.Tensor | None, checkpointing: bool = False) -> torch.Tensor:
+    """B x D backbone features of the scenes seen from the states (gradients reach the patches).
+
+    With `checkpointing`, the render and the backbone keep no activations for the backward
+    pass and run again during it (Chen et al. 2016): what lets an attack backpropagate
+    through a whole trajectory in bounded memory.
+    """
+    def features(textures: torch.Tensor | None) -> torch.Tensor:
+        return backbone.forward_features(world.render(scenes, states, textures).image)
+
+    if checkpointing and patch_textures is not None and patch_textures.requires_grad:
+        return checkpoint(features, patch_textures, use_reentrant=False)
+    return features(patch_textures)
 
 
 def uniform_actions(generator: torch.Generator, horizon: int, batch: int, dynamics: OrbitDynamics) -> torch.Tensor:
@@ -70,7 +83,8 @@ def uniform_actions(generator: torch.Generator, horizon: int, batch: int, dynami
 
 def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: Sequence[Scene],
             patch_textures: torch.Tensor | None, initial_states: np.ndarray, dynamics: OrbitDynamics,
-            horizon: int, policy: str | torch.Tensor = "mean", generator: torch.Generator | None = None) -> Trajectory:
+            horizon: int, policy: str | torch.Tensor = "mean", generator: torch.Generator | None = None,
+            checkpointing: bool = False) -> Trajectory:
     """Run B episodes of `horizon` actions.
 
     Args:
@@ -78,6 +92,8 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
             defender's fixed std), "uniform" (actions uniform over the bounds), or an
             H x B x 2 tensor of actions to take.
         generator: the random source of "sample" and "uniform".
+        checkpointing: recompute each observation in the backward pass instead of storing it
+            (`observe`); the outputs and gradients are the same.
     """
     if isinstance(policy, str) and policy not in POLICIES:
         raise ValueError(f"unknown policy {policy!r}; choose from {POLICIES} or give actions")
@@ -87,13 +103,13 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
     previous = torch.zeros(batch, 2)
     cache = None
     record: dict[str, list[torch.Tensor]] = {key: [] for key in ("features", "states", "previous", "actions",
-                                                                  "outputs", "values", "log_probs")}
+                                                                  "outputs", "beliefs", "values", "log_probs")}
     for t in range(horizon + 1):
-        features = observe(world, backbone, scenes, states, patch_textures)
+        features = observe(world, backbone, scenes, states, patch_textures, checkpointing)
         state = torch.as_tensor(states, dtype=torch.float32)
         out, cache = defender.step(features, state, previous, cache)
         for key, value in (("features", features), ("states", state), ("previous", previous),
-                           ("outputs", out.outputs), ("values", out.value)):
+                           ("outputs", out.outputs), ("beliefs", out.belief), ("values", out.value)):
             record[key].append(value)
         if t == horizon:
             break
@@ -116,6 +132,7 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
         previous_actions=torch.stack(record["previous"]),
         actions=torch.stack(record["actions"]) if record["actions"] else empty,
         outputs=torch.stack(record["outputs"]),
+        beliefs=torch.stack(record["beliefs"]),
         values=torch.stack(record["values"]),
         log_probs=torch.stack(record["log_probs"]) if record["log_probs"] else empty[..., 0],
     )

@@ -1,6 +1,24 @@
-"""Patch attacks through the 3-D world, registered by name (`create_attack`)."""
+"""Patch attacks through the 3-D world, registered by name (`create_attack`).
 
-from reinead.attacks import sign_gradient  # noqa: F401  (registers fgsm, pgd, mim, eot, usp)
-from reinead.attacks.base import ATTACKS, Attack, AttackResult, AttackTarget, create_attack
+White box on the backbone: fgsm, pgd, mim, eot, uap, sib, genap. Transfer: transfer.
+Query-based: rgf, nattack. Adaptive, on the whole defender: usp, perception, policy,
+full_pipeline.
+"""
 
-__all__ = ["ATTACKS", "Attack", "AttackResult", "AttackTarget", "create_attack"]
+from reinead.attacks import (  # noqa: F401  (each module registers its attacks)
+    eot,
+    full_pipeline,
+    genap,
+    nattack,
+    perception,
+    pgd,
+    policy,
+    rgf,
+    sib,
+    transfer,
+    uap,
+    usp,
+)
+from reinead.attacks.base import ATTACKS, THREATS, Attack, AttackResult, AttackTarget, create_attack
+
+__all__ = ["ATTACKS", "THREATS", "Attack", "AttackResult", "AttackTarget", "create_attack"]

@@ -2,16 +2,22 @@
 
 An attack optimises one patch texture per scene on the 3-D object, through the renderer,
 so the patch is the same from every view; it keeps the texture in [0, 1] and inside the
-shape's texel mask, and reports what it cost.
+shape's texel mask, and reports what it cost. Its `threat` says what it may use:
+
+- "white_box": gradients of the backbone alone (adversary-agnostic: one patch per scene
+  serves every defender, as in the paper's tables);
+- "transfer": gradients of a surrogate model only, never of the target;
+- "query": the defended system's outputs only, within a counted query budget;
+- "adaptive": gradients of the whole defended system, run against each defender.
 """
 
 from __future__ import annotations
 
 import time
-import tracemalloc
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -19,7 +25,10 @@ import torch
 
 from reinead.defenses.base import Defense
 from reinead.errors import ConfigError
+from reinead.memory import PeakMemory
 from reinead.world.scene import Scene
+
+THREATS = ("white_box", "transfer", "query", "adaptive")
 
 
 @dataclass
@@ -27,9 +36,9 @@ class AttackTarget:
     """A defender on a set of scenes: everything an attack may query.
 
     Attributes:
-        defense: the defended system; white-box attacks on the backbone use `defense.backbone`,
-            adaptive attacks backpropagate through `defense.predict`.
-        scenes: B scenes carrying patches.
+        defense: the defended system; white-box attacks use `defense.backbone`, adaptive
+            attacks backpropagate through `defense.respond`, query attacks read its outputs.
+        scenes: B scenes carrying patches (their shape and size are the attack's).
         labels: B true labels.
         initial_states: B x 2 first views (yaw, pitch) of the evaluation episodes.
         mask: 1 x h x w texels of the patch texture the shape shows.
@@ -43,10 +52,21 @@ class AttackTarget:
     mask: torch.Tensor
     generator: torch.Generator
 
+    @cached_property
+    def clean_scenes(self) -> list[Scene]:
+        """The same objects without the patch: the benign views of feature and belief attacks."""
+        return [Scene(scene.asset) for scene in self.scenes]
+
+    def views(self, count: int) -> list[np.ndarray]:
+        """`count` draws of B states uniform over the feasible region (EoT's 3-D transformations)."""
+        rng = np.random.default_rng(int(torch.randint(2**31, (1,), generator=self.generator)))
+        return [self.defense.dynamics.sample_states(rng, len(self.scenes)) for _ in range(count)]
+
 
 @dataclass(frozen=True)
 class AttackCost:
-    """What an attack spent: gradient iterations, model queries, wall time, peak Python memory."""
+    """What an attack spent: gradient iterations, model queries per scene, wall time, peak memory
+    (`reinead.memory.PeakMemory`: the network device's tensors, or the process's resident memory)."""
 
     iterations: int
     queries: int
@@ -56,7 +76,8 @@ class AttackCost:
 
 class Optimised(NamedTuple):
     """What `Attack.optimise` returns: patches, final objective per scene, the mean objective
-    before each iteration and after the last (to judge convergence), iterations and queries."""
+    before each iteration and after the last (to judge convergence), iterations and queries
+    per scene."""
 
     patches: torch.Tensor
     objective: torch.Tensor
@@ -80,6 +101,16 @@ class Attack(ABC):
     """One attack; a dataclass of its parameters, validated at construction."""
 
     name: str
+    threat: str
+
+    @property
+    def per_defense(self) -> bool:
+        """Whether the attack must be run against each defender (it queries the defended system)."""
+        return self.threat in ("query", "adaptive")
+
+    @abstractmethod
+    def objective(self, target: AttackTarget, patches: torch.Tensor) -> torch.Tensor:
+        """B values the attack maximises (random draws come from `target.generator`)."""
 
     @abstractmethod
     def optimise(self, target: AttackTarget, patches: torch.Tensor) -> Optimised:
@@ -88,12 +119,10 @@ class Attack(ABC):
     def run(self, target: AttackTarget, size: int = 32) -> AttackResult:
         """Attack from uniform-noise patches of `size` x `size` texels."""
         start = time.perf_counter()
-        tracemalloc.start()
         init = torch.rand(len(target.scenes), 3, size, size, generator=target.generator)
-        done = self.optimise(target, init)
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-        cost = AttackCost(done.iterations, done.queries, time.perf_counter() - start, peak / 2**20)
+        with PeakMemory(target.defense.backbone.device) as memory:
+            done = self.optimise(target, init)
+        cost = AttackCost(done.iterations, done.queries, time.perf_counter() - start, memory.mib)
         return AttackResult(done.patches.detach(), done.objective.detach(), done.history, cost)
 
 
@@ -102,6 +131,8 @@ ATTACKS: dict[str, type[Attack]] = {}
 
 def register(cls: type[Attack]) -> type[Attack]:
     """Class decorator: file the attack under its `name`."""
+    if cls.threat not in THREATS:
+        raise ValueError(f"attack {cls.name} declares threat {cls.threat!r}; choose from {THREATS}")
     ATTACKS[cls.name] = cls
     return cls
 
@@ -116,3 +147,10 @@ def create_attack(name: str, **params: object) -> Attack:
     if unknown:
         raise ConfigError(f"attack {name} has no parameter {', '.join(unknown)}; it takes {', '.join(sorted(known))}")
     return cls(**params)
+
+
+def check_positive(**values: float) -> None:
+    """Refuse any value that is not > 0, naming it."""
+    for key, value in values.items():
+        if not value > 0:
+            raise ConfigError(f"{key} must be positive, got {value}")

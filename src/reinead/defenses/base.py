@@ -1,24 +1,43 @@
 """The interface every defender answers, so attacks and evaluation never special-case one.
 
-`predict` returns the task outputs after each step of an episode (one row for a
-single-view defender): the last row is the defender's answer. It is differentiable with
-respect to the patch textures, which is what white-box and adaptive attacks need, and it
-takes the actions to follow when an attack draws them (the uniform superset policy).
+`respond` plays B episodes and returns what the defender said after each step (one row for
+a single-view defender; the last row is its answer), the beliefs it said it from, and the
+actions its policy chose. Everything is differentiable with respect to the patch textures,
+which is what white-box and adaptive attacks need; it takes the actions to follow when an
+attack draws them (the uniform superset policy), and can recompute its observations in the
+backward pass instead of storing them (gradient checkpointing, for long trajectories).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 import torch
 
 from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
+from reinead.rollout import observe
 from reinead.tasks.base import Task
 from reinead.world.scene import Scene
 from reinead.world.world import World
+
+
+class Response(NamedTuple):
+    """What a defender did in B episodes of horizon H.
+
+    Attributes:
+        outputs: (H + 1) x B x K task outputs after each step; the last row is the answer.
+        beliefs: (H + 1) x B x d the internal state each output is read from (the belief b_t
+            of the paper; backbone features for a passive model).
+        actions: H x B x 2 the actions taken, in degrees (with gradients where a policy chose them).
+    """
+
+    outputs: torch.Tensor
+    beliefs: torch.Tensor
+    actions: torch.Tensor
 
 
 class Defense(ABC):
@@ -38,9 +57,15 @@ class Defense(ABC):
         self.world, self.backbone, self.task, self.dynamics = world, backbone, task, dynamics
 
     @abstractmethod
+    def respond(self, scenes: Sequence[Scene], patches: torch.Tensor | None, initial_states: np.ndarray,
+                generator: torch.Generator | None = None, actions: torch.Tensor | None = None,
+                checkpointing: bool = False) -> Response:
+        """Play the episodes; `actions` (horizon x B x 2) overrides the policy."""
+
     def predict(self, scenes: Sequence[Scene], patches: torch.Tensor | None, initial_states: np.ndarray,
                 generator: torch.Generator | None = None, actions: torch.Tensor | None = None) -> torch.Tensor:
-        """(horizon + 1) x B x K outputs after each step; `actions` (horizon x B x 2) overrides the policy."""
+        """(horizon + 1) x B x K outputs after each step."""
+        return self.respond(scenes, patches, initial_states, generator, actions).outputs
 
 
 class Undefended(Defense):
@@ -49,5 +74,7 @@ class Undefended(Defense):
     name = "undefended"
     horizon = 0
 
-    def predict(self, scenes, patches, initial_states, generator=None, actions=None) -> torch.Tensor:
-        return self.backbone(self.world.render(scenes, initial_states, patches).image)[None]
+    def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False):
+        features = observe(self.world, self.backbone, scenes, initial_states, patches, checkpointing)
+        return Response(self.backbone.forward_head(features)[None], features[None],
+                        torch.zeros(0, len(scenes), 2, device=features.device))

@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from reinead.defenses.base import Defense
-from reinead.rollout import uniform_actions
+from reinead.defenses.base import Defense, Response
+from reinead.rollout import observe, uniform_actions
 
 
 class RandomMovement(Defense):
-    """A multi-view ensemble along a random trajectory (actions uniform over the bounds)."""
+    """A multi-view ensemble along a random trajectory (actions uniform over the bounds); its
+    belief after t steps is the mean of the features of the views seen so far."""
 
     name = "random_movement"
     stochastic = True
@@ -19,14 +20,17 @@ class RandomMovement(Defense):
         super().__init__(world, backbone, task, dynamics)
         self.horizon = horizon
 
-    def predict(self, scenes, patches, initial_states, generator=None, actions=None) -> torch.Tensor:
+    def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False):
         if actions is None:
             actions = uniform_actions(generator, self.horizon, len(scenes), self.dynamics)
         states = np.asarray(initial_states, dtype=np.float64)
-        views, fused = [], []
+        features = []
         for t in range(self.horizon + 1):
-            views.append(self.backbone(self.world.render(scenes, states, patches).image))
-            fused.append(self.task.fuse(torch.stack(views)))
+            features.append(observe(self.world, self.backbone, scenes, states, patches, checkpointing))
             if t < self.horizon:
                 states = self.dynamics.transition(states, actions[t].detach().cpu().numpy().astype(np.float64))
-        return torch.stack(fused)
+        features = torch.stack(features)
+        views = self.backbone.forward_head(features)
+        fused = torch.stack([self.task.fuse(views[: t + 1]) for t in range(len(views))])
+        seen = torch.arange(1, len(features) + 1, device=features.device).view(-1, 1, 1)
+        return Response(fused, features.cumsum(0) / seen, actions.to(features.device))

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import torch
-
-from reinead.defenses.base import Defense
+from reinead.defenses.base import Defense, Response
 from reinead.models.defender import ActiveDefender
 from reinead.rollout import rollout
 
@@ -18,7 +16,8 @@ class ReinEAD(Defense):
         super().__init__(world, backbone, task, dynamics)
         self.defender, self.horizon, self.name = defender, horizon, name
 
-    def predict(self, scenes, patches, initial_states, generator=None, actions=None) -> torch.Tensor:
+    def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False):
         policy = "mean" if actions is None else actions
-        return rollout(self.world, self.backbone, self.defender, scenes, patches, initial_states,
-                       self.dynamics, self.horizon, policy, generator).outputs
+        trajectory = rollout(self.world, self.backbone, self.defender, scenes, patches, initial_states,
+                             self.dynamics, self.horizon, policy, generator, checkpointing)
+        return Response(trajectory.outputs, trajectory.beliefs, trajectory.actions)

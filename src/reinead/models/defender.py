@@ -48,6 +48,8 @@ class DefenderOutput(NamedTuple):
     """Mean of the next camera action (d_yaw, d_pitch) in degrees: B x 2 or B x T x 2."""
     value: Tensor
     """Value estimate: B or B x T."""
+    belief: Tensor
+    """The transformer's output b_t that the heads read: B x d or B x T x d."""
 
 
 class ActiveDefender(nn.Module):
@@ -108,7 +110,7 @@ class ActiveDefender(nn.Module):
 
     def _heads(self, h: Tensor) -> DefenderOutput:
         action_mean = torch.tanh(self.action_head(h)) * self.max_step
-        return DefenderOutput(self.task_head(h), action_mean, self.value_head(h).squeeze(-1))
+        return DefenderOutput(self.task_head(h), action_mean, self.value_head(h).squeeze(-1), h)
 
     def forward(self, features: Tensor, states: Tensor, previous_actions: Tensor) -> DefenderOutput:
         """Predict at every step of a prefix (causal: step t sees only steps <= t).

@@ -1,0 +1,83 @@
+"""The loop most attacks share: sign-gradient ascent on the patch textures, with momentum.
+
+Each step moves the patches by alpha along the sign of the (momentum-averaged, L1-normalised)
+gradient of the objective, clips them to [0, 1] and leaves the texels outside the shape's
+mask untouched (Goodfellow et al. 2015; Madry et al. 2018; Dong et al. 2018). The attacks
+that use it differ only in their objective, that is in what they query.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from reinead.attacks.base import Attack, AttackTarget, Optimised
+from reinead.errors import ConfigError
+from reinead.models.backbone import Backbone
+
+Objective = Callable[[torch.Tensor], torch.Tensor]
+
+
+def sign_gradient_ascent(objective: Objective, patches: torch.Tensor, mask: torch.Tensor, steps: int, alpha: float,
+                         momentum: float) -> tuple[torch.Tensor, torch.Tensor, list[float]]:
+    """Maximise objective(patches) -> B values; returns the patches, their last objective and the
+    mean objective before every step and after the last."""
+    patches = patches.clone()
+    velocity = torch.zeros_like(patches)
+    history = []
+    for _ in range(steps):
+        patches.requires_grad_(True)
+        value = objective(patches)
+        history.append(value.mean().item())
+        (gradient,) = torch.autograd.grad(value.sum(), patches)
+        scale = gradient.abs().mean(dim=(1, 2, 3), keepdim=True).clamp_min(1e-12)
+        velocity = momentum * velocity + gradient / scale
+        with torch.no_grad():
+            stepped = (patches + alpha * velocity.sign()).clamp(0.0, 1.0)
+            patches = torch.where(mask.bool(), stepped, patches)
+    with torch.no_grad():
+        final = objective(patches)
+    return patches, final, [*history, final.mean().item()]
+
+
+class SignGradientAttack(Attack):
+    """Parameters and `optimise` of the attacks that climb their objective by `sign_gradient_ascent`.
+
+    Attributes (dataclass fields of the subclasses): steps N, step size alpha, momentum mu,
+    and samples M, the views or trajectories each evaluation of the objective averages.
+    """
+
+    steps: int
+    alpha: float
+    momentum: float
+    samples: int
+
+    def __post_init__(self) -> None:
+        if self.steps < 1:
+            raise ConfigError(f"steps must be at least 1, got {self.steps}")
+        if not 0.0 < self.alpha <= 1.0:
+            raise ConfigError(f"alpha must lie in (0, 1], got {self.alpha}")
+        if self.samples < 1:
+            raise ConfigError(f"samples must be at least 1, got {self.samples}")
+        if self.momentum < 0.0:
+            raise ConfigError(f"momentum must not be negative, got {self.momentum}")
+
+    def optimise(self, target, patches):
+        patches, value, history = sign_gradient_ascent(lambda p: self.objective(target, p), patches, target.mask,
+                                                       self.steps, self.alpha, self.momentum)
+        return Optimised(patches, value, history, self.steps, (self.steps + 1) * self.samples)
+
+
+def backbone_loss(target: AttackTarget, patches: torch.Tensor, states: np.ndarray,
+                  backbone: Backbone | None = None) -> torch.Tensor:
+    """B task losses of a backbone (the defender's own unless another is given) on one view per scene."""
+    backbone = target.defense.backbone if backbone is None else backbone
+    outputs = backbone(target.defense.world.render(target.scenes, states, patches).image)
+    return target.defense.task.attack_loss(outputs, target.labels)
+
+
+def over_views(target: AttackTarget, samples: int, value: Callable[[np.ndarray], torch.Tensor]) -> torch.Tensor:
+    """The mean of value(states) -> B over `samples` draws of views from the feasible region."""
+    return torch.stack([value(states) for states in target.views(samples)]).mean(0)

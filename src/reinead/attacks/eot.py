@@ -1,0 +1,37 @@
+"""EoT over views (Athalye et al. 2018; the MeshAdv form of the paper's appendix D.3).
+
+Threat model: white box on the backbone; the attacker knows the feasible region of the
+camera but not the defender's trajectory, so it maximises the backbone's loss in
+expectation over M views drawn uniformly from that region at every step (paper: N = 100,
+alpha = 8/255, M = 128 for classification).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from reinead.attacks.ascent import SignGradientAttack, backbone_loss, over_views
+from reinead.attacks.base import AttackTarget, register
+
+
+def expected_loss(target: AttackTarget, patches: torch.Tensor, samples: int) -> torch.Tensor:
+    """B backbone losses averaged over `samples` random feasible views."""
+    return over_views(target, samples, lambda states: backbone_loss(target, patches, states))
+
+
+@register
+@dataclass
+class EoT(SignGradientAttack):
+    """The backbone's loss averaged over M random feasible views per step."""
+
+    name = "eot"
+    threat = "white_box"
+    steps: int = 100
+    alpha: float = 8 / 255
+    momentum: float = 1.0
+    samples: int = 8
+
+    def objective(self, target, patches):
+        return expected_loss(target, patches, self.samples)

@@ -1,0 +1,43 @@
+"""The adaptive attack on the whole pipeline along its true trajectory (paper appendix C.3).
+
+Threat model: white box on the whole defender. The patch maximises the loss of the
+defender's final prediction along the trajectory its own policy takes, backpropagating
+through every observation, the backbone and the transformer's whole history. Storing that
+graph grows with the horizon (the paper: 4 steps took about 90 GB), so each observation is
+recomputed during the backward pass instead (gradient checkpointing, Chen et al. 2016).
+
+The renderer casts rays, so it is not differentiable in the camera pose: the gradient does
+not follow the patch's effect on where the policy moves the camera next; it follows
+everything else, including the defender's reading of each observation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from reinead.attacks.ascent import SignGradientAttack
+from reinead.attacks.base import register
+
+
+@register
+@dataclass
+class FullPipeline(SignGradientAttack):
+    """The final loss along the defender's own trajectory, with gradient checkpointing; averaged
+    over M episodes when the defender draws its trajectory at random."""
+
+    name = "full_pipeline"
+    threat = "adaptive"
+    steps: int = 100
+    alpha: float = 8 / 255
+    momentum: float = 1.0
+    samples: int = 1
+    checkpointing: bool = True
+
+    def objective(self, target, patches):
+        defense = target.defense
+        losses = [defense.task.attack_loss(defense.respond(target.scenes, patches, target.initial_states,
+                                                           target.generator, checkpointing=self.checkpointing)
+                                           .outputs[-1], target.labels) for _ in range(self.samples)]
+        return torch.stack(losses).mean(0)

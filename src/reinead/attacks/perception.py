@@ -1,0 +1,43 @@
+"""The adaptive attack on the perception sub-module (paper appendix C.3, after Sabour et al. 2016).
+
+Threat model: white box on the whole defender. Instead of the task loss, the patch corrupts
+what the defender believes: it maximises the squared Euclidean distance between the belief
+b_H after the last step with the patch and the benign belief b_H^+ of the same trajectory
+without it, in expectation over M trajectories of uniform random actions (the superset
+policy of USP). The belief is the transformer's output for Rein-EAD and the backbone's
+features (averaged over the views so far) for passive models.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from reinead.attacks.ascent import SignGradientAttack
+from reinead.attacks.base import register
+from reinead.rollout import uniform_actions
+
+
+@register
+@dataclass
+class Perception(SignGradientAttack):
+    """||b_H - b_H^+||^2 averaged over M uniform random trajectories."""
+
+    name = "perception"
+    threat = "adaptive"
+    steps: int = 100
+    alpha: float = 8 / 255
+    momentum: float = 1.0
+    samples: int = 2
+
+    def objective(self, target, patches):
+        defense = target.defense
+        distances = []
+        for _ in range(self.samples):
+            actions = uniform_actions(target.generator, defense.horizon, len(target.scenes), defense.dynamics)
+            attacked = defense.respond(target.scenes, patches, target.initial_states, actions=actions).beliefs[-1]
+            with torch.no_grad():
+                benign = defense.respond(target.clean_scenes, None, target.initial_states, actions=actions).beliefs[-1]
+            distances.append((attacked - benign).pow(2).sum(-1))
+        return torch.stack(distances).mean(0)

@@ -1,0 +1,45 @@
+"""RGF, random gradient-free optimisation (Ghadimi and Lan 2013; the paper's appendix D.3).
+
+Threat model: black box, scores only (`reinead.attacks.query`). Each iteration estimates the
+gradient of the defender's loss from S random Gaussian directions u_i on the patch's texels,
+g = mean_i (L(p + sigma u_i) - L(p)) / sigma * u_i (S + 1 queries), and takes a sign step of
+size alpha inside [0, 1] and the mask (paper: 10,000 queries, S = 100, alpha = 0.05).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from reinead.attacks.base import Optimised, register
+from reinead.attacks.query import QueryAttack
+
+
+@register
+@dataclass
+class RGF(QueryAttack):
+    """Finite differences along random directions, then a sign step."""
+
+    name = "rgf"
+    threat = "query"
+    alpha: float = 0.05
+
+    @property
+    def per_iteration(self) -> int:
+        return self.samples + 1
+
+    def optimise(self, target, patches):
+        mask = target.mask.bool()
+        history = []
+        for _ in range(self.iterations):
+            score = self.objective(target, patches)
+            history.append(score.mean().item())
+            directions = torch.randn(self.samples, *patches.shape, generator=target.generator) * mask
+            probes = (patches + self.sigma * directions).clamp(0.0, 1.0)
+            change = (self.probe(target, probes) - score) / self.sigma
+            gradient = (change[..., None, None, None] * directions).mean(0)
+            patches = torch.where(mask, (patches + self.alpha * gradient.sign()).clamp(0.0, 1.0), patches)
+        final = self.objective(target, patches)
+        return Optimised(patches, final, [*history, final.mean().item()], self.iterations,
+                         self.iterations * self.per_iteration + 1)
