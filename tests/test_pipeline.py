@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import pytest
+import torch
 
 from reinead.config import apply_overrides
 from reinead.errors import ConfigError
@@ -68,3 +69,57 @@ def test_a_device_this_machine_lacks_is_refused_before_anything_is_written(tmp_p
     assert not (tmp_path / "d").exists()
     result = reinead("train", "--preset", "tiny", "--out", str(tmp_path / "t"), "--device", "tpu")
     assert result.returncode == 2 and "device" in result.stderr
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny") / "run"
+    result = reinead("train", "--preset", "tiny", "--out", str(out), "--set", "online.iterations=2")
+    assert result.returncode == 0, result.stderr[-2000:]
+    return out
+
+
+def test_attack_lists_the_registry():
+    from reinead.attacks import ATTACKS
+
+    result = reinead("attack", "--list")
+    assert result.returncode == 0 and result.stdout.split() == sorted(ATTACKS)
+
+
+@pytest.mark.slow
+def test_attack_a_trained_defender_writes_patches_success_and_cost(tiny_run, tmp_path):
+    out = tmp_path / "pgd"
+    result = reinead("attack", "--attack", "pgd", "--defender", str(tiny_run), "--preset", "quick", "--limit", "4",
+                     "--out", str(out))
+    assert result.returncode == 0, result.stderr[-2000:]
+    report = json.loads((out / "results.json").read_text())
+    assert report["attack"] == "pgd" and report["defense"] == "rein_ead" and report["params"] == {"steps": 10}
+    assert len(report["scenes"]) == 4 and 0 <= report["asr"] <= 1
+    assert report["cost"]["iterations"] == 10 and len(report["objective"]) == 11
+    saved = torch.load(out / "patches.pt", weights_only=True)
+    assert saved["patches"].shape == (4, 3, 32, 32)
+    assert (out / "patches.png").is_file() and "| pgd | rein_ead | 4 |" in result.stdout
+
+    star = tmp_path / "star"
+    result = reinead("attack", "--attack", "usp", "--defender", str(tiny_run / "checkpoints" / "defender_online.pt"),
+                     "--defense", "undefended", "--set", "steps=2", "--set", "samples=1", "--shape", "star",
+                     "--fraction", "0.3", "--limit", "2", "--out", str(star))
+    assert result.returncode == 0, result.stderr[-2000:]
+    report = json.loads((star / "results.json").read_text())
+    assert report["patch_shape"] == "star" and report["patch_fraction"] == 0.3 and report["defense"] == "undefended"
+    mask = torch.load(star / "patches.pt", weights_only=True)["mask"]
+    assert 0.2 < mask.mean() < 0.8  # the star's texels, not the rectangle's
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("args", "message"), [
+    (["--attack", "pgd", "--defense", "jpeg"], "unknown defense 'jpeg'"),
+    (["--attack", "deepfool"], "unknown attack 'deepfool'"),
+    (["--attack", "mim", "--set", "alpha=2"], "alpha must lie in (0, 1]"),
+    (["--attack", "mim", "--shape", "blob"], "unknown patch shape 'blob'"),
+])
+def test_attack_refuses_bad_input_and_writes_nothing(tiny_run, tmp_path, args, message):
+    out = tmp_path / "out"
+    result = reinead("attack", "--defender", str(tiny_run), "--out", str(out), *args)
+    assert result.returncode == 2 and message in result.stderr, result.stderr[-2000:]
+    assert not out.exists()

@@ -1,4 +1,4 @@
-"""Benchmarks that print figures: `reinead bench render` measures the renderer.
+"""Benchmarks that print figures: `reinead bench render | defender | attacks`.
 
 Speed targets live here, not in the tests: a benchmark reports medians of repeated runs
 measured in one process, and the ratio of two costs measured side by side.
@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from reinead.progress import progress
 from reinead.world.raycast import worker_count, worker_pool
 from reinead.world.world import World, WorldConfig
 
@@ -115,3 +116,85 @@ def bench_defender(runs: int = 21, steps: int = 32, image_size: int = 64) -> Def
                 lambda t=t: defender(features[:, :t + 1], states[:, :t + 1], actions[:, :t + 1]), 5))
             _, cache = defender.step(features[:, t], states[:, t], actions[:, t], cache)
     return DefenderBenchmark(*figures[1], *figures[64], step_ms, prefix_ms)
+
+
+@dataclass(frozen=True)
+class AttackBenchmark:
+    """Figures of `bench attacks`: the full-pipeline attack's memory with and without gradient
+    checkpointing, and the seconds one iteration of every attack takes."""
+
+    batch: int
+    horizon: int
+    peak_mib_plain: float
+    peak_mib_checkpointing: float
+    seconds_plain: float
+    seconds_checkpointing: float
+    seconds_per_iteration: dict[str, float]
+
+
+def _bench_target(batch: int, horizon: int):
+    """An untrained Rein-EAD (speed and memory do not depend on the weights) on `batch` test
+    scenes of a small world of all classes, and its attack target."""
+    from reinead.attacks import AttackTarget
+    from reinead.defenses.rein_ead import ReinEAD
+    from reinead.env import OrbitDynamics
+    from reinead.models.backbone import SmallCNN, freeze
+    from reinead.models.defender import ActiveDefender
+    from reinead.tasks import Classification
+
+    torch.manual_seed(0)
+    world = World(WorldConfig(train_instances=4, test_instances=max(1, -(-batch // 12))))
+    dynamics = OrbitDynamics(horizon=horizon)
+    task = Classification(len(world.class_names))
+    backbone = freeze(SmallCNN(task.num_outputs))
+    defender = ActiveDefender(backbone.num_features, task.num_outputs, dynamics.max_step, tuple(dynamics.low),
+                              tuple(dynamics.high)).eval().requires_grad_(False)
+    defense = ReinEAD(world, backbone, task, dynamics, defender, horizon)
+    scenes = [world.scene("test", i) for i in range(batch)]
+    labels = torch.from_numpy(world.library.labels("test")[:batch])
+    states = dynamics.initial_states(np.random.default_rng(0), batch)
+    return AttackTarget(defense, scenes, labels, states, world.patch_mask(), torch.Generator().manual_seed(0))
+
+
+def pipeline_iteration(batch: int, horizon: int, checkpointing: bool) -> tuple[float, float]:
+    """Peak MiB and seconds of one full-pipeline gradient; run it in a fresh process so that no
+    earlier work has raised the memory the measurement starts from."""
+    from reinead.attacks import create_attack
+    from reinead.memory import PeakMemory
+
+    target = _bench_target(batch, horizon)
+    attack = create_attack("full_pipeline", checkpointing=checkpointing)
+    patches = torch.rand(batch, 3, 32, 32)
+    with torch.no_grad():
+        attack.objective(target, patches)  # builds the scenes' ray casters before measuring
+    start = time.perf_counter()
+    with PeakMemory() as memory:
+        leaf = patches.clone().requires_grad_(True)
+        torch.autograd.grad(attack.objective(target, leaf).sum(), leaf)
+    return memory.mib, time.perf_counter() - start
+
+
+def bench_attacks(batch: int = 16, horizon: int = 8, iterations: int = 2) -> AttackBenchmark:
+    """Memory of the full-pipeline attack at `horizon` steps (each case in its own process),
+    then seconds per iteration of every attack with its quick preset, at horizon 4."""
+    import multiprocessing
+
+    from reinead.attacks import ATTACKS, create_attack
+    from reinead.attacks.presets import preset_parameters
+
+    with multiprocessing.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
+        plain, checkpointed = (pool.apply(pipeline_iteration, (batch, horizon, flag)) for flag in (False, True))
+    target = _bench_target(batch, 4)
+    seconds = {}
+    for name in progress(sorted(ATTACKS), "attacks"):
+        params = preset_parameters("quick", name)
+        if ATTACKS[name].threat == "query":
+            params["queries"] = iterations * (params["samples"] + 1) + 1
+        elif name != "fgsm":
+            params["steps"] = iterations
+        attack = create_attack(name, **params)
+        if name == "transfer":
+            attack.surrogate_for(target)  # trains the surrogate outside the timing
+        result = attack.run(target)
+        seconds[name] = result.cost.seconds / max(1, result.cost.iterations)
+    return AttackBenchmark(batch, horizon, plain[0], checkpointed[0], plain[1], checkpointed[1], seconds)

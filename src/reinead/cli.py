@@ -1,4 +1,4 @@
-"""The command line: `reinead demo | render | bench`.
+"""The command line: `reinead demo | train | attack | render | bench`.
 
 Every command reports bad input in one line on stderr and exits with status 2, and writes
 its files whole or not at all.
@@ -107,8 +107,36 @@ def command_train(args: argparse.Namespace) -> None:
           f"{100 * trained.backbone_metrics['clean_test_accuracy']:.1f} %)")
 
 
+def command_attack(args: argparse.Namespace) -> None:
+    from reinead.attacks import ATTACKS, create_attack
+    from reinead.attacks.presets import preset_parameters
+    from reinead.config import parse_assignment
+    from reinead.eval.attack_report import attack_defense, write_attack_report
+    from reinead.pipeline import build_defenses, evaluation_scenes, load_trained
+
+    if args.list:
+        print("\n".join(sorted(ATTACKS)))
+        return
+    if not args.attack or not args.defender:
+        raise ConfigError("give --attack NAME and --defender CHECKPOINT (or --list to see the attacks)")
+    params = {**preset_parameters(args.preset, args.attack), **dict(map(parse_assignment, args.set))}
+    create_attack(args.attack, **params)  # refuses bad names and parameters before any work
+    folder = Path(args.out or f"reports/attack/{args.attack}-{args.defense}")
+    trained, config = load_trained(Path(args.defender), _device(args.device))
+    defenses = build_defenses(trained, config)
+    if args.defense not in defenses:
+        raise ConfigError(f"unknown defense {args.defense!r}; choose from {', '.join(defenses)}")
+    data = evaluation_scenes(trained.world, config, args.limit, args.shape, args.fraction)
+    report = attack_defense(defenses[args.defense], data, args.attack, params, config.seed)
+    meta = {"checkpoint": args.defender, "preset": args.preset, "patch_shape": args.shape or config.world.patch_shape,
+            "patch_fraction": args.fraction or config.world.patch_fraction}
+    table = write_attack_report(folder, report, [scene.asset.name for scene in data.patched], meta)
+    print(table, end="")
+    print(f"attack: report written to {folder} (results.json, results.md, patches.pt, patches.png)")
+
+
 def command_bench(args: argparse.Namespace) -> None:
-    from reinead.bench import bench_defender, bench_render
+    from reinead.bench import bench_attacks, bench_defender, bench_render
 
     if args.what == "defender":
         figures = bench_defender(runs=args.runs)
@@ -123,8 +151,20 @@ def command_bench(args: argparse.Namespace) -> None:
         if args.json:
             print(json.dumps(asdict(figures)))
         return
+    if args.what == "attacks":
+        figures = bench_attacks(batch=args.batch)
+        print(f"attack benchmark: batch {figures.batch}, untrained Rein-EAD")
+        print(f"  full pipeline, H = {figures.horizon}, one gradient: plain {figures.peak_mib_plain:7.0f} MiB "
+              f"{figures.seconds_plain:6.2f} s; checkpointing {figures.peak_mib_checkpointing:7.0f} MiB "
+              f"{figures.seconds_checkpointing:6.2f} s")
+        print("  seconds per iteration (quick preset, H = 4):")
+        for name, seconds in figures.seconds_per_iteration.items():
+            print(f"    {name:14s} {seconds:8.3f}")
+        if args.json:
+            print(json.dumps(asdict(figures)))
+        return
     if args.what != "render":
-        raise ConfigError(f"unknown benchmark {args.what!r}; choose from: render, defender")
+        raise ConfigError(f"unknown benchmark {args.what!r}; choose from: render, defender, attacks")
     result = bench_render(batch=args.batch, image_size=args.size, runs=args.runs)
     print(f"render benchmark: batch {result.batch}, {result.image_size} x {result.image_size}, "
           f"median of {result.runs} runs, {result.threads} worker threads")
@@ -164,8 +204,24 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--out", required=True, help="PNG file to write")
     render.set_defaults(run=command_render)
 
+    attack = commands.add_parser("attack", help="attack a trained defender with one registered attack")
+    attack.add_argument("--list", action="store_true", help="print the registered attacks, one a line")
+    attack.add_argument("--attack", help="registry name (see --list)")
+    attack.add_argument("--defender", help="run folder or checkpoints/defender_online.pt of a trained run")
+    attack.add_argument("--defense", default="rein_ead",
+                        help="undefended, random_movement, rein_ead_single_view or rein_ead")
+    attack.add_argument("--preset", default="paper", help="paper (the paper's settings) or quick")
+    attack.add_argument("--set", action="append", default=[], metavar="PARAMETER=VALUE",
+                        help="override an attack parameter, e.g. --set steps=50")
+    attack.add_argument("--shape", help="patch shape (default: the run's)")
+    attack.add_argument("--fraction", type=float, help="patch share of the front-view box (default: the run's)")
+    attack.add_argument("--limit", type=int, help="attack the first N test scenes only")
+    attack.add_argument("--out", help="report folder (default reports/attack/ATTACK-DEFENSE)")
+    attack.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
+    attack.set_defaults(run=command_attack)
+
     bench = commands.add_parser("bench", help="benchmarks that print figures")
-    bench.add_argument("what", help="what to measure: render or defender")
+    bench.add_argument("what", help="what to measure: render, defender or attacks")
     bench.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
     bench.add_argument("--batch", type=int, default=64)
     bench.add_argument("--size", type=int, default=64)

@@ -69,16 +69,21 @@ def load_yaml(path: Path) -> dict:
     return data
 
 
+def parse_assignment(assignment: str) -> tuple[str, Any]:
+    """`key=value` as (key, value), the value parsed as JSON, else kept as text."""
+    key, sign, text = assignment.partition("=")
+    if not sign or not key:
+        raise ConfigError(f"override {assignment!r} is not of the form key=value")
+    try:
+        return key, json.loads(text)
+    except json.JSONDecodeError:
+        return key, text
+
+
 def apply_overrides(cls: type, base: Any, assignments: list[str]) -> Any:
-    """Apply `section.field=value` assignments (values parsed as JSON, else kept as text)."""
+    """Apply `section.field=value` assignments (`parse_assignment`)."""
     for assignment in assignments:
-        key, sign, text = assignment.partition("=")
-        if not sign or not key:
-            raise ConfigError(f"override {assignment!r} is not of the form section.field=value")
-        try:
-            value: Any = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
+        key, value = parse_assignment(assignment)
         for part in reversed(key.split(".")):
             value = {part: value}
         base = from_dict(cls, value, "override", base)

@@ -17,12 +17,12 @@ import numpy as np
 import torch
 
 from reinead.config import apply_overrides, from_dict, load_yaml, to_dict
-from reinead.defenses.base import Undefended
+from reinead.defenses.base import Defense, Undefended
 from reinead.defenses.random_movement import RandomMovement
 from reinead.defenses.rein_ead import ReinEAD
 from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
-from reinead.eval.evaluate import evaluate, held_out_scenes
+from reinead.eval.evaluate import HeldOutScenes, evaluate, held_out_scenes
 from reinead.eval.report import episode_picture, write_report
 from reinead.io import write_atomically
 from reinead.models.backbone import create_backbone, freeze
@@ -94,12 +94,13 @@ def preset(name: str) -> RunConfig:
 
 @dataclass
 class Trained:
-    """The artefacts of the training stages, and what each stage took."""
+    """The artefacts of the training stages, and what each stage took (the bank is None when a
+    run is loaded for evaluation only)."""
 
     world: World
     task: Classification
     backbone: torch.nn.Module
-    bank: PatchBank
+    bank: PatchBank | None
     defender: ActiveDefender
     backbone_metrics: dict
     seconds: dict[str, float]
@@ -148,6 +149,13 @@ class Checkpoints:
         write_atomically(self.path(name), lambda target: torch.save(data, target))
 
 
+def restore_backbone(saved: dict, config: RunConfig, task, device: str) -> tuple[torch.nn.Module, dict]:
+    """The backbone and its metrics from its checkpoint's state."""
+    backbone = create_backbone(config.backbone.name, task.num_outputs).to(device)
+    backbone.load_state_dict(saved["state"])
+    return backbone, saved["metrics"]
+
+
 def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = print,
                  device: str = "cpu") -> Trained:
     """Backbone, OAPA, offline and online phases; each stage reuses its checkpoint when there is one,
@@ -171,9 +179,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
         backbone, backbone_metrics = train_backbone(world, task, config.dynamics, config.backbone, record, device)
         checkpoints.save("backbone", "backbone", {"state": backbone.state_dict(), "metrics": backbone_metrics})
     else:
-        backbone = create_backbone(config.backbone.name, task.num_outputs).to(device)
-        backbone.load_state_dict(saved["state"])
-        backbone_metrics = saved["metrics"]
+        backbone, backbone_metrics = restore_backbone(saved, config, task, device)
     backbone = freeze(backbone)
     seconds["backbone"] = time.perf_counter() - stage
     log(f"backbone: clean single-view test accuracy {100 * backbone_metrics['clean_test_accuracy']:.1f} % "
@@ -214,18 +220,57 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds)
 
 
+def build_defenses(trained: Trained, config: RunConfig) -> dict[str, Defense]:
+    """The demo's defenders by name: undefended, random movement, and Rein-EAD with its
+    single-view control, all on the same frozen backbone."""
+    world, task, backbone, dynamics = trained.world, trained.task, trained.backbone, config.dynamics
+    defenses = [Undefended(world, backbone, task, dynamics),
+                RandomMovement(world, backbone, task, dynamics, dynamics.horizon),
+                ReinEAD(world, backbone, task, dynamics, trained.defender, 0, "rein_ead_single_view"),
+                ReinEAD(world, backbone, task, dynamics, trained.defender, dynamics.horizon)]
+    return {defense.name: defense for defense in defenses}
+
+
+def evaluation_scenes(world: World, config: RunConfig, limit: int | None = None, shape: str | None = None,
+                      fraction: float | None = None) -> HeldOutScenes:
+    """The run's held-out test scenes and their first views, the same for every evaluation of it."""
+    return held_out_scenes(world, config.dynamics, config.seed + 7, limit, shape, fraction)
+
+
+def load_trained(path: Path, device: str = "cpu") -> tuple[Trained, RunConfig]:
+    """A trained run from its folder, its checkpoints folder or its defender checkpoint file,
+    with the config it was trained with; nothing is trained, a missing stage is an error."""
+    folder = path / "checkpoints" if (path / "checkpoints").is_dir() else path
+    file = folder / "defender_online.pt" if folder.is_dir() else folder
+    if not file.is_file():
+        raise ConfigError(f"no defender checkpoint at {path}: give a run folder (reinead train --out, "
+                          "reinead demo --out) or its checkpoints/defender_online.pt")
+    saved = torch.load(file, map_location="cpu", weights_only=True)
+    if "config" not in saved or "state" not in saved:
+        raise ConfigError(f"{file} is not a defender checkpoint of reinead")
+    config = from_dict(RunConfig, saved["config"], str(file))
+    backbone_file = file.parent / "backbone.pt"
+    if not backbone_file.is_file():
+        raise ConfigError(f"{file} needs the backbone checkpoint beside it, {backbone_file}, which is missing")
+    world = World(config.world)
+    task = Classification(len(world.class_names))
+    backbone, metrics = restore_backbone(torch.load(backbone_file, map_location="cpu", weights_only=True), config,
+                                         task, device)
+    backbone = freeze(backbone)
+    defender = build_defender(world, backbone, config, task.num_outputs).to(device)
+    defender.load_state_dict(saved["state"])
+    return Trained(world, task, backbone, None, defender.eval(), metrics, {}), config
+
+
 def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = print, device: str = "cpu") -> dict:
     """Train what is missing in `folder/checkpoints`, evaluate, write the report into `folder`."""
     start = time.perf_counter()
     trained = train_stages(config, folder, log, device)
-    world, task, backbone, defender = trained.world, trained.task, trained.backbone, trained.defender
+    world, backbone, defender = trained.world, trained.backbone, trained.defender
     stage = time.perf_counter()
     horizon = config.dynamics.horizon
-    defenses = [Undefended(world, backbone, task, config.dynamics),
-                RandomMovement(world, backbone, task, config.dynamics, horizon),
-                ReinEAD(world, backbone, task, config.dynamics, defender, 0, "rein_ead_single_view"),
-                ReinEAD(world, backbone, task, config.dynamics, defender, horizon)]
-    data = held_out_scenes(world, config.dynamics, config.seed + 7, config.test_limit)
+    defenses = list(build_defenses(trained, config).values())
+    data = evaluation_scenes(world, config, config.test_limit)
     results = evaluate(world, defenses, config.attacks, data, config.seed, log)
     seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage, "total": time.perf_counter() - start}
     meta = {"backbone": trained.backbone_metrics, "patch_fraction": config.world.patch_fraction, "horizon": horizon,

@@ -31,7 +31,7 @@ class EoT(SignGradientAttack):
     steps: int = 100
     alpha: float = 8 / 255
     momentum: float = 1.0
-    samples: int = 8
+    samples: int = 128
 
     def objective(self, target, patches):
         return expected_loss(target, patches, self.samples)

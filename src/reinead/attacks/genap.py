@@ -55,7 +55,7 @@ class GenAP(Attack):
     threat = "white_box"
     steps: int = 150
     lr: float = 0.01
-    samples: int = 8
+    samples: int = 10
     latent_dim: int = 128
     seed: int = 0
 

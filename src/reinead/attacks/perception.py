@@ -29,7 +29,7 @@ class Perception(SignGradientAttack):
     steps: int = 100
     alpha: float = 8 / 255
     momentum: float = 1.0
-    samples: int = 2
+    samples: int = 10
 
     def objective(self, target, patches):
         defense = target.defense

@@ -29,10 +29,10 @@ class SIB(SignGradientAttack):
 
     name = "sib"
     threat = "white_box"
-    steps: int = 100
+    steps: int = 500
     alpha: float = 8 / 255
     momentum: float = 1.0
-    samples: int = 8
+    samples: int = 100
     mu1: float = 0.5
     mu2: float = 0.5
 

@@ -45,7 +45,7 @@ class Transfer(SignGradientAttack):
     steps: int = 100
     alpha: float = 8 / 255
     momentum: float = 1.0
-    samples: int = 8
+    samples: int = 128
     surrogate: str = "small_cnn"
     surrogate_seed: int = 1
     surrogate_epochs: int = 6

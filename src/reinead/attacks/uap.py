@@ -25,10 +25,10 @@ class UAP(SignGradientAttack):
 
     name = "uap"
     threat = "white_box"
-    steps: int = 100
+    steps: int = 500
     alpha: float = 8 / 255
     momentum: float = 1.0
-    samples: int = 8
+    samples: int = 100
 
     def objective(self, target, patches):
         return expected_loss(target, patches, self.samples)

@@ -1,0 +1,31 @@
+"""Attack settings by preset: "paper" is every attack's defaults (the paper's values, which
+the classes document), "quick" a smaller budget for a first look on 2 CPU cores."""
+
+from __future__ import annotations
+
+from reinead.errors import ConfigError
+
+QUICK: dict[str, dict] = {
+    "fgsm": {},
+    "pgd": {"steps": 10},
+    "mim": {"steps": 20},
+    "eot": {"steps": 20, "samples": 4},
+    "uap": {"steps": 20, "samples": 4},
+    "sib": {"steps": 20, "samples": 4},
+    "genap": {"steps": 30, "samples": 4},
+    "transfer": {"steps": 20, "samples": 4, "surrogate_epochs": 4},
+    "rgf": {"queries": 1000, "samples": 20},
+    "nattack": {"queries": 1000, "samples": 20},
+    "usp": {"steps": 20, "samples": 2},
+    "perception": {"steps": 20, "samples": 2},
+    "policy": {"steps": 20},
+    "full_pipeline": {"steps": 20},
+}
+ATTACK_PRESETS = ("paper", "quick")
+
+
+def preset_parameters(preset: str, name: str) -> dict:
+    """The parameters a preset gives an attack."""
+    if preset not in ATTACK_PRESETS:
+        raise ConfigError(f"unknown attack preset {preset!r}; choose from {', '.join(ATTACK_PRESETS)}")
+    return dict(QUICK.get(name, {})) if preset == "quick" else {}

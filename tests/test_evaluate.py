@@ -1,0 +1,35 @@
+"""The evaluation grid: shared and per-defender attacks, and the adaptive worst case."""
+
+import pytest
+import torch
+
+from reinead.defenses.base import Undefended
+from reinead.env import OrbitDynamics
+from reinead.eval.evaluate import ADAPTIVE_WORST, attack_success_rate, evaluate, held_out_scenes
+from reinead.models.backbone import freeze
+from reinead.tasks import Classification
+from reinead.train.backbone import BackboneConfig, train_backbone
+
+
+@pytest.fixture(scope="module")
+def undefended(small_world):
+    task = Classification(3)
+    backbone, _ = train_backbone(small_world, task, OrbitDynamics(), BackboneConfig(epochs=8, views_per_instance=32))
+    return Undefended(small_world, freeze(backbone), task, OrbitDynamics())
+
+
+def test_attack_success_rate_by_hand():
+    clean = torch.tensor([True, True, True, False])
+    attacked = torch.tensor([False, True, False, False])
+    assert attack_success_rate(clean, attacked) == 2 / 3
+    assert attack_success_rate(torch.zeros(3, dtype=torch.bool), attacked[:3]) == 0.0
+
+
+def test_adaptive_worst_is_the_union_of_the_adaptive_attacks(small_world, undefended):
+    data = held_out_scenes(small_world, OrbitDynamics(), seed=1)
+    attacks = {"mim": {"steps": 3}, "usp": {"steps": 3, "samples": 1}, "policy": {"steps": 3}}
+    results = evaluate(small_world, [undefended], attacks, data, log=lambda line: None)
+    asr = results["undefended"].asr
+    assert set(asr) == {"mim", "usp", "policy", ADAPTIVE_WORST}
+    assert max(asr["usp"], asr["policy"]) <= asr[ADAPTIVE_WORST] <= asr["usp"] + asr["policy"]
+    assert results["undefended"].attack_cost["usp"]["iterations"] == 3
