@@ -19,7 +19,6 @@ import torch
 
 from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
-from reinead.rollout import observe
 from reinead.tasks.base import Task
 from reinead.world.scene import Scene
 from reinead.world.world import World
@@ -69,12 +68,22 @@ class Defense(ABC):
 
 
 class Undefended(Defense):
-    """The backbone on the first view s_0, the passive baseline every defense is compared to."""
+    """The backbone on the first view s_0, the passive baseline every defense is compared to.
+
+    Passive input defenses (JPEG, LGS, SAC, PatchZero) are this with `preprocess` overridden:
+    the observation is purified before the backbone sees it, and the purification's backward
+    pass is what their adaptive attacks differentiate through (BPDA, straight-through estimators).
+    """
 
     name = "undefended"
     horizon = 0
 
+    def preprocess(self, images: torch.Tensor) -> torch.Tensor:
+        """B x 3 x H x W observations in [0, 1] as the backbone sees them (unchanged here)."""
+        return images
+
     def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False):
-        features = observe(self.world, self.backbone, scenes, initial_states, patches, checkpointing)
+        images = self.world.render(scenes, initial_states, patches).image
+        features = self.backbone.forward_features(self.preprocess(images))
         return Response(self.backbone.forward_head(features)[None], features[None],
                         torch.zeros(0, len(scenes), 2, device=features.device))
