@@ -1,5 +1,7 @@
 """The evaluation grid: shared and per-defender attacks, and the adaptive worst case."""
 
+import json
+
 import pytest
 import torch
 
@@ -33,3 +35,23 @@ def test_adaptive_worst_is_the_union_of_the_adaptive_attacks(small_world, undefe
     assert set(asr) == {"mim", "usp", "policy", ADAPTIVE_WORST}
     assert max(asr["usp"], asr["policy"]) <= asr[ADAPTIVE_WORST] <= asr["usp"] + asr["policy"]
     assert results["undefended"].attack_cost["usp"]["iterations"] == 3
+
+
+def test_a_stopped_grid_resumes_with_the_cells_it_had_not_finished(small_world, undefended, tmp_path):
+    from reinead.defenses.random_movement import RandomMovement
+
+    moving = RandomMovement(small_world, undefended.backbone, undefended.task, OrbitDynamics(horizon=2), 2)
+    data = held_out_scenes(small_world, OrbitDynamics(), seed=1)
+    attacks = {"fgsm": {}, "usp": {"steps": 2, "samples": 1}}
+    first_lines = []
+    first = evaluate(small_world, [undefended, moving], {"fgsm": {}}, data, log=first_lines.append, seeds=3,
+                     folder=tmp_path)
+    assert len(first_lines) == 1  # fgsm once, shared by both defenders
+    assert len(first["random_movement"].attacked_accuracy_per_step["fgsm"]) == 3  # steps 0..2
+    lines = []
+    again = evaluate(small_world, [undefended, moving], attacks, data, log=lines.append, seeds=3, folder=tmp_path)
+    assert len(lines) == 2 and all("usp" in line for line in lines)  # only the new cells ran
+    assert again["undefended"].asr["fgsm"] == first["undefended"].asr["fgsm"]
+    cells = (tmp_path / "cells.jsonl").read_text().splitlines()
+    assert len(cells) == 2 + 2 + 2  # clean, fgsm, usp for each defender
+    assert len(json.loads(cells[1])["correct"]) == 3  # the random mover, judged with three seeds

@@ -215,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="override an attack parameter, e.g. --set steps=50")
     attack.add_argument("--shape", help="patch shape (default: the run's)")
     attack.add_argument("--fraction", type=float, help="patch share of the front-view box (default: the run's)")
-    attack.add_argument("--limit", type=int, help="attack the first N test scenes only")
+    attack.add_argument("--limit", type=int, help="attack N test scenes spread over the classes (default: all)")
     attack.add_argument("--out", help="report folder (default reports/attack/ATTACK-DEFENSE)")
     attack.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
     attack.set_defaults(run=command_attack)

@@ -46,7 +46,7 @@ class RunConfig:
         dynamics: feasible region, action bound, horizon H.
         backbone, oapa, defender, offline, online: the stages.
         attacks: registry name -> parameters, for the evaluation.
-        test_limit: evaluate on the first N test scenes only (None: all).
+        test_limit: evaluate on N test scenes spread over the classes (None: all).
         seed: seeds everything not seeded by a stage's own config.
     """
 
@@ -94,8 +94,8 @@ def preset(name: str) -> RunConfig:
 
 @dataclass
 class Trained:
-    """The artefacts of the training stages, and what each stage took (the bank is None when a
-    run is loaded for evaluation only)."""
+    """The artefacts of the training stages and the seconds each stage took to train (also when
+    it was loaded from its checkpoint); the bank is None when a run is loaded for evaluation only."""
 
     world: World
     task: Classification
@@ -144,9 +144,15 @@ class Checkpoints:
             raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
         return state
 
-    def save(self, name: str, stage: str, state: dict) -> None:
-        data = {**state, "config": self.stage_config(stage)}
+    def save(self, name: str, stage: str, state: dict, seconds: float) -> None:
+        """Save a stage's state with its config and the seconds it took to make."""
+        data = {**state, "config": self.stage_config(stage), "seconds": seconds}
         write_atomically(self.path(name), lambda target: torch.save(data, target))
+
+
+def saved_seconds(saved: dict) -> float:
+    """How long a checkpointed stage took to train (NaN for checkpoints older than that record)."""
+    return float(saved.get("seconds", float("nan")))
 
 
 def restore_backbone(saved: dict, config: RunConfig, task, device: str) -> tuple[torch.nn.Module, dict]:
@@ -177,11 +183,13 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     saved = checkpoints.load("backbone", "backbone")
     if saved is None:
         backbone, backbone_metrics = train_backbone(world, task, config.dynamics, config.backbone, record, device)
-        checkpoints.save("backbone", "backbone", {"state": backbone.state_dict(), "metrics": backbone_metrics})
+        seconds["backbone"] = time.perf_counter() - stage
+        checkpoints.save("backbone", "backbone", {"state": backbone.state_dict(), "metrics": backbone_metrics},
+                         seconds["backbone"])
     else:
         backbone, backbone_metrics = restore_backbone(saved, config, task, device)
+        seconds["backbone"] = saved_seconds(saved)
     backbone = freeze(backbone)
-    seconds["backbone"] = time.perf_counter() - stage
     log(f"backbone: clean single-view test accuracy {100 * backbone_metrics['clean_test_accuracy']:.1f} % "
         f"({seconds['backbone']:.0f} s)")
 
@@ -189,10 +197,11 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     saved = checkpoints.load("patch_bank", "patch_bank")
     if saved is None:
         bank = build_patch_bank(world, backbone, task, config.dynamics, config.oapa)
-        checkpoints.save("patch_bank", "patch_bank", {"bank": bank.state()})
+        seconds["oapa"] = time.perf_counter() - stage
+        checkpoints.save("patch_bank", "patch_bank", {"bank": bank.state()}, seconds["oapa"])
     else:
         bank = PatchBank(**saved["bank"])
-    seconds["oapa"] = time.perf_counter() - stage
+        seconds["oapa"] = saved_seconds(saved)
     log(f"OAPA: {len(bank.patches)} {bank.attack} patches, mean backbone loss {bank.losses.mean():.2f} "
         f"({seconds['oapa']:.0f} s)")
 
@@ -208,13 +217,14 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
             train(world, backbone, defender, task, bank, config.dynamics, config.dynamics.horizon, phase_config,
                   rng, generator, record, partial)
             state = {"state": defender.state_dict(), "rng": rng.bit_generator.state, "generator": generator.get_state()}
-            checkpoints.save(f"defender_{phase}", phase, state)
+            seconds[phase] = time.perf_counter() - stage
+            checkpoints.save(f"defender_{phase}", phase, state, seconds[phase])
             partial.path.unlink(missing_ok=True)
         else:
             defender.load_state_dict(saved["state"])
             rng.bit_generator.state = saved["rng"]
             generator.set_state(saved["generator"])
-        seconds[phase] = time.perf_counter() - stage
+            seconds[phase] = saved_seconds(saved)
         log(f"{phase} phase done ({seconds[phase]:.0f} s)")
     defender.eval()
     return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds)

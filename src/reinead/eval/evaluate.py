@@ -1,4 +1,4 @@
-"""Clean accuracy and attack success rate of every defender under every attack.
+"""Clean accuracy and attack success rate of every defender under every attack, cell by cell.
 
 Definitions (paper section 4): clean accuracy is the share of test scenes a defender gets
 right without a patch; the attack success rate (ASR) is the share of the scenes it gets
@@ -7,31 +7,45 @@ surrogate (white-box and transfer: adversary-agnostic, as in the paper) make one
 scene that every defender then faces; query-based and adaptive attacks are run against each
 defender in its own right. When more than one adaptive attack runs, `adaptive_worst` counts
 a scene as broken when any of them broke it: the worst case the paper asks to report.
+
+A stochastic defender (random movement) is judged with several seeds of its randomness, and
+its figures are the mean and standard deviation over them. The grid of cells can live in a
+folder: finished cells are appended to `cells.jsonl`, shared patches kept in
+`patches/ATTACK.pt`, so a stopped evaluation resumes with the cells it had not finished.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
 
-from reinead.attacks import AttackResult, AttackTarget, create_attack
+from reinead.attacks import ATTACKS, AttackResult, AttackTarget, create_attack
+from reinead.attacks.base import AttackCost
 from reinead.defenses.base import Defense
+from reinead.io import write_atomically
+from reinead.progress import progress
 from reinead.world.world import World
 
 ADAPTIVE_WORST = "adaptive_worst"
+CLEAN = "clean"
 
 
 @dataclass
 class DefenderResult:
-    """One defender's figures: clean accuracy, accuracy per step, ASR per attack, and for every
-    attack its objective along the iterations and its cost."""
+    """One defender's figures: clean accuracy, accuracy per step, ASR per attack (mean over the
+    seeds of a stochastic defender, with their standard deviation), and for every attack its
+    objective along the iterations and its cost."""
 
     clean_accuracy: float
     clean_accuracy_per_step: list[float]
+    clean_accuracy_std: float = 0.0
     asr: dict[str, float] = field(default_factory=dict)
+    asr_std: dict[str, float] = field(default_factory=dict)
     attacked_accuracy_per_step: dict[str, list[float]] = field(default_factory=dict)
     attack_objective: dict[str, list[float]] = field(default_factory=dict)
     attack_cost: dict[str, dict[str, float]] = field(default_factory=dict)
@@ -51,13 +65,15 @@ class HeldOutScenes:
 
 def held_out_scenes(world: World, dynamics, seed: int, limit: int | None = None, shape: str | None = None,
                     fraction: float | None = None) -> HeldOutScenes:
-    """The first `limit` test scenes (all by default), patched with the given shape and size
-    (the world's by default), and their first views drawn with `seed`."""
-    count = world.num_scenes("test") if limit is None else min(limit, world.num_scenes("test"))
-    indices = range(count)
-    return HeldOutScenes([world.scene("test", i, patched=False) for i in indices],
-                         [world.scene("test", i, shape=shape, fraction=fraction) for i in indices],
-                         torch.from_numpy(world.library.labels("test")[:count]),
+    """`limit` test scenes spread evenly over the split (all by default; the split is ordered by
+    class, so every class keeps its share), patched with the given shape and size (the world's by
+    default), and their first views drawn with `seed`."""
+    total = world.num_scenes("test")
+    count = total if limit is None else min(limit, total)
+    indices = np.linspace(0, total - 1, count).round().astype(int) if count < total else np.arange(total)
+    return HeldOutScenes([world.scene("test", int(i), patched=False) for i in indices],
+                         [world.scene("test", int(i), shape=shape, fraction=fraction) for i in indices],
+                         torch.from_numpy(world.library.labels("test")[indices]),
                          dynamics.initial_states(np.random.default_rng(seed), count), world.patch_mask(shape))
 
 
@@ -90,31 +106,134 @@ def convergence(name: str, against: str, result: AttackResult) -> str:
             f"(last 10 % of iterations: {tail:+.3f})")
 
 
+@dataclass(frozen=True)
+class Cell:
+    """One defender clean or under one attack.
+
+    Attributes:
+        defense, attack: the names (attack "clean" for no patch).
+        correct: per seed, B booleans: the final answer is right.
+        accuracy_per_step: per seed, the accuracy after each step.
+        objective: the attack's mean objective along its iterations (empty when clean).
+        cost: the attack's cost record (empty when clean).
+    """
+
+    defense: str
+    attack: str
+    correct: list[list[bool]]
+    accuracy_per_step: list[list[float]]
+    objective: list[float]
+    cost: dict
+
+
+def judge(defense: Defense, data: HeldOutScenes, patches: torch.Tensor | None, seeds: Sequence[int],
+          attack: str, result: AttackResult | None = None) -> Cell:
+    """The defender's answers on the scenes (patched when `patches` is given) for every seed."""
+    scenes = data.clean if patches is None else data.patched
+    steps = [correct_per_step(defense, scenes, patches, data, seed) for seed in seeds]
+    return Cell(defense.name, attack, [s[-1].tolist() for s in steps], [s.float().mean(1).tolist() for s in steps],
+                [] if result is None else result.history, {} if result is None else asdict(result.cost))
+
+
+class Grid:
+    """The cells of an evaluation; with a folder, kept there and read back from it."""
+
+    def __init__(self, folder: Path | None = None, log: Callable[[str], None] = print) -> None:
+        self.folder, self.log = folder, log
+        self.cells: dict[tuple[str, str], Cell] = {}
+        if folder is not None and (folder / "cells.jsonl").is_file():
+            for line in (folder / "cells.jsonl").read_text().splitlines():
+                if line.strip():
+                    cell = Cell(**json.loads(line))
+                    self.cells[cell.defense, cell.attack] = cell
+
+    def add(self, cell: Cell) -> None:
+        self.cells[cell.defense, cell.attack] = cell
+        if self.folder is not None:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            with (self.folder / "cells.jsonl").open("a") as handle:
+                handle.write(json.dumps(asdict(cell)) + "\n")
+
+    def shared_patches(self, name: str, make: Callable[[], AttackResult]) -> AttackResult:
+        """The patches of an attack every defender faces, made once (and kept in patches/NAME.pt)."""
+        path = None if self.folder is None else self.folder / "patches" / f"{name}.pt"
+        if path is not None and path.is_file():
+            saved = torch.load(path, weights_only=True)
+            return AttackResult(saved["patches"], saved["objective"], saved["history"], AttackCost(**saved["cost"]))
+        result = make()
+        if path is not None:
+            write_atomically(path, lambda target: torch.save(
+                {"patches": result.patches, "objective": result.objective, "history": result.history,
+                 "cost": asdict(result.cost)}, target))
+        return result
+
+    def run(self, defenses: Sequence[Defense], attacks: dict[str, dict], data: HeldOutScenes, seed: int = 0,
+            seeds: int = 1, size: int = 32) -> None:
+        """Fill every missing cell: each defender clean, then under each attack (one patch per scene
+        of `size` texels); a stochastic defender is judged with `seeds` seeds."""
+        built = {name: create_attack(name, **params) for name, params in attacks.items()}
+        shared: dict[str, AttackResult] = {}
+        todo = [(d, a) for a in (CLEAN, *attacks) for d in defenses if (d.name, a) not in self.cells]
+        for defense, name in progress(todo, "evaluation grid"):
+            defense_seeds = [seed + k for k in range(seeds if defense.stochastic else 1)]
+            if name == CLEAN:
+                self.add(judge(defense, data, None, defense_seeds, CLEAN))
+                continue
+            attack = built[name]
+
+            def make(attack=attack, defense=defense, name=name) -> AttackResult:
+                result = attack.run(attack_target(defense, data, seed + 1), size)
+                self.log(convergence(name, defense.name if attack.per_defense else f"the {attack.threat} threat",
+                                     result))
+                return result
+
+            if attack.per_defense:
+                result = make()
+            else:
+                if name not in shared:
+                    shared[name] = self.shared_patches(name, make)
+                result = shared[name]
+            self.add(judge(defense, data, result.patches, defense_seeds, name, result))
+
+    def summary(self, defenses: Sequence[str], attacks: Sequence[str]) -> dict[str, DefenderResult]:
+        """Every defender's figures from its cells (`adaptive_worst` with more than one adaptive attack)."""
+        adaptive = [a for a in attacks if ATTACKS[a].threat == "adaptive"]
+        results = {}
+        for name in defenses:
+            clean = torch.tensor(self.cells[name, CLEAN].correct)
+            accuracy = clean.float().mean(1)
+            entry = DefenderResult(float(accuracy.mean()), _mean(self.cells[name, CLEAN].accuracy_per_step),
+                                   _std(accuracy))
+            broken = torch.zeros_like(clean)
+            for attack in attacks:
+                cell = self.cells[name, attack]
+                attacked = torch.tensor(cell.correct)
+                rates = torch.tensor([attack_success_rate(c, a) for c, a in zip(clean, attacked, strict=True)])
+                entry.asr[attack], entry.asr_std[attack] = float(rates.mean()), _std(rates)
+                entry.attacked_accuracy_per_step[attack] = _mean(cell.accuracy_per_step)
+                entry.attack_objective[attack], entry.attack_cost[attack] = cell.objective, cell.cost
+                if attack in adaptive:
+                    broken |= clean & ~attacked
+            if len(adaptive) > 1:
+                rates = torch.tensor([attack_success_rate(c, ~b) for c, b in zip(clean, broken, strict=True)])
+                entry.asr[ADAPTIVE_WORST], entry.asr_std[ADAPTIVE_WORST] = float(rates.mean()), _std(rates)
+            results[name] = entry
+        return results
+
+
+def _mean(rows: list[list[float]]) -> list[float]:
+    return np.mean(np.asarray(rows, dtype=float), axis=0).tolist()
+
+
+def _std(values: torch.Tensor) -> float:
+    return float(values.std(unbiased=False)) if len(values) > 1 else 0.0
+
+
 def evaluate(world: World, defenses: Sequence[Defense], attacks: dict[str, dict], data: HeldOutScenes,
-             seed: int = 0, log: Callable[[str], None] = print) -> dict[str, DefenderResult]:
-    """Every defender clean and under every attack; `attacks` maps registry names to parameters."""
-    results, clean = {}, {}
-    for defense in defenses:
-        steps = correct_per_step(defense, data.clean, None, data, seed)
-        clean[defense.name] = steps[-1]
-        results[defense.name] = DefenderResult(float(steps[-1].float().mean()), steps.float().mean(1).tolist())
-    broken = {defense.name: torch.zeros(len(data.labels), dtype=torch.bool) for defense in defenses}
-    built = {name: create_attack(name, **params) for name, params in attacks.items()}
-    for name, attack in built.items():
-        result = None
-        for defense in defenses:
-            if result is None or attack.per_defense:
-                result = attack.run(attack_target(defense, data, seed + 1), world.config.patch_texture_size)
-                log(convergence(name, defense.name if attack.per_defense else f"the {attack.threat} threat", result))
-            steps = correct_per_step(defense, data.patched, result.patches, data, seed)
-            entry = results[defense.name]
-            entry.asr[name] = attack_success_rate(clean[defense.name], steps[-1])
-            entry.attacked_accuracy_per_step[name] = steps.float().mean(1).tolist()
-            entry.attack_objective[name] = result.history
-            entry.attack_cost[name] = asdict(result.cost)
-            if attack.threat == "adaptive":
-                broken[defense.name] |= clean[defense.name] & ~steps[-1]
-    if sum(attack.threat == "adaptive" for attack in built.values()) > 1:
-        for defense in defenses:
-            results[defense.name].asr[ADAPTIVE_WORST] = attack_success_rate(clean[defense.name], ~broken[defense.name])
-    return results
+             seed: int = 0, log: Callable[[str], None] = print, seeds: int = 1,
+             folder: Path | None = None) -> dict[str, DefenderResult]:
+    """Every defender clean and under every attack; `attacks` maps registry names to parameters.
+    With a `folder`, finished cells are kept there and a second call only runs the missing ones."""
+    grid = Grid(folder, log)
+    grid.run(defenses, attacks, data, seed, seeds, world.config.patch_texture_size)
+    return grid.summary([d.name for d in defenses], list(attacks))
