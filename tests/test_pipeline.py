@@ -123,3 +123,51 @@ def test_attack_refuses_bad_input_and_writes_nothing(tiny_run, tmp_path, args, m
     result = reinead("attack", "--defender", str(tiny_run), "--out", str(out), *args)
     assert result.returncode == 2 and message in result.stderr, result.stderr[-2000:]
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_evaluate_writes_every_defender_and_resumes(tmp_path):
+    attacks = json.dumps({"eot": {"steps": 2, "samples": 1}, "usp": {"steps": 1, "samples": 1}, "policy": {"steps": 1}})
+    args = ("evaluate", "--preset", "tiny", "--out", "ev", "--set", f"attacks={attacks}", "--set", "iterations=[1]",
+            "--set", "patch_fractions=[0.3]", "--set", "patch_shapes=[\"star\"]")
+    result = reinead(*args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    report = json.loads((tmp_path / "ev" / "results.json").read_text())
+    assert list(report["defenders"]) == ["undefended", "random_movement", "jpeg", "lgs", "sac", "sac_dagger", "pz",
+                                         "pz_dagger", "doa", "rein_ead_single_view", "rein_ead"]
+    for figures in report["defenders"].values():
+        assert set(figures["asr"]) == {"eot", "usp", "policy", "adaptive_worst"}
+        assert figures["asr"]["adaptive_worst"] >= max(figures["asr"]["usp"], figures["asr"]["policy"])
+    assert report["defenders"]["random_movement"]["asr_std"]["eot"] >= 0
+    assert set(report["overhead"]["rein_ead"]) == {"parameters", "training_seconds", "inference_ms"}
+    assert report["sweeps"]["patch_shape"]["settings"] == ["star"]
+    for name in ("loss_landscape", "asr_patch_fraction", "asr_patch_shape", "asr_iterations"):
+        assert (tmp_path / "ev" / "figures" / f"{name}.png").is_file(), name
+    assert "## Computational overhead" in (tmp_path / "ev" / "results.md").read_text()
+
+    again = reinead(*args, cwd=tmp_path)
+    assert again.returncode == 2 and "--resume" in again.stderr
+    cells = (tmp_path / "ev" / "grid" / "cells.jsonl").read_text()
+    resumed = reinead(*args, "--resume", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert (tmp_path / "ev" / "grid" / "cells.jsonl").read_text() == cells  # nothing was run twice
+    assert json.loads((tmp_path / "ev" / "results.json").read_text())["defenders"] == report["defenders"]
+
+
+@pytest.mark.slow
+def test_ablation_trains_every_variant_once_and_shares_the_backbone(tmp_path):
+    from reinead.eval.ablation import VARIANTS, run_ablation
+    from reinead.pipeline import PRESETS
+
+    table = run_ablation(PRESETS["tiny"], tmp_path, {"eot": {"steps": 1, "samples": 1}}, 6, 2, log=lambda line: None)
+    report = json.loads((tmp_path / "results.json").read_text())
+    assert list(report["defenders"]) == ["undefended", "random_movement", *VARIANTS]
+    assert all(f"| {name} |" in table for name in VARIANTS)
+    horizons = {name: torch.load(tmp_path / name / "checkpoints" / "defender_online.pt", weights_only=True)
+                ["config"]["dynamics"]["horizon"] for name in VARIANTS}
+    assert horizons["policy_model"] == 1 and horizons["multi_step"] == 2
+    first = torch.load(tmp_path / "perception_model" / "checkpoints" / "backbone.pt", weights_only=True)
+    copied = torch.load(tmp_path / "oapa_pgd" / "checkpoints" / "backbone.pt", weights_only=True)
+    assert first["seconds"] == copied["seconds"]  # copied from the first variant, not trained again
+    bank = torch.load(tmp_path / "oapa_fgsm" / "checkpoints" / "patch_bank.pt", weights_only=True)
+    assert bank["bank"]["attack"] == "fgsm"

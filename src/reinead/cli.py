@@ -1,4 +1,4 @@
-"""The command line: `reinead demo | train | attack | render | bench`.
+"""The command line: `reinead demo | train | attack | evaluate | render | bench`.
 
 Every command reports bad input in one line on stderr and exits with status 2, and writes
 its files whole or not at all.
@@ -135,6 +135,22 @@ def command_attack(args: argparse.Namespace) -> None:
     print(f"attack: report written to {folder} (results.json, results.md, patches.pt, patches.png)")
 
 
+def command_evaluate(args: argparse.Namespace) -> None:
+    from reinead.config import apply_overrides, from_dict, load_yaml
+    from reinead.eval.benchmark import EvaluateConfig, evaluate_preset, run_evaluation
+
+    folder, device = Path(args.out), _device(args.device)
+    config = evaluate_preset(args.preset)
+    if args.config:
+        config = from_dict(EvaluateConfig, load_yaml(Path(args.config)), args.config, config)
+    config = apply_overrides(EvaluateConfig, config, args.set)
+    outcome = run_evaluation(config, folder, args.resume, device, demo_folder=Path(args.demo))
+    print()
+    print(outcome["table"])
+    print(f"evaluate: report written to {folder} (results.json, results.md, accuracy_per_step.png, figures/) "
+          f"in {outcome['seconds']['total']:.0f} s")
+
+
 def command_bench(args: argparse.Namespace) -> None:
     from reinead.bench import bench_attacks, bench_defender, bench_render
 
@@ -198,6 +214,19 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--resume", action="store_true", help="continue the run in --out where it stopped")
     train.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
     train.set_defaults(run=command_train)
+
+    evaluate = commands.add_parser("evaluate", help="every defender against every attack: the paper's tables "
+                                   "and figures")
+    evaluate.add_argument("--preset", default="quick",
+                          help="quick (about 30 minutes on 2 cores), full, ablation (tables 2 and 4) or tiny")
+    evaluate.add_argument("--config", help="YAML file of EvaluateConfig sections on top of the preset")
+    evaluate.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                          help="override a config field, e.g. --set seeds=5 or --set run.online.iterations=50")
+    evaluate.add_argument("--out", default="reports/evaluate", help="report folder (its grid resumes there)")
+    evaluate.add_argument("--resume", action="store_true", help="finish the evaluation in --out where it stopped")
+    evaluate.add_argument("--demo", default=str(DEMO_DIR), help="a demo run whose checkpoints to reuse when they match")
+    evaluate.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
+    evaluate.set_defaults(run=command_evaluate)
 
     render = commands.add_parser("render", help="a contact sheet: classes x views, with and without patch")
     _add_sheet_arguments(render)

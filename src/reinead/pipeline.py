@@ -247,6 +247,29 @@ def evaluation_scenes(world: World, config: RunConfig, limit: int | None = None,
     return held_out_scenes(world, config.dynamics, config.seed + 7, limit, shape, fraction)
 
 
+def share_stages(source: Path, target: Path, config: RunConfig) -> None:
+    """Copy the backbone and patch-bank checkpoints of the run in `source` into the run in
+    `target` when they were made with the settings `config` gives those stages, so runs that
+    differ only in later stages (the ablation's variants) train them once."""
+    mine = Checkpoints(target / "checkpoints", config)
+    for name, stage in (("backbone", "backbone"), ("patch_bank", "patch_bank")):
+        path = Checkpoints(source / "checkpoints", config).path(name)
+        if path.is_file() and not mine.path(name).is_file() and \
+                torch.load(path, weights_only=True).get("config") == mine.stage_config(stage):
+            write_atomically(mine.path(name), lambda copy, path=path: copy.write_bytes(path.read_bytes()))
+
+
+def reusable(folder: Path, config: RunConfig) -> bool:
+    """Whether `folder` holds every training stage's checkpoint, made with this config's settings."""
+    checkpoints = Checkpoints(folder / "checkpoints", config)
+    stages = (("backbone", "backbone"), ("patch_bank", "patch_bank"), ("defender_offline", "offline"),
+              ("defender_online", "online"))
+    try:
+        return all(checkpoints.load(name, stage) is not None for name, stage in stages)
+    except ConfigError:
+        return False
+
+
 def load_trained(path: Path, device: str = "cpu") -> tuple[Trained, RunConfig]:
     """A trained run from its folder, its checkpoints folder or its defender checkpoint file,
     with the config it was trained with; nothing is trained, a missing stage is an error."""

@@ -24,6 +24,14 @@ from reinead.world.scene import Scene
 from reinead.world.world import World
 
 
+def straight_through(value: torch.Tensor, gradient_of: torch.Tensor) -> torch.Tensor:
+    """`value` in the forward pass, the gradient of `gradient_of` in the backward pass (same shapes):
+    BPDA's identity for a purifier (Athalye et al. 2018) and the straight-through estimator of a
+    threshold (Bengio et al. 2013). The forward value is exactly `value`, since
+    gradient_of - gradient_of.detach() is exactly zero."""
+    return value.to(gradient_of).detach() + (gradient_of - gradient_of.detach())
+
+
 class Response(NamedTuple):
     """What a defender did in B episodes of horizon H.
 
@@ -32,11 +40,13 @@ class Response(NamedTuple):
         beliefs: (H + 1) x B x d the internal state each output is read from (the belief b_t
             of the paper; backbone features for a passive model).
         actions: H x B x 2 the actions taken, in degrees (with gradients where a policy chose them).
+        states: (H + 1) x B x 2 the camera states (yaw, pitch) of the observations, in degrees.
     """
 
     outputs: torch.Tensor
     beliefs: torch.Tensor
     actions: torch.Tensor
+    states: torch.Tensor
 
 
 class Defense(ABC):
@@ -86,4 +96,5 @@ class Undefended(Defense):
         images = self.world.render(scenes, initial_states, patches).image
         features = self.backbone.forward_features(self.preprocess(images))
         return Response(self.backbone.forward_head(features)[None], features[None],
-                        torch.zeros(0, len(scenes), 2, device=features.device))
+                        torch.zeros(0, len(scenes), 2, device=features.device),
+                        torch.as_tensor(initial_states, dtype=torch.float32)[None])

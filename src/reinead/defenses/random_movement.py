@@ -23,14 +23,16 @@ class RandomMovement(Defense):
     def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False):
         if actions is None:
             actions = uniform_actions(generator, self.horizon, len(scenes), self.dynamics)
-        states = np.asarray(initial_states, dtype=np.float64)
+        states = [np.asarray(initial_states, dtype=np.float64)]
         features = []
         for t in range(self.horizon + 1):
-            features.append(observe(self.world, self.backbone, scenes, states, patches, checkpointing))
+            features.append(observe(self.world, self.backbone, scenes, states[-1], patches, checkpointing))
             if t < self.horizon:
-                states = self.dynamics.transition(states, actions[t].detach().cpu().numpy().astype(np.float64))
+                step = actions[t].detach().cpu().numpy().astype(np.float64)
+                states.append(self.dynamics.transition(states[-1], step))
         features = torch.stack(features)
         views = self.backbone.forward_head(features)
         fused = torch.stack([self.task.fuse(views[: t + 1]) for t in range(len(views))])
         seen = torch.arange(1, len(features) + 1, device=features.device).view(-1, 1, 1)
-        return Response(fused, features.cumsum(0) / seen, actions.to(features.device))
+        return Response(fused, features.cumsum(0) / seen, actions.to(features.device),
+                        torch.as_tensor(np.stack(states), dtype=torch.float32))

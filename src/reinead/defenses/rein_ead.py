@@ -6,18 +6,25 @@ from reinead.defenses.base import Defense, Response
 from reinead.models.defender import ActiveDefender
 from reinead.rollout import rollout
 
+TEST_POLICIES = ("mean", "uniform")
+
 
 class ReinEAD(Defense):
     """The perception and policy models of the paper; horizon 0 is the `rein_ead_single_view`
-    control: the same trained model stopped after its first observation."""
+    control: the same trained model stopped after its first observation. With `policy="uniform"`
+    the perception model moves at random instead (the "perception model only" row of the
+    ablation), which makes the defender stochastic."""
 
     def __init__(self, world, backbone, task, dynamics, defender: ActiveDefender, horizon: int,
-                 name: str = "rein_ead") -> None:
+                 name: str = "rein_ead", policy: str = "mean") -> None:
         super().__init__(world, backbone, task, dynamics)
-        self.defender, self.horizon, self.name = defender, horizon, name
+        if policy not in TEST_POLICIES:
+            raise ValueError(f"unknown test policy {policy!r}; choose from {TEST_POLICIES}")
+        self.defender, self.horizon, self.name, self.policy = defender, horizon, name, policy
+        self.stochastic = policy == "uniform"
 
     def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False):
-        policy = "mean" if actions is None else actions
+        policy = self.policy if actions is None else actions
         trajectory = rollout(self.world, self.backbone, self.defender, scenes, patches, initial_states,
                              self.dynamics, self.horizon, policy, generator, checkpointing)
-        return Response(trajectory.outputs, trajectory.beliefs, trajectory.actions)
+        return Response(trajectory.outputs, trajectory.beliefs, trajectory.actions, trajectory.states)

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from PIL import Image, ImageDraw
 
+from reinead.attacks import ATTACKS, THREATS
 from reinead.eval.evaluate import DefenderResult
 from reinead.io import write_atomically, write_json
 from reinead.world.render import to_uint8
@@ -23,15 +24,29 @@ def results_json(results: dict[str, DefenderResult], meta: dict) -> dict:
     return {"defenders": {name: asdict(result) for name, result in results.items()}, **meta}
 
 
+def ordered_attacks(names: list[str]) -> list[str]:
+    """Attack columns in the paper's order: white-box, transfer, query-based, adaptive, worst case."""
+    rank = {threat: k for k, threat in enumerate(THREATS)}
+    known = sorted((n for n in names if n in ATTACKS), key=lambda n: (rank[ATTACKS[n].threat], names.index(n)))
+    return known + [n for n in names if n not in ATTACKS]
+
+
+def _percent(mean: float, std: float) -> str:
+    return f"{100 * mean:.1f} ± {100 * std:.1f}" if std > 0 else f"{100 * mean:.1f}"
+
+
 def markdown_table(results: dict[str, DefenderResult]) -> str:
-    """Defenders x (clean accuracy, ASR per attack), in percent, the paper's layout."""
-    attacks = list(next(iter(results.values())).asr)
-    lines = ["| defender | Acc (%) | " + " | ".join(f"ASR {a.upper()} (%)" for a in attacks) + " |",
+    """Defenders x (clean accuracy, ASR per attack), in percent, in the paper's layout; mean ± std
+    over seeds for a stochastic defender."""
+    attacks = ordered_attacks(list(next(iter(results.values())).asr))
+    group = {name: ATTACKS[name].threat.replace("_", "-") if name in ATTACKS else "adaptive" for name in attacks}
+    lines = ["| defender | Acc (%) | " + " | ".join(f"{a.upper()} ({group[a]})" for a in attacks) + " |",
              "| --- | ---: | " + " | ".join("---:" for _ in attacks) + " |"]
     for name, result in results.items():
-        cells = [f"{100 * result.asr[a]:.1f}" for a in attacks]
-        lines.append(f"| {name} | {100 * result.clean_accuracy:.1f} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        cells = [_percent(result.asr[a], result.asr_std.get(a, 0.0)) for a in attacks]
+        lines.append(f"| {name} | {_percent(result.clean_accuracy, result.clean_accuracy_std)} | "
+                     + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n\nCells are ASR in %: the share of clean-correct scenes the attack turns wrong.\n"
 
 
 def plot_accuracy_per_step(results: dict[str, DefenderResult], attack: str, path: Path) -> Path:
@@ -70,12 +85,18 @@ def episode_picture(images: torch.Tensor, states: np.ndarray, predictions: list[
     return write_atomically(path, lambda target: sheet.save(target, format="PNG"))
 
 
-def write_report(folder: Path, results: dict[str, DefenderResult], meta: dict) -> str:
-    """results.json, results.md and accuracy_per_step.png in `folder`; returns the table."""
+def write_report(folder: Path, results: dict[str, DefenderResult], meta: dict, sections: dict[str, str] | None = None,
+                 per_step: list[str] | None = None, per_step_attack: str = "eot") -> str:
+    """results.json, results.md (the table, then any further `sections`) and accuracy_per_step.png
+    (the `per_step` defenders, all by default, under `per_step_attack` or the first attack) in
+    `folder`; returns the table."""
     table = markdown_table(results)
+    text = table + "".join(f"\n## {title}\n\n{body}" for title, body in (sections or {}).items())
     write_json(folder / "results.json", results_json(results, meta))
-    write_atomically(folder / "results.md", lambda target: target.write_text(table))
-    attacks = list(next(iter(results.values())).asr)
+    write_atomically(folder / "results.md", lambda target: target.write_text(text))
+    attacks = list(next(iter(results.values())).attacked_accuracy_per_step)
     if attacks:
-        plot_accuracy_per_step(results, "eot" if "eot" in attacks else attacks[0], folder / "accuracy_per_step.png")
+        shown = {name: results[name] for name in (per_step or results)}
+        attack = per_step_attack if per_step_attack in attacks else attacks[0]
+        plot_accuracy_per_step(shown, attack, folder / "accuracy_per_step.png")
     return table

@@ -1,0 +1,104 @@
+"""Local gradient smoothing (LGS, Naseer et al. 2019), a passive purification baseline of the paper.
+
+Adversarial patches are dense in high-frequency structure, so LGS damps the pixels where the
+image's gradient is large in a whole neighbourhood. In three stages:
+
+1. the first-order gradient magnitude of the grey-level image, min-max normalised to [0, 1]
+   per image (`normalised_gradient`);
+2. the gradient map cut into overlapping windows; the windows whose mean normalised gradient
+   exceeds the threshold keep their gradients, every other pixel's is zeroed (`window_mask`);
+3. the image multiplied by 1 - clip(lambda * g, 0, 1).
+
+The defaults are those the paper keeps (appendix, "Local gradients smoothing"): window 15,
+overlap 5, threshold 0.1, smoothing factor lambda = 2.3, as published for 299 x 299 images
+and implemented at github.com/fabiobrau/local_gradients_smoothing. Window and overlap are in
+pixels, so they are scaled by image side / 299 (3 and 1 at 64 x 64); threshold and lambda act
+on normalised values and stay. The last row and column repeat their neighbours' differences,
+so the frame of the image is not mistaken for an edge. The adaptive attack uses BPDA: the gradient is the identity.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from reinead.defenses.base import Undefended, straight_through
+from reinead.errors import ConfigError
+
+PUBLISHED_SIDE = 299
+"""The image side Naseer et al.'s window and overlap were set for."""
+
+LUMA = (0.299, 0.587, 0.114)
+"""ITU-R 601 weights of the grey-level image the gradient is taken of."""
+
+LEAST_RANGE = 1 / 255
+"""The smallest gradient range normalised to [0, 1]: one 8-bit grey level. Below it the
+variation is float rounding (a flat or linear region), which a bare epsilon would blow up
+into edges; every image with real structure has a far larger range, as in the reference."""
+
+
+def normalised_gradient(images: torch.Tensor) -> torch.Tensor:
+    """B x 1 x H x W first-order gradient magnitude of the grey-level images, each in [0, 1].
+
+    Forward differences along x and y (the last column and row repeat the one before); an image
+    whose gradient is constant (flat, or a linear ramp) normalises to zero everywhere, since the
+    range is floored at `LEAST_RANGE`.
+    """
+    grey = (images * images.new_tensor(LUMA).view(1, 3, 1, 1)).sum(1, keepdim=True)
+    dx = F.pad(grey[..., :, 1:] - grey[..., :, :-1], (0, 1, 0, 0), mode="replicate")
+    dy = F.pad(grey[..., 1:, :] - grey[..., :-1, :], (0, 0, 0, 1), mode="replicate")
+    magnitude = (dx.square() + dy.square()).sqrt()
+    low = magnitude.amin(dim=(2, 3), keepdim=True)
+    high = magnitude.amax(dim=(2, 3), keepdim=True)
+    return (magnitude - low) / (high - low).clamp_min(LEAST_RANGE)
+
+
+def window_mask(gradient: torch.Tensor, window: int, overlap: int, threshold: float) -> torch.Tensor:
+    """B x 1 x H x W: 1 where some window (side `window`, stride window - overlap) covering the
+    pixel has a mean normalised gradient above `threshold`, else 0. The map is zero-padded on
+    the right and bottom so the windows tile it."""
+    stride = window - overlap
+    height, width = gradient.shape[-2:]
+    pad_y, pad_x = (-(side - window) % stride for side in (height, width))
+    padded = F.pad(gradient, (0, pad_x, 0, pad_y))
+    passes = F.avg_pool2d(padded, window, stride) > threshold
+    covered = F.conv_transpose2d(passes.float(), gradient.new_ones(1, 1, window, window), stride=stride)
+    return (covered[..., :height, :width] > 0).float()
+
+
+def smooth(images: torch.Tensor, window: int, overlap: int, threshold: float, factor: float) -> torch.Tensor:
+    """B x 3 x H x W images with their locally dense high-gradient regions damped (no gradient)."""
+    with torch.no_grad():
+        gradient = normalised_gradient(images)
+        gradient = gradient * window_mask(gradient, window, overlap, threshold)
+        return images * (1.0 - (factor * gradient).clamp(0.0, 1.0))
+
+
+class LGS(Undefended):
+    """The backbone on the LGS-smoothed first view; BPDA for gradients.
+
+    Attributes:
+        window: window side in pixels (15 at 299 pixels, scaled to the world's image side).
+        overlap: overlap of neighbouring windows in pixels (5 at 299 pixels, scaled likewise).
+        threshold: mean normalised gradient above which a window is smoothed (0.1).
+        factor: the smoothing factor lambda (2.3).
+    """
+
+    name = "lgs"
+
+    def __init__(self, world, backbone, task, dynamics, window: int | None = None, overlap: int | None = None,
+                 threshold: float = 0.1, factor: float = 2.3) -> None:
+        super().__init__(world, backbone, task, dynamics)
+        scale = world.config.image_size / PUBLISHED_SIDE
+        self.window = max(2, round(15 * scale)) if window is None else window
+        self.overlap = min(self.window - 1, round(5 * scale)) if overlap is None else overlap
+        if self.window < 1 or not 0 <= self.overlap < self.window:
+            raise ConfigError(f"LGS needs window >= 1 and 0 <= overlap < window, got {self.window}, {self.overlap}")
+        if not 0.0 <= threshold < 1.0:
+            raise ConfigError(f"LGS threshold must lie in [0, 1), got {threshold}")
+        if factor <= 0.0:
+            raise ConfigError(f"LGS smoothing factor must be positive, got {factor}")
+        self.threshold, self.factor = threshold, factor
+
+    def preprocess(self, images: torch.Tensor) -> torch.Tensor:
+        return straight_through(smooth(images, self.window, self.overlap, self.threshold, self.factor), images)

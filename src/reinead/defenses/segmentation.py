@@ -1,0 +1,76 @@
+"""What SAC and PatchZero share: segment the patch, threshold, remove the pixels, backward by STE.
+
+Both are passive input defenses (`Undefended` with `preprocess` overridden): a patch
+segmenter marks the pixels it believes adversarial, the mask is thresholded at 0.5 (and,
+for SAC, completed to the patch's shape), and the marked pixels are replaced by a fill
+before the backbone sees the image. The threshold has no gradient, so adaptive attacks
+differentiate through it with a straight-through estimator (Bengio et al. 2013), as the
+paper does for SAC and PZ (appendix C.3): the forward pass uses the hard mask, the backward
+pass the segmenter's probabilities, so gradients reach the patch texture both through the
+kept pixels and through the segmenter.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+
+import torch
+
+from reinead.defenses.base import Undefended, straight_through
+from reinead.env import OrbitDynamics
+from reinead.errors import ConfigError
+from reinead.models.backbone import Backbone
+from reinead.models.segmenter import PatchSegmenter
+from reinead.tasks.base import Task
+from reinead.world.world import World
+
+
+def fill_masked(images: torch.Tensor, mask: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
+    """B x 3 x H x W images with the pixels where the B x 1 x H x W mask is 1 replaced by `fill`
+    (anything broadcastable to the images), blended where the mask lies between 0 and 1."""
+    return images * (1.0 - mask) + fill * mask
+
+
+class SegmentAndRemove(Undefended):
+    """The backbone on the first view after the segmented patch pixels are removed.
+
+    Subclasses say how the thresholded mask becomes the removed region (`region`) and what
+    replaces it (`fill`); `names` lists the names they may be reported under.
+
+    Args:
+        segmenter: a trained patch segmenter (see `reinead.train.segmenter`), kept frozen.
+        name: the report's name, one of the class's `names` (the dagger name for a
+            segmenter trained on EoT patches).
+        threshold: probability above which a pixel counts as patch.
+    """
+
+    names: tuple[str, ...]
+
+    def __init__(self, world: World, backbone: Backbone, task: Task, dynamics: OrbitDynamics,
+                 segmenter: PatchSegmenter, name: str, threshold: float = 0.5) -> None:
+        super().__init__(world, backbone, task, dynamics)
+        if name not in self.names:
+            raise ConfigError(f"{type(self).__name__} is reported as {' or '.join(self.names)}, not {name!r}")
+        if not 0.0 < threshold < 1.0:
+            raise ConfigError(f"the segmentation threshold must lie in (0, 1), got {threshold}")
+        self.segmenter, self.name, self.threshold = segmenter, name, threshold
+
+    def region(self, detected: torch.Tensor) -> torch.Tensor:
+        """B x 1 x H x W bool region to remove, from the B x 1 x H x W bool thresholded mask."""
+        return detected
+
+    @abstractmethod
+    def fill(self, images: torch.Tensor) -> torch.Tensor:
+        """What replaces the removed pixels, broadcastable to the B x 3 x H x W images."""
+
+    def removal_mask(self, images: torch.Tensor) -> torch.Tensor:
+        """B x 1 x H x W float mask of the pixels to remove (0 or 1), on the segmenter's device,
+        with the straight-through gradient of the segmenter's probabilities."""
+        probabilities = torch.sigmoid(self.segmenter(images))
+        region = self.region(probabilities > self.threshold)
+        return straight_through(region.to(probabilities.dtype), probabilities)
+
+    def preprocess(self, images: torch.Tensor) -> torch.Tensor:
+        """B x 3 x H x W images with the removal mask's pixels replaced by the fill."""
+        images = images.to(self.segmenter.device)
+        return fill_masked(images, self.removal_mask(images), self.fill(images))

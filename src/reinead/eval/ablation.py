@@ -1,0 +1,72 @@
+"""The ablation of table 2 (each ingredient of Rein-EAD added in turn) and of table 4 (the
+reward), as one evaluation: every variant is a run of the same world and backbone with some
+settings changed, trained in its own folder, then attacked beside the passive baselines.
+
+Table 2's rows, on top of the demo run (OAPA with PGD, the dense reward, horizon H):
+- perception_model: the perception model alone, trained offline without patches and moving at
+  random at test time (no learned policy, no OAPA);
+- policy_model: + the learned policy, one step (H = 1);
+- multi_step: + multi-step interaction (the run's H);
+- oapa_fgsm: + OAPA with FGSM patches;
+- oapa_pgd: + OAPA with PGD patches (Rein-EAD as the demo trains it).
+Table 4's: reward_dense (= oapa_pgd), reward_entropy, reward_binary.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from reinead.config import apply_overrides, to_dict
+from reinead.defenses.base import Defense, Undefended
+from reinead.defenses.random_movement import RandomMovement
+from reinead.defenses.rein_ead import ReinEAD
+from reinead.eval.evaluate import evaluate
+from reinead.eval.report import write_report
+from reinead.pipeline import RunConfig, evaluation_scenes, share_stages, train_stages
+
+NO_OAPA = ["offline.r_patch=0", "online.r_patch=0"]
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One row: overrides of the run's settings and the policy the trained model moves with."""
+
+    overrides: tuple[str, ...]
+    policy: str = "mean"
+
+
+VARIANTS: dict[str, Variant] = {
+    "perception_model": Variant((*NO_OAPA, "online.iterations=0"), "uniform"),
+    "policy_model": Variant((*NO_OAPA, "dynamics.horizon=1")),
+    "multi_step": Variant(tuple(NO_OAPA)),
+    "oapa_fgsm": Variant(("oapa.attack=fgsm",)),
+    "oapa_pgd": Variant(()),
+    "reward_entropy": Variant(("online.reward=entropy",)),
+    "reward_binary": Variant(("online.reward=binary",)),
+}
+
+
+def run_ablation(base: RunConfig, folder: Path, attacks: dict[str, dict], test_limit: int | None, seeds: int,
+                 device: str = "cpu", log: Callable[[str], None] = print) -> str:
+    """Train every variant (sharing the backbone and bank where their settings agree), evaluate
+    them with undefended and random movement, and write the report into `folder`."""
+    defenses: list[Defense] = []
+    first = folder / next(iter(VARIANTS))
+    for name, variant in VARIANTS.items():
+        config = apply_overrides(RunConfig, base, list(variant.overrides))
+        share_stages(first, folder / name, config)
+        log(f"ablation variant {name}: {', '.join(variant.overrides) or 'the demo run'}")
+        trained = train_stages(config, folder / name, log, device)
+        if not defenses:
+            defenses = [Undefended(trained.world, trained.backbone, trained.task, base.dynamics),
+                        RandomMovement(trained.world, trained.backbone, trained.task, base.dynamics,
+                                       base.dynamics.horizon)]
+        defenses.append(ReinEAD(trained.world, trained.backbone, trained.task, config.dynamics, trained.defender,
+                                config.dynamics.horizon, name, variant.policy))
+    data = evaluation_scenes(defenses[0].world, base, test_limit)
+    results = evaluate(defenses[0].world, defenses, attacks, data, base.seed, log, seeds, folder / "grid")
+    meta = {"variants": {name: list(v.overrides) for name, v in VARIANTS.items()}, "config": to_dict(base),
+            "test_scenes": len(data.labels)}
+    return write_report(folder, results, meta, per_step=[d.name for d in defenses if d.name != "undefended"])

@@ -1,0 +1,324 @@
+"""`reinead evaluate`: every defender against every attack, with the paper's tables and figures.
+
+The benchmark trains what it needs (the Rein-EAD stages, reusing a demo run's checkpoints when
+they were made with the same settings; the segmenters of SAC and PatchZero; DOA's backbone),
+runs the defenders x attacks grid on the held-out scenes with fixed seeds (resumable, cell by
+cell), sweeps patch size, patch shape and attack iterations for the figures, measures every
+defender's computational overhead, and writes the report folder.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from reinead.attacks.presets import QUICK
+from reinead.config import to_dict
+from reinead.defenses.base import Defense
+from reinead.defenses.doa import DOA
+from reinead.defenses.jpeg import JPEG
+from reinead.defenses.lgs import LGS
+from reinead.defenses.patchzero import PatchZero
+from reinead.defenses.sac import SAC
+from reinead.errors import ConfigError
+from reinead.eval.ablation import run_ablation
+from reinead.eval.evaluate import HeldOutScenes, evaluate
+from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
+from reinead.eval.report import write_report
+from reinead.io import write_atomically, write_json
+from reinead.models.backbone import create_backbone, freeze
+from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
+from reinead.pipeline import PRESETS as RUN_PRESETS
+from reinead.pipeline import RunConfig, Trained, build_defenses, evaluation_scenes, reusable, train_stages
+from reinead.train.doa import DOAConfig, train_doa
+from reinead.train.segmenter import SegmenterConfig, train_segmenter
+from reinead.world.patch import SHAPES
+
+DEFENDERS = ("undefended", "random_movement", "jpeg", "lgs", "sac", "sac_dagger", "pz", "pz_dagger", "doa",
+             "rein_ead_single_view", "rein_ead")
+
+
+@dataclass(frozen=True)
+class BaselinesConfig:
+    """Training of the passive baselines: the segmenter of SAC and PZ on Gaussian-noise patches,
+    the segmenter of SAC-dagger and PZ-dagger on EoT patches, and DOA's fine-tuning."""
+
+    segmenter: SegmenterConfig = field(default_factory=SegmenterConfig)
+    segmenter_dagger: SegmenterConfig = field(default_factory=lambda: SegmenterConfig(patches="eot"))
+    doa: DOAConfig = field(default_factory=DOAConfig)
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """Everything `reinead evaluate` runs.
+
+    Attributes:
+        run: the Rein-EAD run (world, training stages); the quick preset is the demo's.
+        baselines: the passive baselines' training.
+        defenders: which of `DEFENDERS` to evaluate, in the table's order.
+        attacks: registry name -> parameters (the class defaults are the paper's settings).
+        test_limit: held-out scenes evaluated, spread over the classes (None: all).
+        seeds: seeds of the randomness of stochastic defenders (random movement).
+        kind: "benchmark" (every defender, the tables and figures) or "ablation" (the variants
+            of `reinead.eval.ablation`, which ignore `baselines`, `defenders` and the sweeps).
+        figure_attack: the attack of the size, shape and iteration sweeps and the figures.
+        patch_fractions: patch sizes of the size sweep (shares of the front-view box).
+        patch_shapes: patch shapes of the shape sweep.
+        iterations: attack iterations of the iteration sweep.
+    """
+
+    run: RunConfig = field(default_factory=lambda: RUN_PRESETS["demo"])
+    baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
+    defenders: tuple[str, ...] = DEFENDERS
+    attacks: dict = field(default_factory=lambda: {name: dict(params) for name, params in QUICK.items()})
+    test_limit: int | None = 36
+    seeds: int = 3
+    kind: str = "benchmark"
+    figure_attack: str = "eot"
+    patch_fractions: tuple[float, ...] = (0.1, 0.2, 0.3)
+    patch_shapes: tuple[str, ...] = SHAPES
+    iterations: tuple[int, ...] = (5, 10, 20, 40)
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.defenders) - set(DEFENDERS))
+        if unknown:
+            raise ConfigError(f"unknown defenders {', '.join(unknown)}; choose from {', '.join(DEFENDERS)}")
+        if self.figure_attack not in self.attacks:
+            raise ConfigError(f"figure_attack {self.figure_attack!r} must be one of the attacks run")
+        if self.kind not in ("benchmark", "ablation"):
+            raise ConfigError(f"unknown evaluation kind {self.kind!r}; choose from benchmark, ablation")
+        if self.seeds < 1:
+            raise ConfigError(f"seeds must be at least 1, got {self.seeds}")
+
+
+@dataclass
+class Baselines:
+    """The trained passive baselines' models and the seconds each took to train."""
+
+    segmenter: PatchSegmenter
+    segmenter_dagger: PatchSegmenter
+    doa_backbone: nn.Module
+    metrics: dict[str, dict]
+    seconds: dict[str, float]
+
+
+def trained_once(path: Path, config: dict, train: Callable[[], tuple[nn.Module, dict]],
+                 build: Callable[[], nn.Module]) -> tuple[nn.Module, dict, float]:
+    """A model from its checkpoint when it was made with `config`, else trained and saved
+    atomically with the config and the seconds it took."""
+    if path.is_file():
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+        if saved["config"] != config:
+            raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
+        model = build()
+        model.load_state_dict(saved["state"])
+        return model, saved["metrics"], saved["seconds"]
+    start = time.perf_counter()
+    model, metrics = train()
+    seconds = time.perf_counter() - start
+    write_atomically(path, lambda target: torch.save(
+        {"state": model.state_dict(), "metrics": metrics, "config": config, "seconds": seconds}, target))
+    return model, metrics, seconds
+
+
+def train_baselines(trained: Trained, config: EvaluateConfig, folder: Path, device: str) -> Baselines:
+    """The segmenters and DOA's backbone, trained on the run's world against its frozen backbone."""
+    run, world, task, backbone = config.run, trained.world, trained.task, trained.backbone
+    base = {section: to_dict(run)[section] for section in ("seed", "world", "dynamics", "backbone")}
+    models, metrics, seconds = {}, {}, {}
+    for key in ("segmenter", "segmenter_dagger"):
+        settings: SegmenterConfig = getattr(config.baselines, key)
+        model, metrics[key], seconds[key] = trained_once(
+            folder / f"{key}.pt", {**base, key: to_dict(settings)},
+            lambda s=settings: train_segmenter(world, backbone, task, run.dynamics, s, device=device),
+            lambda s=settings: PatchSegmenter(s.width, s.levels))
+        models[key] = freeze_segmenter(model.to(device))
+    doa, metrics["doa"], seconds["doa"] = trained_once(
+        folder / "doa.pt", {**base, "doa": to_dict(config.baselines.doa)},
+        lambda: train_doa(world, backbone, task, run.dynamics, config.baselines.doa, device=device),
+        lambda: create_backbone(run.backbone.name, task.num_outputs))
+    return Baselines(models["segmenter"], models["segmenter_dagger"], freeze(doa.to(device)), metrics, seconds)
+
+
+def all_defenses(trained: Trained, baselines: Baselines, config: EvaluateConfig) -> dict[str, Defense]:
+    """Every defender of the benchmark by name, in `config.defenders`' order."""
+    world, task, backbone, dynamics = trained.world, trained.task, trained.backbone, config.run.dynamics
+    defenses = {**build_defenses(trained, config.run),
+                "jpeg": JPEG(world, backbone, task, dynamics),
+                "lgs": LGS(world, backbone, task, dynamics),
+                "sac": SAC(world, backbone, task, dynamics, baselines.segmenter, "sac"),
+                "sac_dagger": SAC(world, backbone, task, dynamics, baselines.segmenter_dagger, "sac_dagger"),
+                "pz": PatchZero(world, backbone, task, dynamics, baselines.segmenter, "pz"),
+                "pz_dagger": PatchZero(world, backbone, task, dynamics, baselines.segmenter_dagger, "pz_dagger"),
+                "doa": DOA(world, baselines.doa_backbone, task, dynamics)}
+    return {name: defenses[name] for name in config.defenders}
+
+
+def parameter_count(defense: Defense) -> int:
+    """Parameters of every network the defender runs (backbone, transformer, segmenter)."""
+    modules = [value for value in vars(defense).values() if isinstance(value, nn.Module)]
+    return sum(p.numel() for p in {id(p): p for m in modules for p in m.parameters()}.values())
+
+
+def inference_ms(defense: Defense, data: HeldOutScenes, runs: int = 3) -> float:
+    """Median milliseconds per instance of a whole clean episode, batched over the scenes, after a
+    warm-up episode (which builds the scenes' ray casters)."""
+    times = []
+    for _ in range(runs + 1):
+        start = time.perf_counter()
+        with torch.no_grad():
+            defense.predict(data.clean, None, data.initial_states, torch.Generator().manual_seed(0))
+        times.append(time.perf_counter() - start)
+    return 1000 * statistics.median(times[1:]) / len(data.labels)
+
+
+def training_seconds(name: str, trained: Trained, baselines: Baselines) -> float:
+    """What the defender took to train: the shared backbone plus its own stages."""
+    own = {"sac": ("segmenter",), "pz": ("segmenter",), "sac_dagger": ("segmenter_dagger",),
+           "pz_dagger": ("segmenter_dagger",), "doa": ("doa",)}
+    seconds = trained.seconds["backbone"]
+    if name.startswith("rein_ead"):
+        return seconds + sum(trained.seconds[stage] for stage in ("oapa", "offline", "online"))
+    return seconds + sum(baselines.seconds[stage] for stage in own.get(name, ()))
+
+
+def overhead_table(rows: dict[str, dict[str, float]]) -> str:
+    """The computational overhead table of appendix C.6, measured here."""
+    lines = ["| defender | parameters | training (s) | inference (ms / instance) |", "| --- | ---: | ---: | ---: |"]
+    lines += [f"| {name} | {row['parameters']:,} | {row['training_seconds']:.0f} | {row['inference_ms']:.2f} |"
+              for name, row in rows.items()]
+    return "\n".join(lines) + "\n"
+
+
+def sweep(settings: tuple, scenes: Callable[[object], HeldOutScenes], attack: Callable[[object], dict],
+          defenses: list[Defense], config: EvaluateConfig, folder: Path, log: Callable[[str], None]
+          ) -> dict[str, list[float]]:
+    """Each defender's ASR under the figure attack at every setting (its cells kept in `folder`)."""
+    asr: dict[str, list[float]] = {defense.name: [] for defense in defenses}
+    for setting in settings:
+        results = evaluate(defenses[0].world, defenses, {config.figure_attack: attack(setting)}, scenes(setting),
+                           config.run.seed, log, config.seeds, folder / str(setting))
+        for name, result in results.items():
+            asr[name].append(result.asr[config.figure_attack])
+    return asr
+
+
+def sweeps(defenses: list[Defense], data: HeldOutScenes, config: EvaluateConfig, folder: Path,
+           log: Callable[[str], None]) -> dict[str, dict]:
+    """ASR against patch size, patch shape and attack iterations."""
+    world, params = defenses[0].world, config.attacks[config.figure_attack]
+    return {
+        "patch_fraction": {"settings": list(config.patch_fractions), "asr": sweep(
+            config.patch_fractions, lambda f: evaluation_scenes(world, config.run, config.test_limit, fraction=f),
+            lambda _: params, defenses, config, folder / "size", log)},
+        "patch_shape": {"settings": list(config.patch_shapes), "asr": sweep(
+            config.patch_shapes, lambda s: evaluation_scenes(world, config.run, config.test_limit, shape=s),
+            lambda _: params, defenses, config, folder / "shape", log)},
+        "iterations": {"settings": list(config.iterations), "asr": sweep(
+            config.iterations, lambda _: data, lambda n: {**params, "steps": n}, defenses, config,
+            folder / "iterations", log)},
+    }
+
+
+def landscape_figure(defenses: dict[str, Defense], data: HeldOutScenes, patches: torch.Tensor,
+                     config: EvaluateConfig, path: Path) -> Path:
+    """The backbone's loss over the views of the first held-out scene with the figure attack's
+    patch, and the trajectories Rein-EAD and random movement take from its first view."""
+    first = next(iter(defenses.values()))
+    scene, patch, label = data.patched[0], patches[:1], int(data.labels[0])
+    yaws, pitches, losses = loss_landscape(first.world, first.backbone, first.task, scene, patch, label,
+                                           config.run.dynamics)
+    trajectories = {}
+    for name in ("rein_ead", "random_movement"):
+        if name in defenses:
+            with torch.no_grad():
+                response = defenses[name].respond([scene], patch, data.initial_states[:1],
+                                                  torch.Generator().manual_seed(config.run.seed))
+            trajectories[name] = response.states[:, 0].numpy()
+    title = f"{scene.asset.name}: backbone loss under {config.figure_attack.upper()}"
+    return plot_landscape(yaws, pitches, losses, trajectories, title, path)
+
+
+def check_output(folder: Path, config: EvaluateConfig, resume: bool) -> None:
+    """Refuse to mix runs: an existing evaluation needs --resume and the same config."""
+    saved = folder / "config.json"
+    if not saved.is_file():
+        return
+    if not resume:
+        raise ConfigError(f"{folder} already holds an evaluation: pass --resume to finish it, or choose another --out")
+    if json.loads(saved.read_text()) != to_dict(config):
+        raise ConfigError(f"{folder} holds an evaluation made with another config: use another --out")
+
+
+def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, device: str = "cpu",
+                   log: Callable[[str], None] = print, demo_folder: Path = Path("reports/demo")) -> dict:
+    """Train what is missing, run the grid and the sweeps, write the report into `folder`."""
+    check_output(folder, config, resume)
+    start = time.perf_counter()
+    write_json(folder / "config.json", to_dict(config))
+    if config.kind == "ablation":
+        table = run_ablation(config.run, folder, config.attacks, config.test_limit, config.seeds, device, log)
+        return {"table": table, "seconds": {"total": time.perf_counter() - start}}
+    train_folder = demo_folder if reusable(demo_folder, config.run) else folder / "rein_ead"
+    log(f"Rein-EAD stages from {train_folder}")
+    trained = train_stages(config.run, train_folder, log, device)
+    baselines = train_baselines(trained, config, folder / "checkpoints", device)
+    defenses = all_defenses(trained, baselines, config)
+    data = evaluation_scenes(trained.world, config.run, config.test_limit)
+    results = evaluate(trained.world, list(defenses.values()), config.attacks, data, config.run.seed, log,
+                       config.seeds, folder / "grid")
+    swept = sweeps(list(defenses.values()), data, config, folder / "sweeps", log)
+    overhead = {name: {"parameters": parameter_count(d), "training_seconds": training_seconds(name, trained, baselines),
+                       "inference_ms": inference_ms(d, data)} for name, d in defenses.items()}
+    seconds = {"total": time.perf_counter() - start, "training": {**trained.seconds, **baselines.seconds}}
+    meta = {"sweeps": swept, "overhead": overhead, "baselines": baselines.metrics, "seconds": seconds,
+            "test_scenes": len(data.labels), "patch_fraction": config.run.world.patch_fraction,
+            "horizon": config.run.dynamics.horizon, "config": to_dict(config)}
+    per_step = [name for name in ("undefended", "random_movement", "rein_ead") if name in results]
+    table = write_report(folder, results, meta, {"Computational overhead": overhead_table(overhead)},
+                         per_step, config.figure_attack)
+    figures = folder / "figures"
+    shared = torch.load(folder / "grid" / "patches" / f"{config.figure_attack}.pt", weights_only=True)
+    landscape_figure(defenses, data, shared["patches"], config, figures / "loss_landscape.png")
+    labels = {"patch_fraction": "patch size (share of the front-view box)", "patch_shape": "patch shape",
+              "iterations": "attack iterations"}
+    for key, result in swept.items():
+        plot_asr_against(result["settings"], result["asr"], labels[key],
+                         f"ASR under {config.figure_attack.upper()} against {labels[key]}", figures / f"asr_{key}.png")
+    return {"table": table, "results": results, "seconds": seconds}
+
+
+PRESETS: dict[str, EvaluateConfig] = {
+    "quick": EvaluateConfig(),
+    "full": EvaluateConfig(
+        run=RUN_PRESETS["full"],
+        baselines=BaselinesConfig(segmenter=SegmenterConfig(epochs=12), doa=DOAConfig(
+            epochs=5, views_per_instance=6, pgd_alpha=8 / 255, pgd_steps=30),
+            segmenter_dagger=SegmenterConfig(patches="eot", epochs=12, eot_steps=50, eot_samples=8)),
+        attacks={name: {} for name in QUICK}, test_limit=None, iterations=(10, 25, 50, 100)),
+    "ablation": EvaluateConfig(kind="ablation", attacks={name: dict(QUICK[name]) for name in ("mim", "eot", "genap",
+                                                                                             "usp")}),
+    "tiny": EvaluateConfig(
+        run=RUN_PRESETS["tiny"],
+        baselines=BaselinesConfig(segmenter=SegmenterConfig(epochs=1, views_per_instance=2),
+                                  segmenter_dagger=SegmenterConfig(patches="eot", epochs=1, views_per_instance=2,
+                                                                   eot_steps=1, eot_samples=1),
+                                  doa=DOAConfig(epochs=1, views_per_instance=2, pgd_steps=1, test_views=1)),
+        attacks={"mim": {"steps": 2}, "eot": {"steps": 2, "samples": 1}, "transfer": {
+            "steps": 1, "samples": 1, "surrogate_epochs": 1}, "rgf": {"queries": 13, "samples": 3},
+            "usp": {"steps": 1, "samples": 1}, "policy": {"steps": 1}},
+        test_limit=6, seeds=2, patch_fractions=(0.2, 0.3), patch_shapes=("rectangle", "star"), iterations=(1, 2)),
+}
+
+
+def evaluate_preset(name: str) -> EvaluateConfig:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown evaluate preset {name!r}; choose from {', '.join(PRESETS)}")
+    return PRESETS[name]

@@ -1,0 +1,174 @@
+"""The passive baselines: JPEG and LGS purify and pass gradients straight through (BPDA), ROA
+finds worse occlusions than chance, DOA fine-tuning resists it, and all answer like a defender."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from reinead.defenses.base import Undefended
+from reinead.defenses.doa import DOA
+from reinead.defenses.jpeg import JPEG, jpeg_roundtrip
+from reinead.defenses.lgs import LGS, smooth
+from reinead.env import OrbitDynamics
+from reinead.errors import ConfigError
+from reinead.models.backbone import Backbone, SmallCNN, freeze
+from reinead.tasks import Classification
+from reinead.train.backbone import BackboneConfig, train_backbone, view_dataset
+from reinead.train.doa import GREY, DOAConfig, rectangle_masks, roa_accuracy, roa_images, train_doa
+
+QUICK_ROA = DOAConfig(pgd_steps=5, batch_size=96)
+"""ROA as the tests attack with: fewer PGD steps, all 96 test views in one batch."""
+
+
+class LinearBackbone(Backbone):
+    """A linear map of the pixels: its input gradient is the same at every image, so the
+    gradients of two pipelines can be compared exactly."""
+
+    def __init__(self, num_outputs: int, side: int) -> None:
+        super().__init__()
+        self.head = torch.nn.Linear(3 * side * side, num_outputs)
+        self.num_features = 3 * side * side
+
+    def forward_features(self, images):
+        return images.to(self.device).flatten(1)
+
+    def forward_head(self, features):
+        return self.head(features)
+
+
+@pytest.fixture(scope="module")
+def clean(small_world):
+    task = Classification(3)
+    backbone, _ = train_backbone(small_world, task, OrbitDynamics(), BackboneConfig(epochs=8, views_per_instance=32))
+    return task, freeze(backbone)
+
+
+@pytest.fixture(scope="module")
+def doa(small_world, clean):
+    task, backbone = clean
+    config = DOAConfig(epochs=3, views_per_instance=16, batch_size=16, lr=1e-3, pgd_steps=3, test_views=1)
+    return train_doa(small_world, backbone, task, OrbitDynamics(), config)
+
+
+@pytest.fixture(scope="module")
+def test_views(small_world):
+    return view_dataset(small_world, "test", 16, OrbitDynamics(), np.random.default_rng(7))  # 96 images
+
+
+def smooth_image(side: int = 64) -> torch.Tensor:
+    """1 x 3 x side x side: a slow diagonal ramp, different in each channel."""
+    ramp = torch.linspace(0.2, 0.8, side)
+    return torch.stack([(ramp[:, None] + ramp[None, :]) / 2, ramp[None, :].expand(side, side),
+                        ramp[:, None].expand(side, side)])[None]
+
+
+def patch_gradient(defense, scenes, patches) -> torch.Tensor:
+    patches = patches.clone().requires_grad_(True)
+    outputs = defense.respond(scenes, patches, np.zeros((len(scenes), 2))).outputs
+    (gradient,) = torch.autograd.grad(outputs.sum(), patches)
+    return gradient
+
+
+def test_jpeg_changes_images_slightly(small_world):
+    scenes = [small_world.scene("test", i, patched=False) for i in range(4)]
+    images = small_world.render(scenes, np.zeros((4, 2))).image
+    compressed = jpeg_roundtrip(images, 75)
+    assert compressed.shape == images.shape and compressed.dtype == images.dtype
+    difference = (compressed - images).abs().mean().item()
+    assert 1e-4 < difference < 0.02
+    assert (jpeg_roundtrip(images, 10) - images).abs().mean().item() > difference  # lower quality, larger change
+
+
+def test_jpeg_gradient_is_the_identity(small_world, noise_patch):
+    torch.manual_seed(0)
+    backbone = freeze(LinearBackbone(3, small_world.config.image_size))
+    task, dynamics = Classification(3), OrbitDynamics()
+    scenes = [small_world.scene("test", i) for i in range(3)]
+    patches = noise_patch.expand(3, -1, -1, -1)
+    undefended, jpeg = Undefended(small_world, backbone, task, dynamics), JPEG(small_world, backbone, task, dynamics)
+    with torch.no_grad():
+        assert not torch.allclose(jpeg.predict(scenes, patches, np.zeros((3, 2))),
+                                  undefended.predict(scenes, patches, np.zeros((3, 2))))
+    images = small_world.render(scenes, np.zeros((3, 2)), patches).image
+    assert torch.equal(jpeg.preprocess(images), jpeg_roundtrip(images, 75))  # the forward value is the JPEG's
+    gradient = patch_gradient(jpeg, scenes, patches)
+    assert gradient.abs().sum() > 0
+    torch.testing.assert_close(gradient, patch_gradient(undefended, scenes, patches), rtol=1e-5, atol=1e-7)
+
+
+def test_lgs_leaves_a_linear_ramp_alone():
+    image = smooth_image()
+    torch.testing.assert_close(smooth(image, 3, 1, 0.1, 2.3), image)
+
+
+def test_lgs_suppresses_a_noise_square(small_world):
+    image = smooth_image()
+    inside = torch.zeros(1, 1, 64, 64, dtype=torch.bool)
+    inside[..., 20:36, 24:40] = True
+    noise = torch.rand(image.shape, generator=torch.Generator().manual_seed(0))
+    noisy = torch.where(inside, noise, image)
+    lgs = LGS(small_world, SmallCNN(3), Classification(3), OrbitDynamics())
+    assert (lgs.window, lgs.overlap) == (3, 1)  # 15 and 5 of 299 pixels, at 64
+    change = (lgs.preprocess(noisy) - noisy).abs().mean(1, keepdim=True)
+    border = torch.nn.functional.max_pool2d(inside.float(), 7, 1, 3).bool() & ~inside  # windows straddle the edge
+    assert change[inside].mean() > 0.2
+    assert change[~inside & ~border].mean() < 0.01
+    assert change[inside].mean() > 50 * change[~inside & ~border].mean()
+
+
+def test_lgs_refuses_bad_settings(small_world):
+    with pytest.raises(ConfigError):
+        LGS(small_world, SmallCNN(3), Classification(3), OrbitDynamics(), window=3, overlap=3)
+    with pytest.raises(ConfigError):
+        JPEG(small_world, SmallCNN(3), Classification(3), OrbitDynamics(), quality=0)
+    with pytest.raises(ConfigError):
+        DOAConfig(rectangle=1.5)
+
+
+def test_rectangle_masks():
+    masks = rectangle_masks(torch.tensor([[0, 0], [10, 20]]), 4, 32, 32)
+    assert masks.shape == (2, 1, 32, 32) and masks.sum(dim=(1, 2, 3)).tolist() == [16.0, 16.0]
+    assert masks[1, 0, 10:14, 20:24].all()
+
+
+def test_roa_beats_a_grey_rectangle_at_random(clean, test_views):
+    task, backbone = clean
+    images, labels = test_views
+    attacked = roa_images(backbone, task, images, labels, QUICK_ROA)
+    changed = (attacked != images).any(1)
+    side = round(QUICK_ROA.rectangle * 64)
+    assert attacked.min() >= 0 and attacked.max() <= 1
+    assert changed.flatten(1).sum(1).max() <= side * side  # only inside one rectangle
+    corners = torch.randint(0, 64 - side + 1, (len(images), 2), generator=torch.Generator().manual_seed(0))
+    masks = rectangle_masks(corners, side, 64, 64)
+    grey = images * (1 - masks) + GREY * masks
+    with torch.no_grad():
+        assert task.loss(backbone(attacked), labels).mean() > task.loss(backbone(grey), labels).mean() + 1.0
+
+
+def test_doa_resists_roa_better_than_the_clean_backbone(clean, doa, test_views):
+    """At this scale ROA leaves the clean backbone about 17% right and DOA (seeds 0 to 3) 30 to 43%."""
+    task, backbone = clean
+    images, labels = test_views
+    fine_tuned, metrics = doa
+    assert set(metrics) == {"clean_test_accuracy", "roa_test_accuracy", "seconds"}
+    assert not any(parameter.requires_grad for parameter in fine_tuned.parameters())
+    assert not any(parameter.requires_grad for parameter in backbone.parameters())  # the original is untouched
+    before = roa_accuracy(backbone, task, images, labels, QUICK_ROA)
+    assert roa_accuracy(fine_tuned, task, images, labels, QUICK_ROA) > before + 0.1
+
+
+def test_every_defense_answers_and_passes_gradients(small_world, clean, doa, noise_patch):
+    task, backbone = clean
+    dynamics = OrbitDynamics()
+    defenses = [JPEG(small_world, backbone, task, dynamics), LGS(small_world, backbone, task, dynamics),
+                DOA(small_world, doa[0], task, dynamics)]
+    scenes = [small_world.scene("test", i) for i in range(4)]
+    patches = noise_patch.expand(4, -1, -1, -1)
+    for defense in defenses:
+        response = defense.respond(scenes, patches.clone().requires_grad_(True), np.zeros((4, 2)))
+        assert response.outputs.shape == (1, 4, 3) and response.beliefs.shape == (1, 4, backbone.num_features)
+        assert response.actions.shape == (0, 4, 2)
+        assert patch_gradient(defense, scenes, patches).abs().sum() > 0, defense.name
