@@ -15,6 +15,19 @@ def small_world() -> World:
 
 
 @pytest.fixture(scope="session")
+def small_backbone(small_world):
+    """The task of the small world and a small CNN trained on it, frozen (shared: never train it)."""
+    from reinead.env import OrbitDynamics
+    from reinead.models.backbone import freeze
+    from reinead.tasks import Classification
+    from reinead.train.backbone import BackboneConfig, train_backbone
+
+    task = Classification(3)
+    backbone, _ = train_backbone(small_world, task, OrbitDynamics(), BackboneConfig(epochs=8, views_per_instance=32))
+    return task, freeze(backbone)
+
+
+@pytest.fixture(scope="session")
 def sharp_world() -> World:
     """128 x 128 images, for pixel counts that need resolution."""
     return World(WorldConfig(classes=("mug", "house", "bottle"), train_instances=2, test_instances=1,

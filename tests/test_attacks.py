@@ -13,11 +13,8 @@ from reinead.defenses.base import Undefended
 from reinead.defenses.rein_ead import ReinEAD
 from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
-from reinead.models.backbone import freeze
 from reinead.models.defender import ActiveDefender, DefenderConfig
 from reinead.models.transformer import TransformerConfig
-from reinead.tasks import Classification
-from reinead.train.backbone import BackboneConfig, train_backbone
 
 QUICK = {
     "fgsm": {}, "pgd": {"steps": 5}, "mim": {"steps": 5}, "eot": {"steps": 5, "samples": 2},
@@ -32,11 +29,8 @@ ADAPTIVE = sorted(name for name, cls in ATTACKS.items() if cls.threat == "adapti
 
 
 @pytest.fixture(scope="module")
-def trained(small_world):
-    task = Classification(3)
-    backbone, _ = train_backbone(small_world, task, OrbitDynamics(),
-                                 BackboneConfig(epochs=8, views_per_instance=32))
-    return task, freeze(backbone)
+def trained(small_backbone):
+    return small_backbone
 
 
 def make_target(world, defense, seed: int = 0) -> AttackTarget:

@@ -15,7 +15,7 @@ from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone, SmallCNN, freeze
 from reinead.tasks import Classification
-from reinead.train.backbone import BackboneConfig, train_backbone, view_dataset
+from reinead.train.backbone import view_dataset
 from reinead.train.doa import GREY, DOAConfig, rectangle_masks, roa_accuracy, roa_images, train_doa
 
 QUICK_ROA = DOAConfig(pgd_steps=5, batch_size=96)
@@ -39,10 +39,8 @@ class LinearBackbone(Backbone):
 
 
 @pytest.fixture(scope="module")
-def clean(small_world):
-    task = Classification(3)
-    backbone, _ = train_backbone(small_world, task, OrbitDynamics(), BackboneConfig(epochs=8, views_per_instance=32))
-    return task, freeze(backbone)
+def clean(small_backbone):
+    return small_backbone
 
 
 @pytest.fixture(scope="module")

@@ -8,16 +8,12 @@ import torch
 from reinead.defenses.base import Undefended
 from reinead.env import OrbitDynamics
 from reinead.eval.evaluate import ADAPTIVE_WORST, attack_success_rate, evaluate, held_out_scenes
-from reinead.models.backbone import freeze
-from reinead.tasks import Classification
-from reinead.train.backbone import BackboneConfig, train_backbone
 
 
 @pytest.fixture(scope="module")
-def undefended(small_world):
-    task = Classification(3)
-    backbone, _ = train_backbone(small_world, task, OrbitDynamics(), BackboneConfig(epochs=8, views_per_instance=32))
-    return Undefended(small_world, freeze(backbone), task, OrbitDynamics())
+def undefended(small_world, small_backbone):
+    task, backbone = small_backbone
+    return Undefended(small_world, backbone, task, OrbitDynamics())
 
 
 def test_attack_success_rate_by_hand():

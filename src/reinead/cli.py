@@ -10,7 +10,7 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -92,17 +92,27 @@ def _device(name: str) -> str:
     return name
 
 
+def _join(device: str) -> tuple[str, Callable[[str], None]]:
+    """Join a torchrun process group if there is one: this process's device, and its log
+    (rank 0 speaks for the run, the others are silent)."""
+    from reinead.distributed import device_for, init_from_environment
+
+    main = init_from_environment(device).main
+    return device_for(device), (print if main else lambda line: None)
+
+
 def command_train(args: argparse.Namespace) -> None:
     from reinead.pipeline import load_run_config, train_stages
 
-    folder, device = Path(args.out), _device(args.device)
+    folder = Path(args.out)
     config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set)
     if (folder / "checkpoints").is_dir() and any((folder / "checkpoints").iterdir()) and not args.resume:
         raise ConfigError(f"{folder} already holds checkpoints: pass --resume to continue that run, "
                           "or choose another --out")
+    device, log = _join(_device(args.device))
     start = time.perf_counter()
-    trained = train_stages(config, folder, device=device)
-    print(f"train: checkpoints in {folder / 'checkpoints'}, metrics in {folder / 'metrics.jsonl'} "
+    trained = train_stages(config, folder, log=log, device=device)
+    log(f"train: checkpoints in {folder / 'checkpoints'}, metrics in {folder / 'metrics.jsonl'} "
           f"({time.perf_counter() - start:.0f} s; backbone clean accuracy "
           f"{100 * trained.backbone_metrics['clean_test_accuracy']:.1f} %)")
 
@@ -139,20 +149,21 @@ def command_evaluate(args: argparse.Namespace) -> None:
     from reinead.config import apply_overrides, from_dict, load_yaml
     from reinead.eval.benchmark import EvaluateConfig, evaluate_preset, run_evaluation
 
-    folder, device = Path(args.out), _device(args.device)
+    folder = Path(args.out)
     config = evaluate_preset(args.preset)
     if args.config:
         config = from_dict(EvaluateConfig, load_yaml(Path(args.config)), args.config, config)
     config = apply_overrides(EvaluateConfig, config, args.set)
-    outcome = run_evaluation(config, folder, args.resume, device, demo_folder=Path(args.demo))
-    print()
-    print(outcome["table"])
-    print(f"evaluate: report written to {folder} (results.json, results.md, accuracy_per_step.png, figures/) "
+    device, log = _join(_device(args.device))
+    outcome = run_evaluation(config, folder, args.resume, device, log, demo_folder=Path(args.demo))
+    log("")
+    log(outcome["table"])
+    log(f"evaluate: report written to {folder} (results.json, results.md, accuracy_per_step.png, figures/) "
           f"in {outcome['seconds']['total']:.0f} s")
 
 
 def command_bench(args: argparse.Namespace) -> None:
-    from reinead.bench import bench_attacks, bench_defender, bench_render
+    from reinead.bench import bench_attacks, bench_defender, bench_render, bench_scale
 
     if args.what == "defender":
         figures = bench_defender(runs=args.runs)
@@ -164,6 +175,16 @@ def command_bench(args: argparse.Namespace) -> None:
                   f"ratio {both / backbone:.2f}")
         print("  step t with the cache (ms):   " + " ".join(f"{v:.2f}" for v in figures.step_ms_by_t[::4]))
         print("  prefix 0..t without it (ms):  " + " ".join(f"{v:.2f}" for v in figures.prefix_ms_by_t[::4]))
+        if args.json:
+            print(json.dumps(asdict(figures)))
+        return
+    if args.what == "scale":
+        figures = bench_scale()
+        print(f"scale benchmark: offline phase, {figures.iterations} iterations of {figures.batch} episodes, "
+              f"H = {figures.horizon}, gloo on this machine's CPU cores")
+        for size, rate in figures.episodes_per_second.items():
+            print(f"  {size} process{'es' if size > 1 else ''}: {rate:7.1f} episodes per second")
+        print(f"  speed-up with 2 processes: {figures.speedup:.2f}")
         if args.json:
             print(json.dumps(asdict(figures)))
         return
@@ -180,7 +201,7 @@ def command_bench(args: argparse.Namespace) -> None:
             print(json.dumps(asdict(figures)))
         return
     if args.what != "render":
-        raise ConfigError(f"unknown benchmark {args.what!r}; choose from: render, defender, attacks")
+        raise ConfigError(f"unknown benchmark {args.what!r}; choose from: render, defender, attacks, scale")
     result = bench_render(batch=args.batch, image_size=args.size, runs=args.runs)
     print(f"render benchmark: batch {result.batch}, {result.image_size} x {result.image_size}, "
           f"median of {result.runs} runs, {result.threads} worker threads")
@@ -250,7 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     attack.set_defaults(run=command_attack)
 
     bench = commands.add_parser("bench", help="benchmarks that print figures")
-    bench.add_argument("what", help="what to measure: render, defender or attacks")
+    bench.add_argument("what", help="what to measure: render, defender, attacks or scale")
     bench.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
     bench.add_argument("--batch", type=int, default=64)
     bench.add_argument("--size", type=int, default=64)
@@ -260,12 +281,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from reinead.distributed import leave
+
     args = build_parser().parse_args(argv)
     try:
         args.run(args)
     except ReineadError as error:
         print(f"reinead {args.command}: error: {error}", file=sys.stderr)
         return 2
+    finally:
+        leave()
     return 0
 
 

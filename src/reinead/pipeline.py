@@ -20,6 +20,7 @@ from reinead.config import apply_overrides, from_dict, load_yaml, to_dict
 from reinead.defenses.base import Defense, Undefended
 from reinead.defenses.random_movement import RandomMovement
 from reinead.defenses.rein_ead import ReinEAD
+from reinead.distributed import gather, on_main, ranks
 from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.eval.evaluate import HeldOutScenes, evaluate, held_out_scenes
@@ -150,6 +151,17 @@ class Checkpoints:
         write_atomically(self.path(name), lambda target: torch.save(data, target))
 
 
+RANK_SEED_STRIDE = 1000
+"""Rank r of a distributed run draws its episodes from seed + r * RANK_SEED_STRIDE (rank 0: the seed)."""
+
+
+def _own(saved: object) -> object:
+    """This rank's entry of a per-rank list of random-generator states (older checkpoints hold one).
+    A finished stage may be read by another number of processes (a single-process evaluation of
+    a distributed run): ranks beyond the writers' wrap around."""
+    return saved[ranks().rank % len(saved)] if isinstance(saved, list) else saved
+
+
 def saved_seconds(saved: dict) -> float:
     """How long a checkpointed stage took to train (NaN for checkpoints older than that record)."""
     return float(saved.get("seconds", float("nan")))
@@ -171,42 +183,43 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     checkpoints = Checkpoints(folder / "checkpoints", config)
 
     def record(entry: dict) -> None:
-        with (folder / "metrics.jsonl").open("a") as handle:
-            handle.write(json.dumps(entry) + "\n")
+        if ranks().main:
+            with (folder / "metrics.jsonl").open("a") as handle:
+                handle.write(json.dumps(entry) + "\n")
 
     torch.manual_seed(config.seed)
     world = World(config.world)
     task = Classification(len(world.class_names))
     seconds: dict[str, float] = {}
 
-    stage = time.perf_counter()
-    saved = checkpoints.load("backbone", "backbone")
-    if saved is None:
-        backbone, backbone_metrics = train_backbone(world, task, config.dynamics, config.backbone, record, device)
-        seconds["backbone"] = time.perf_counter() - stage
-        checkpoints.save("backbone", "backbone", {"state": backbone.state_dict(), "metrics": backbone_metrics},
-                         seconds["backbone"])
-    else:
-        backbone, backbone_metrics = restore_backbone(saved, config, task, device)
-        seconds["backbone"] = saved_seconds(saved)
+    def made_once(name: str, stage: str, make: Callable[[], dict]) -> dict:
+        """The stage's saved state; rank 0 makes and saves it first when it is missing."""
+        if checkpoints.load(name, stage) is None:
+            start = time.perf_counter()
+            on_main(lambda: checkpoints.save(name, stage, make(), time.perf_counter() - start))
+        return checkpoints.load(name, stage)
+
+    def make_backbone() -> dict:
+        made, metrics = train_backbone(world, task, config.dynamics, config.backbone, record, device)
+        return {"state": made.state_dict(), "metrics": metrics}
+
+    saved = made_once("backbone", "backbone", make_backbone)
+    seconds["backbone"] = saved_seconds(saved)
+    backbone, backbone_metrics = restore_backbone(saved, config, task, device)
     backbone = freeze(backbone)
     log(f"backbone: clean single-view test accuracy {100 * backbone_metrics['clean_test_accuracy']:.1f} % "
         f"({seconds['backbone']:.0f} s)")
-
-    stage = time.perf_counter()
-    saved = checkpoints.load("patch_bank", "patch_bank")
-    if saved is None:
-        bank = build_patch_bank(world, backbone, task, config.dynamics, config.oapa)
-        seconds["oapa"] = time.perf_counter() - stage
-        checkpoints.save("patch_bank", "patch_bank", {"bank": bank.state()}, seconds["oapa"])
-    else:
-        bank = PatchBank(**saved["bank"])
-        seconds["oapa"] = saved_seconds(saved)
+    saved = made_once("patch_bank", "patch_bank", lambda: {"bank": build_patch_bank(
+        world, backbone, task, config.dynamics, config.oapa).state()})
+    bank = PatchBank(**saved["bank"])
+    seconds["oapa"] = saved_seconds(saved)
     log(f"OAPA: {len(bank.patches)} {bank.attack} patches, mean backbone loss {bank.losses.mean():.2f} "
         f"({seconds['oapa']:.0f} s)")
 
-    rng = np.random.default_rng(config.seed)
-    generator = torch.Generator().manual_seed(config.seed)
+    rank = ranks().rank
+    rng = np.random.default_rng(config.seed + RANK_SEED_STRIDE * rank)  # each rank its own episodes
+    generator = torch.Generator().manual_seed(config.seed + RANK_SEED_STRIDE * rank)
+    torch.manual_seed(config.seed)  # the same initial defender on every rank, trained or resumed
     defender = build_defender(world, backbone, config, task.num_outputs).to(device)
     for phase, train, phase_config in (("offline", train_offline, config.offline),
                                        ("online", train_online, config.online)):
@@ -216,14 +229,16 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
             partial = Resumable(checkpoints.path(f"{phase}_partial"), config=checkpoints.stage_config(phase))
             train(world, backbone, defender, task, bank, config.dynamics, config.dynamics.horizon, phase_config,
                   rng, generator, record, partial)
-            state = {"state": defender.state_dict(), "rng": rng.bit_generator.state, "generator": generator.get_state()}
             seconds[phase] = time.perf_counter() - stage
-            checkpoints.save(f"defender_{phase}", phase, state, seconds[phase])
-            partial.path.unlink(missing_ok=True)
+            state = {"state": defender.state_dict(), "rng": gather([rng.bit_generator.state]),
+                     "generator": gather([generator.get_state()])}
+            on_main(lambda state=state, phase=phase, partial=partial: (
+                checkpoints.save(f"defender_{phase}", phase, state, seconds[phase]),
+                partial.path.unlink(missing_ok=True)))
         else:
             defender.load_state_dict(saved["state"])
-            rng.bit_generator.state = saved["rng"]
-            generator.set_state(saved["generator"])
+            rng.bit_generator.state = _own(saved["rng"])
+            generator.set_state(_own(saved["generator"]))
             seconds[phase] = saved_seconds(saved)
         log(f"{phase} phase done ({seconds[phase]:.0f} s)")
     defender.eval()

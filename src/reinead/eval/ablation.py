@@ -22,6 +22,7 @@ from reinead.config import apply_overrides, to_dict
 from reinead.defenses.base import Defense, Undefended
 from reinead.defenses.random_movement import RandomMovement
 from reinead.defenses.rein_ead import ReinEAD
+from reinead.distributed import on_main, ranks
 from reinead.eval.evaluate import evaluate
 from reinead.eval.report import write_report
 from reinead.pipeline import RunConfig, evaluation_scenes, share_stages, train_stages
@@ -56,7 +57,7 @@ def run_ablation(base: RunConfig, folder: Path, attacks: dict[str, dict], test_l
     first = folder / next(iter(VARIANTS))
     for name, variant in VARIANTS.items():
         config = apply_overrides(RunConfig, base, list(variant.overrides))
-        share_stages(first, folder / name, config)
+        on_main(lambda config=config, name=name: share_stages(first, folder / name, config))
         log(f"ablation variant {name}: {', '.join(variant.overrides) or 'the demo run'}")
         trained = train_stages(config, folder / name, log, device)
         if not defenses:
@@ -69,4 +70,6 @@ def run_ablation(base: RunConfig, folder: Path, attacks: dict[str, dict], test_l
     results = evaluate(defenses[0].world, defenses, attacks, data, base.seed, log, seeds, folder / "grid")
     meta = {"variants": {name: list(v.overrides) for name, v in VARIANTS.items()}, "config": to_dict(base),
             "test_scenes": len(data.labels)}
+    if not ranks().main:
+        return ""
     return write_report(folder, results, meta, per_step=[d.name for d in defenses if d.name != "undefended"])

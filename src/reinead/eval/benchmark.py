@@ -27,6 +27,7 @@ from reinead.defenses.jpeg import JPEG
 from reinead.defenses.lgs import LGS
 from reinead.defenses.patchzero import PatchZero
 from reinead.defenses.sac import SAC
+from reinead.distributed import barrier, on_main, ranks
 from reinead.errors import ConfigError
 from reinead.eval.ablation import run_ablation
 from reinead.eval.evaluate import HeldOutScenes, evaluate
@@ -111,21 +112,23 @@ class Baselines:
 
 def trained_once(path: Path, config: dict, train: Callable[[], tuple[nn.Module, dict]],
                  build: Callable[[], nn.Module]) -> tuple[nn.Module, dict, float]:
-    """A model from its checkpoint when it was made with `config`, else trained and saved
-    atomically with the config and the seconds it took."""
-    if path.is_file():
-        saved = torch.load(path, map_location="cpu", weights_only=True)
-        if saved["config"] != config:
-            raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
-        model = build()
-        model.load_state_dict(saved["state"])
-        return model, saved["metrics"], saved["seconds"]
-    start = time.perf_counter()
-    model, metrics = train()
-    seconds = time.perf_counter() - start
-    write_atomically(path, lambda target: torch.save(
-        {"state": model.state_dict(), "metrics": metrics, "config": config, "seconds": seconds}, target))
-    return model, metrics, seconds
+    """A model from its checkpoint when it was made with `config`, else trained (by rank 0 of a
+    distributed run) and saved atomically with the config and the seconds it took."""
+    def make() -> None:
+        start = time.perf_counter()
+        model, metrics = train()
+        seconds = time.perf_counter() - start
+        write_atomically(path, lambda target: torch.save(
+            {"state": model.state_dict(), "metrics": metrics, "config": config, "seconds": seconds}, target))
+
+    if not path.is_file():
+        on_main(make)
+    saved = torch.load(path, map_location="cpu", weights_only=True)
+    if saved["config"] != config:
+        raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
+    model = build()
+    model.load_state_dict(saved["state"])
+    return model, saved["metrics"], saved["seconds"]
 
 
 def train_baselines(trained: Trained, config: EvaluateConfig, folder: Path, device: str) -> Baselines:
@@ -261,8 +264,9 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
                    log: Callable[[str], None] = print, demo_folder: Path = Path("reports/demo")) -> dict:
     """Train what is missing, run the grid and the sweeps, write the report into `folder`."""
     check_output(folder, config, resume)
+    barrier()  # every rank has checked before rank 0 writes the config
     start = time.perf_counter()
-    write_json(folder / "config.json", to_dict(config))
+    on_main(lambda: write_json(folder / "config.json", to_dict(config)))
     if config.kind == "ablation":
         table = run_ablation(config.run, folder, config.attacks, config.test_limit, config.seeds, device, log)
         return {"table": table, "seconds": {"total": time.perf_counter() - start}}
@@ -275,6 +279,8 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     results = evaluate(trained.world, list(defenses.values()), config.attacks, data, config.run.seed, log,
                        config.seeds, folder / "grid")
     swept = sweeps(list(defenses.values()), data, config, folder / "sweeps", log)
+    if not ranks().main:  # rank 0 writes the report
+        return {"table": "", "results": results, "seconds": {"total": time.perf_counter() - start}}
     overhead = {name: {"parameters": parameter_count(d), "training_seconds": training_seconds(name, trained, baselines),
                        "inference_ms": inference_ms(d, data)} for name, d in defenses.items()}
     seconds = {"total": time.perf_counter() - start, "training": {**trained.seconds, **baselines.seconds}}

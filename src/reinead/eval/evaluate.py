@@ -12,6 +12,11 @@ A stochastic defender (random movement) is judged with several seeds of its rand
 its figures are the mean and standard deviation over them. The grid of cells can live in a
 folder: finished cells are appended to `cells.jsonl`, shared patches kept in
 `patches/ATTACK.pt`, so a stopped evaluation resumes with the cells it had not finished.
+
+Under torchrun the grid's units of work (a defender clean, an attack shared by all defenders,
+an attack on one defender) are dealt out across the ranks; each rank appends its cells to its
+own `cells-rank-R.jsonl` (rank 0: `cells.jsonl`), and the cells are gathered on every rank.
+Every unit draws from its own seeds, so the figures are those of a single process.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import torch
 from reinead.attacks import ATTACKS, AttackResult, AttackTarget, create_attack
 from reinead.attacks.base import AttackCost
 from reinead.defenses.base import Defense
+from reinead.distributed import barrier, gather, ranks
 from reinead.io import write_atomically
 from reinead.progress import progress
 from reinead.world.world import World
@@ -141,17 +147,24 @@ class Grid:
     def __init__(self, folder: Path | None = None, log: Callable[[str], None] = print) -> None:
         self.folder, self.log = folder, log
         self.cells: dict[tuple[str, str], Cell] = {}
-        if folder is not None and (folder / "cells.jsonl").is_file():
-            for line in (folder / "cells.jsonl").read_text().splitlines():
+
+    def load(self) -> None:
+        """Read the finished cells back from the folder; every rank reads the same files (no rank
+        writes between the two barriers), so they deal out the same missing units."""
+        barrier()
+        for path in sorted(self.folder.glob("cells*.jsonl")) if self.folder is not None else ():
+            for line in path.read_text().splitlines():
                 if line.strip():
                     cell = Cell(**json.loads(line))
                     self.cells[cell.defense, cell.attack] = cell
+        barrier()
 
     def add(self, cell: Cell) -> None:
         self.cells[cell.defense, cell.attack] = cell
         if self.folder is not None:
             self.folder.mkdir(parents=True, exist_ok=True)
-            with (self.folder / "cells.jsonl").open("a") as handle:
+            rank = ranks().rank
+            with (self.folder / ("cells.jsonl" if rank == 0 else f"cells-rank-{rank}.jsonl")).open("a") as handle:
                 handle.write(json.dumps(asdict(cell)) + "\n")
 
     def shared_patches(self, name: str, make: Callable[[], AttackResult]) -> AttackResult:
@@ -170,30 +183,45 @@ class Grid:
     def run(self, defenses: Sequence[Defense], attacks: dict[str, dict], data: HeldOutScenes, seed: int = 0,
             seeds: int = 1, size: int = 32) -> None:
         """Fill every missing cell: each defender clean, then under each attack (one patch per scene
-        of `size` texels); a stochastic defender is judged with `seeds` seeds."""
+        of `size` texels); a stochastic defender is judged with `seeds` seeds. Attacks shared by all
+        defenders run once, the others against each defender."""
+        self.load()
         built = {name: create_attack(name, **params) for name, params in attacks.items()}
-        shared: dict[str, AttackResult] = {}
-        todo = [(d, a) for a in (CLEAN, *attacks) for d in defenses if (d.name, a) not in self.cells]
-        for defense, name in progress(todo, "evaluation grid"):
-            defense_seeds = [seed + k for k in range(seeds if defense.stochastic else 1)]
-            if name == CLEAN:
-                self.add(judge(defense, data, None, defense_seeds, CLEAN))
-                continue
+        units = [[(d, CLEAN)] for d in defenses]
+        for name, attack in built.items():
+            cells = [(d, name) for d in defenses]
+            units += [[cell] for cell in cells] if attack.per_defense else [cells]
+        units = [[(d, a) for d, a in unit if (d.name, a) not in self.cells] for unit in units]
+        mine = [unit for unit in units if unit][ranks().rank::ranks().size]
+        done = []
+        for unit in progress(mine, "evaluation grid"):
+            done += self._run_unit(unit, built, defenses[0], data, seed, seeds, size)
+        for cell in gather(done):
+            self.cells[cell.defense, cell.attack] = cell
+
+    def _run_unit(self, unit: list[tuple[Defense, str]], built: dict, first: Defense, data: HeldOutScenes, seed: int,
+                  seeds: int, size: int) -> list[Cell]:
+        """The cells of one unit of work: one defender clean, one attack on one defender, or one
+        shared attack (made on the first defender of the grid, whose backbone they share) on all."""
+        name = unit[0][1]
+        result = None
+        if name != CLEAN:
             attack = built[name]
+            result = self._attack(attack, name, unit[0][0] if attack.per_defense else first, data, seed, size)
+        cells = []
+        for defense, _ in unit:
+            defense_seeds = [seed + k for k in range(seeds if defense.stochastic else 1)]
+            cells.append(judge(defense, data, None if result is None else result.patches, defense_seeds, name, result))
+            self.add(cells[-1])
+        return cells
 
-            def make(attack=attack, defense=defense, name=name) -> AttackResult:
-                result = attack.run(attack_target(defense, data, seed + 1), size)
-                self.log(convergence(name, defense.name if attack.per_defense else f"the {attack.threat} threat",
-                                     result))
-                return result
+    def _attack(self, attack, name: str, defense: Defense, data: HeldOutScenes, seed: int, size: int) -> AttackResult:
+        def make() -> AttackResult:
+            result = attack.run(attack_target(defense, data, seed + 1), size)
+            self.log(convergence(name, defense.name if attack.per_defense else f"the {attack.threat} threat", result))
+            return result
 
-            if attack.per_defense:
-                result = make()
-            else:
-                if name not in shared:
-                    shared[name] = self.shared_patches(name, make)
-                result = shared[name]
-            self.add(judge(defense, data, result.patches, defense_seeds, name, result))
+        return make() if attack.per_defense else self.shared_patches(name, make)
 
     def summary(self, defenses: Sequence[str], attacks: Sequence[str]) -> dict[str, DefenderResult]:
         """Every defender's figures from its cells (`adaptive_worst` with more than one adaptive attack)."""

@@ -3,7 +3,8 @@
 Every `every` iterations a phase writes its defender, optimiser and random generators,
 with the run's config inside, atomically (temporary file, then rename); a resumed phase
 loads them (with `weights_only=True`) and continues at the next iteration with the same
-random draws it would have made.
+random draws it would have made. In a distributed run rank 0 writes the file with every rank's
+random generators in it, and each rank resumes with its own.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from reinead.distributed import gather, ranks
 from reinead.errors import ConfigError
 from reinead.io import write_atomically
 
@@ -35,10 +37,12 @@ def resume_state(resumable: Resumable | None, model: torch.nn.Module, optimizer:
     state = torch.load(resumable.path, map_location="cpu", weights_only=True)
     if state.get("config") != resumable.config:
         raise ConfigError(f"{resumable.path} was made with another config: use another output folder or delete it")
+    if len(state["rng"]) != ranks().size:
+        raise ConfigError(f"{resumable.path} was written by {len(state['rng'])} processes; resume it with as many")
     model.load_state_dict(state["model"])
     optimizer.load_state_dict(state["optimizer"])
-    rng.bit_generator.state = state["rng"]
-    generator.set_state(state["generator"])
+    rng.bit_generator.state = state["rng"][ranks().rank]
+    generator.set_state(state["generator"][ranks().rank])
     return int(state["iteration"])
 
 
@@ -47,6 +51,8 @@ def snapshot(resumable: Resumable | None, iteration: int, model: torch.nn.Module
     """Write the state after `iteration` iterations, every `resumable.every` of them."""
     if resumable is None or iteration % resumable.every:
         return
-    state = {"iteration": iteration, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-             "rng": rng.bit_generator.state, "generator": generator.get_state(), "config": resumable.config}
-    write_atomically(resumable.path, lambda target: torch.save(state, target))
+    rngs, generators = gather([rng.bit_generator.state]), gather([generator.get_state()])
+    if ranks().main:
+        state = {"iteration": iteration, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                 "rng": rngs, "generator": generators, "config": resumable.config}
+        write_atomically(resumable.path, lambda target: torch.save(state, target))

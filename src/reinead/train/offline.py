@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from reinead.distributed import average_gradients, share
 from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
@@ -33,7 +34,7 @@ class OfflineConfig:
 
     Attributes:
         iterations: optimiser steps, each on a fresh batch of random-policy episodes.
-        batch: episodes per step.
+        batch: episodes per step (dealt out across the ranks of a distributed run).
         lr: AdamW learning rate of the perception model.
         entropy_weight: lambda, the weight of the predictive entropy in J_percep.
         r_patch: share of episodes carrying an OAPA bank patch.
@@ -54,7 +55,7 @@ def train_offline(world: World, backbone: Backbone, defender: ActiveDefender, ta
     optimizer = torch.optim.AdamW(defender.perception_parameters(), lr=config.lr)
     start = resume_state(resumable, defender, optimizer, rng, generator)
     for iteration in progress(range(start, config.iterations), "offline phase"):
-        episodes = sample_episodes(world, bank, config.batch, config.r_patch, dynamics, rng)
+        episodes = sample_episodes(world, bank, share(config.batch), config.r_patch, dynamics, rng)
         with torch.no_grad():
             trajectory = rollout(world, backbone, defender, episodes.scenes, episodes.patches,
                                  episodes.initial_states, dynamics, horizon, "uniform", generator)
@@ -63,6 +64,7 @@ def train_offline(world: World, backbone: Backbone, defender: ActiveDefender, ta
         loss = perception_objective(task, out.outputs.transpose(0, 1), episodes.labels, config.entropy_weight)
         optimizer.zero_grad()
         loss.backward()
+        average_gradients(defender.perception_parameters())
         optimizer.step()
         defender.eval()
         snapshot(resumable, iteration + 1, defender, optimizer, rng, generator)

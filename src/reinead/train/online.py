@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from reinead.defenses.rein_ead import ReinEAD
+from reinead.distributed import average_gradients, share
 from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
@@ -38,7 +39,7 @@ class OnlineConfig:
 
     Attributes:
         iterations: roll-out and update rounds.
-        batch: episodes per round.
+        batch: episodes per round (dealt out across the ranks of a distributed run).
         lr: AdamW learning rate of all three parts.
         updates: n, updates per round on the same episodes.
         gamma: the return attenuation factor of the reward and of GAE.
@@ -100,7 +101,7 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
             defense = ReinEAD(world, backbone, task, dynamics, defender, horizon)
             bank = refresh_patch_bank(bank, world, defense, config.refresh_count, config.refresh_steps, rng,
                                       generator)
-        episodes = sample_episodes(world, bank, config.batch, config.r_patch, dynamics, rng)
+        episodes = sample_episodes(world, bank, share(config.batch), config.r_patch, dynamics, rng)
         with torch.no_grad():
             trajectory = rollout(world, backbone, defender, episodes.scenes, episodes.patches,
                                  episodes.initial_states, dynamics, horizon, "sample", generator)
@@ -119,6 +120,7 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
             optimizer.zero_grad()
             _apply(perception, percep)
             _apply(policy, ppo + config.value_weight * critic)
+            average_gradients(defender.parameters())
             optimizer.step()
         defender.eval()
         snapshot(resumable, iteration + 1, defender, optimizer, rng, generator)

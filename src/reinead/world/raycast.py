@@ -61,8 +61,9 @@ class RayCaster:
 
 
 def worker_count() -> int:
-    """Threads of the worker pool: one a core."""
-    return os.cpu_count() or 1
+    """Threads of the worker pool: one a core, the cores shared among the processes a launcher
+    such as torchrun starts on this machine (LOCAL_WORLD_SIZE)."""
+    return max(1, (os.cpu_count() or 1) // int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
 
 
 @cache

@@ -1,0 +1,113 @@
+"""Several processes, one run: torch.distributed as it is (torchrun; gloo on CPU, nccl on GPU).
+
+`torchrun --nproc_per_node=N -m reinead train ...` starts N processes that each hold the whole
+model. In the training phases every rank rolls out its share of the episodes with its own
+random draws, and the gradients are averaged across ranks (one all-reduce of a flat buffer)
+before each optimiser step, so the parameters stay identical. Rank 0 alone writes checkpoints,
+metrics and reports; the others wait for it where they need its files. The evaluation grid is
+split into units of work (a defender clean, an attack shared by all defenders, or an attack on
+one defender) dealt out across ranks, and the finished cells are gathered on every rank.
+
+With one process (no torchrun), nothing here communicates and every helper is a no-op.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import TypeVar
+
+import torch
+import torch.distributed as dist
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class Ranks:
+    """This process's place in the run."""
+
+    rank: int = 0
+    size: int = 1
+
+    @property
+    def main(self) -> bool:
+        """Whether this process writes the run's files."""
+        return self.rank == 0
+
+
+def ranks() -> Ranks:
+    """The current run's ranks (one process when torch.distributed is not initialised)."""
+    if dist.is_available() and dist.is_initialized():
+        return Ranks(dist.get_rank(), dist.get_world_size())
+    return Ranks()
+
+
+def init_from_environment(device: str = "cpu") -> Ranks:
+    """Join the process group torchrun describes in the environment (WORLD_SIZE > 1), with gloo
+    on the CPU and nccl on CUDA; without it, stay a single process."""
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1 and not dist.is_initialized():
+        cuda = torch.device(device).type == "cuda"
+        dist.init_process_group("nccl" if cuda else "gloo")
+        if cuda:
+            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+    return ranks()
+
+
+def leave() -> None:
+    """Leave the process group at the end of a command (nothing to do for a single process)."""
+    if dist.is_available() and dist.is_initialized():
+        dist.destroy_process_group()
+
+
+def device_for(device: str) -> str:
+    """`cuda` means this process's own GPU under torchrun (LOCAL_RANK); other devices are kept."""
+    if device == "cuda" and ranks().size > 1:
+        return f"cuda:{os.environ.get('LOCAL_RANK', '0')}"
+    return device
+
+
+def average_gradients(parameters: Iterable[torch.nn.Parameter]) -> None:
+    """Replace each gradient by its mean over the ranks (before the optimiser step)."""
+    if ranks().size == 1:
+        return
+    parameters = list(parameters)
+    for p in parameters:
+        if p.grad is None:  # unused on this rank: every rank must send the same buffer
+            p.grad = torch.zeros_like(p)
+    grads = [p.grad for p in parameters]
+    flat = torch.cat([g.reshape(-1) for g in grads])
+    dist.all_reduce(flat)
+    flat /= ranks().size
+    offset = 0
+    for g in grads:
+        g.copy_(flat[offset:offset + g.numel()].view_as(g))
+        offset += g.numel()
+
+
+def barrier() -> None:
+    if ranks().size > 1:
+        dist.barrier()
+
+
+def on_main(work: Callable[[], T]) -> T | None:
+    """Run `work` on rank 0 only, then let every rank go on once it is done."""
+    result = work() if ranks().main else None
+    barrier()
+    return result
+
+
+def gather(items: list[T]) -> list[T]:
+    """Every rank's items, concatenated in rank order, on every rank."""
+    if ranks().size == 1:
+        return list(items)
+    parts: list[list[T] | None] = [None] * ranks().size
+    dist.all_gather_object(parts, items)
+    return [item for part in parts for item in part]
+
+
+def share(count: int) -> int:
+    """This rank's share of `count` items (the first ranks take one more when it does not divide)."""
+    r = ranks()
+    return count // r.size + (1 if r.rank < count % r.size else 0)

@@ -1,0 +1,40 @@
+"""Two gloo processes on this machine: the parameters stay identical across ranks after the
+updates, rank 0 alone writes the checkpoints, and the gathered evaluation equals a single
+process's on the same trained model."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+WORKER = Path(__file__).with_name("distributed_worker.py")
+
+
+def launch(out: Path, processes: int) -> subprocess.CompletedProcess:
+    command = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={processes}",
+               str(WORKER), str(out)]
+    return subprocess.run(command, capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.slow
+def test_two_processes_train_in_step_and_gather_the_single_process_report(tmp_path):
+    two = tmp_path / "two"
+    result = launch(two, 2)
+    assert result.returncode == 0, result.stderr[-3000:]
+    rank0, rank1 = (torch.load(two / f"parameters-rank-{r}.pt") for r in (0, 1))
+    assert torch.equal(rank0, rank1)
+    assert (two / "run" / "checkpoints" / "defender_online.pt").is_file()
+    saved = torch.load(two / "run" / "checkpoints" / "defender_online.pt", weights_only=True)
+    assert len(saved["rng"]) == 2 and saved["rng"][0] != saved["rng"][1]  # each rank drew its own episodes
+    assert (two / "grid" / "cells.jsonl").is_file() and (two / "grid" / "cells-rank-1.jsonl").is_file()
+
+    one = tmp_path / "one"
+    one.mkdir()
+    shutil.copytree(two / "run", one / "run")  # the same trained model, evaluated by one process
+    result = launch(one, 1)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert json.loads((one / "results.json").read_text()) == json.loads((two / "results.json").read_text())
