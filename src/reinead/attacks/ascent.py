@@ -16,6 +16,7 @@ import torch
 from reinead.attacks.base import Attack, AttackTarget, Optimised
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone
+from reinead.rollout import uniform_actions
 
 Objective = Callable[[torch.Tensor], torch.Tensor]
 
@@ -81,3 +82,12 @@ def backbone_loss(target: AttackTarget, patches: torch.Tensor, states: np.ndarra
 def over_views(target: AttackTarget, samples: int, value: Callable[[np.ndarray], torch.Tensor]) -> torch.Tensor:
     """The mean of value(states) -> B over `samples` draws of views from the feasible region."""
     return torch.stack([value(states) for states in target.views(samples)]).mean(0)
+
+
+def over_trajectories(target: AttackTarget, samples: int, value: Callable[[torch.Tensor], torch.Tensor]
+                      ) -> torch.Tensor:
+    """The mean of value(actions) -> B over `samples` draws of H x B x 2 actions uniform over the
+    action bounds: the uniform superset policy of appendix C.3."""
+    defense = target.defense
+    return torch.stack([value(uniform_actions(target.generator, defense.horizon, len(target.scenes),
+                                              defense.dynamics)) for _ in range(samples)]).mean(0)

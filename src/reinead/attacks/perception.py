@@ -14,9 +14,8 @@ from dataclasses import dataclass
 
 import torch
 
-from reinead.attacks.ascent import SignGradientAttack
+from reinead.attacks.ascent import SignGradientAttack, over_trajectories
 from reinead.attacks.base import register
-from reinead.rollout import uniform_actions
 
 
 @register
@@ -33,11 +32,11 @@ class Perception(SignGradientAttack):
 
     def objective(self, target, patches):
         defense = target.defense
-        distances = []
-        for _ in range(self.samples):
-            actions = uniform_actions(target.generator, defense.horizon, len(target.scenes), defense.dynamics)
+
+        def distance(actions: torch.Tensor) -> torch.Tensor:
             attacked = defense.respond(target.scenes, patches, target.initial_states, actions=actions).beliefs[-1]
             with torch.no_grad():
                 benign = defense.respond(target.clean_scenes, None, target.initial_states, actions=actions).beliefs[-1]
-            distances.append((attacked - benign).pow(2).sum(-1))
-        return torch.stack(distances).mean(0)
+            return (attacked - benign).pow(2).sum(-1)
+
+        return over_trajectories(target, self.samples, distance)

@@ -13,9 +13,8 @@ from dataclasses import dataclass
 
 import torch
 
-from reinead.attacks.ascent import SignGradientAttack
+from reinead.attacks.ascent import SignGradientAttack, over_trajectories
 from reinead.attacks.base import register
-from reinead.rollout import uniform_actions
 
 
 @register
@@ -32,9 +31,9 @@ class USP(SignGradientAttack):
 
     def objective(self, target, patches):
         defense = target.defense
-        losses = []
-        for _ in range(self.samples):
-            actions = uniform_actions(target.generator, defense.horizon, len(target.scenes), defense.dynamics)
-            response = defense.respond(target.scenes, patches, target.initial_states, target.generator, actions)
-            losses.append(defense.task.attack_loss(response.outputs[-1], target.labels))
-        return torch.stack(losses).mean(0)
+
+        def loss(actions: torch.Tensor) -> torch.Tensor:
+            response = defense.respond(target.scenes, patches, target.initial_states, actions=actions)
+            return defense.task.attack_loss(response.outputs[-1], target.labels)
+
+        return over_trajectories(target, self.samples, loss)

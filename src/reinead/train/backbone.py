@@ -74,6 +74,25 @@ def accuracy(backbone: Backbone, task: Task, images: torch.Tensor, labels: torch
     return right / len(images)
 
 
+def minibatch_epoch(count: int, batch_size: int, optimizer: torch.optim.Optimizer,
+                    schedule: torch.optim.lr_scheduler.LRScheduler, loss_of: Callable[[torch.Tensor], torch.Tensor]
+                    ) -> float:
+    """One pass over `count` samples in shuffled minibatches: `loss_of(indices)` gives the batch's
+    mean loss, then one optimiser and one schedule step; returns the mean loss of the pass. The
+    supervised trainers (backbone, segmenter, DOA) share it."""
+    order = torch.randperm(count)
+    total = 0.0
+    for start in range(0, count, batch_size):
+        batch = order[start:start + batch_size]
+        loss = loss_of(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        schedule.step()
+        total += loss.item() * len(batch)
+    return total / count
+
+
 def train_backbone(world: World, task: Task, dynamics: OrbitDynamics, config: BackboneConfig,
                    log: Callable[[dict], None] | None = None,
                    device: str | torch.device = "cpu") -> tuple[Backbone, dict[str, float]]:
@@ -87,18 +106,10 @@ def train_backbone(world: World, task: Task, dynamics: OrbitDynamics, config: Ba
     for epoch in progress(range(config.epochs), "backbone"):
         images, labels = view_dataset(world, "train", config.views_per_instance, dynamics, rng)
         backbone.train()
-        order = torch.randperm(len(images))
-        total = 0.0
-        for start in range(0, len(images), config.batch_size):
-            batch = order[start:start + config.batch_size]
-            loss = task.loss(backbone(images[batch]), labels[batch]).mean()
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            schedule.step()
-            total += loss.item() * len(batch)
+        loss = minibatch_epoch(len(images), config.batch_size, optimizer, schedule,
+                               lambda batch, x=images, y=labels: task.loss(backbone(x[batch]), y[batch]).mean())
         if log is not None:
-            log({"phase": "backbone", "epoch": epoch, "loss": total / len(images)})
+            log({"phase": "backbone", "epoch": epoch, "loss": loss})
     test_images, test_labels = view_dataset(world, "test", 4, dynamics, np.random.default_rng(config.seed + 1))
     metrics = {"clean_test_accuracy": accuracy(backbone, task, test_images, test_labels)}
     return backbone, metrics

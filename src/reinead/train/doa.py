@@ -32,7 +32,7 @@ from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone, freeze
 from reinead.progress import progress
 from reinead.tasks.base import Task
-from reinead.train.backbone import accuracy, view_dataset
+from reinead.train.backbone import accuracy, minibatch_epoch, view_dataset
 from reinead.world.world import World
 
 GREY = 0.5
@@ -180,24 +180,20 @@ def train_doa(world: World, backbone: Backbone, task: Task, dynamics: OrbitDynam
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, config.epochs * steps_per_epoch)
     for epoch in progress(range(config.epochs), "doa"):
         images, labels = view_dataset(world, "train", config.views_per_instance, dynamics, rng)
-        order = torch.randperm(len(images))
-        total, right = 0.0, 0
-        for first in range(0, len(images), config.batch_size):
-            batch = order[first:first + config.batch_size]
-            model.eval()
-            attacked = roa_images(model, task, images[batch], labels[batch], config)
+        right = 0
+
+        def roa_loss(batch: torch.Tensor, x: torch.Tensor = images, y: torch.Tensor = labels) -> torch.Tensor:
+            nonlocal right
+            model.eval()  # the attack sees the model as it is, as Wu et al.'s training does
+            attacked = roa_images(model, task, x[batch], y[batch], config)
             model.train()
             outputs = model(attacked)
-            loss = task.loss(outputs, labels[batch]).mean()
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            schedule.step()
-            total += loss.item() * len(batch)
-            right += int(task.correct(outputs, labels[batch]).sum())
+            right += int(task.correct(outputs, y[batch]).sum())
+            return task.loss(outputs, y[batch]).mean()
+
+        loss = minibatch_epoch(len(images), config.batch_size, optimizer, schedule, roa_loss)
         if log is not None:
-            log({"phase": "doa", "epoch": epoch, "loss": total / len(images),
-                 "roa_train_accuracy": right / len(images)})
+            log({"phase": "doa", "epoch": epoch, "loss": loss, "roa_train_accuracy": right / len(images)})
     model = freeze(model)
     test_images, test_labels = view_dataset(world, "test", config.test_views, dynamics,
                                             np.random.default_rng(config.seed + 1))

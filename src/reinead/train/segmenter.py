@@ -29,6 +29,7 @@ from reinead.models.backbone import Backbone
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 from reinead.progress import progress
 from reinead.tasks.base import Task
+from reinead.train.backbone import minibatch_epoch
 from reinead.world.world import World
 
 PATCH_KINDS = ("gaussian", "eot")
@@ -165,19 +166,10 @@ def train_segmenter(world: World, backbone: Backbone, task: Task, dynamics: Orbi
     for epoch in progress(range(config.epochs), "segmenter"):
         images, masks = patched_views(world, "train", train_patches, config, dynamics, rng, generator)
         segmenter.train()
-        order = torch.randperm(len(images))
-        total = 0.0
-        for start in range(0, len(images), config.batch_size):
-            batch = order[start:start + config.batch_size]
-            logits = segmenter(images[batch])
-            loss = F.binary_cross_entropy_with_logits(logits, masks[batch].to(device), pos_weight=pos_weight)
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            schedule.step()
-            total += loss.item() * len(batch)
+        loss = minibatch_epoch(len(images), config.batch_size, optimizer, schedule, lambda batch, x=images, y=masks: (
+            F.binary_cross_entropy_with_logits(segmenter(x[batch]), y[batch].to(device), pos_weight=pos_weight)))
         if log is not None:
-            log({"phase": "segmenter", "epoch": epoch, "loss": total / len(images)})
+            log({"phase": "segmenter", "epoch": epoch, "loss": loss})
     segmenter = freeze_segmenter(segmenter)
     test_rng = np.random.default_rng(config.seed + 1)
     images, masks = patched_views(world, "test", test_patches, config, dynamics, test_rng, generator)
