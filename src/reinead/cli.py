@@ -158,8 +158,8 @@ def command_evaluate(args: argparse.Namespace) -> None:
     outcome = run_evaluation(config, folder, args.resume, device, log, demo_folder=Path(args.demo))
     log("")
     log(outcome["table"])
-    log(f"evaluate: report written to {folder} (results.json, results.md, accuracy_per_step.png, figures/) "
-          f"in {outcome['seconds']['total']:.0f} s")
+    files = "results.json, results.md, accuracy_per_step.png" + (", figures/" if config.kind == "benchmark" else "")
+    log(f"evaluate: report written to {folder} ({files}) in {outcome['seconds']['total']:.0f} s")
 
 
 def command_bench(args: argparse.Namespace) -> None:
