@@ -9,7 +9,8 @@ Table 2's rows, on top of the demo run (OAPA with PGD, the dense reward, horizon
 - multi_step: + multi-step interaction (the run's H);
 - oapa_fgsm: + OAPA with FGSM patches;
 - oapa_pgd: + OAPA with PGD patches (Rein-EAD as the demo trains it).
-Table 4's: reward_dense (= oapa_pgd), reward_entropy, reward_binary.
+Table 4's: reward_dense (= oapa_pgd), reward_entropy, reward_binary. And one more ingredient
+the issue asks about: no_entropy, oapa_pgd without the entropy term lambda H(y_t) of J_percep.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ VARIANTS: dict[str, Variant] = {
     "oapa_pgd": Variant(()),
     "reward_entropy": Variant(("online.reward=entropy",)),
     "reward_binary": Variant(("online.reward=binary",)),
+    "no_entropy": Variant(("offline.entropy_weight=0", "online.entropy_weight=0")),
 }
 
 
