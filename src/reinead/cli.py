@@ -113,8 +113,8 @@ def command_train(args: argparse.Namespace) -> None:
     start = time.perf_counter()
     trained = train_stages(config, folder, log=log, device=device)
     log(f"train: checkpoints in {folder / 'checkpoints'}, metrics in {folder / 'metrics.jsonl'} "
-          f"({time.perf_counter() - start:.0f} s; backbone clean accuracy "
-          f"{100 * trained.backbone_metrics['clean_test_accuracy']:.1f} %)")
+        f"({time.perf_counter() - start:.0f} s; backbone clean accuracy "
+        f"{100 * trained.backbone_metrics['clean_test_accuracy']:.1f} %)")
 
 
 def command_attack(args: argparse.Namespace) -> None:
