@@ -171,3 +171,6 @@ def test_ablation_trains_every_variant_once_and_shares_the_backbone(tmp_path):
     assert first["seconds"] == copied["seconds"]  # copied from the first variant, not trained again
     bank = torch.load(tmp_path / "oapa_fgsm" / "checkpoints" / "patch_bank.pt", weights_only=True)
     assert bank["bank"]["attack"] == "fgsm"
+    offline = [torch.load(tmp_path / name / "checkpoints" / "defender_offline.pt", weights_only=True)["seconds"]
+               for name in ("oapa_pgd", "reward_entropy", "reward_binary", "no_entropy")]
+    assert offline[0] == offline[1] == offline[2] != offline[3]  # the rewards' offline phase is oapa_pgd's

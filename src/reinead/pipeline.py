@@ -263,11 +263,12 @@ def evaluation_scenes(world: World, config: RunConfig, limit: int | None = None,
 
 
 def share_stages(source: Path, target: Path, config: RunConfig) -> None:
-    """Copy the backbone and patch-bank checkpoints of the run in `source` into the run in
-    `target` when they were made with the settings `config` gives those stages, so runs that
-    differ only in later stages (the ablation's variants) train them once."""
+    """Copy the backbone, patch-bank and offline-phase checkpoints of the run in `source` into the
+    run in `target` when they were made with the settings `config` gives those stages, so runs
+    that differ only in later stages (the ablation's variants) train them once. A copied offline
+    stage carries its random generators, so the online phase continues exactly as after training."""
     mine = Checkpoints(target / "checkpoints", config)
-    for name, stage in (("backbone", "backbone"), ("patch_bank", "patch_bank")):
+    for name, stage in (("backbone", "backbone"), ("patch_bank", "patch_bank"), ("defender_offline", "offline")):
         path = Checkpoints(source / "checkpoints", config).path(name)
         if path.is_file() and not mine.path(name).is_file() and \
                 torch.load(path, weights_only=True).get("config") == mine.stage_config(stage):

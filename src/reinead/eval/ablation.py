@@ -53,13 +53,18 @@ VARIANTS: dict[str, Variant] = {
 
 def run_ablation(base: RunConfig, folder: Path, attacks: dict[str, dict], test_limit: int | None, seeds: int,
                  device: str = "cpu", log: Callable[[str], None] = print) -> str:
-    """Train every variant (sharing the backbone and bank where their settings agree), evaluate
-    them with undefended and random movement, and write the report into `folder`."""
+    """Train every variant (sharing the backbone, the bank and the offline phase with the earlier
+    variants wherever their settings agree), evaluate them with undefended and random movement,
+    and write the report into `folder`."""
     defenses: list[Defense] = []
-    first = folder / next(iter(VARIANTS))
-    for name, variant in VARIANTS.items():
+    for index, (name, variant) in enumerate(VARIANTS.items()):
         config = apply_overrides(RunConfig, base, list(variant.overrides))
-        on_main(lambda config=config, name=name: share_stages(first, folder / name, config))
+
+        def share(config: RunConfig = config, name: str = name, index: int = index) -> None:
+            for earlier in list(VARIANTS)[:index]:
+                share_stages(folder / earlier, folder / name, config)
+
+        on_main(share)
         log(f"ablation variant {name}: {', '.join(variant.overrides) or 'the demo run'}")
         trained = train_stages(config, folder / name, log, device)
         if not defenses:
