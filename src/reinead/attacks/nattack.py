@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
-from reinead.attacks.base import Optimised, register
+from reinead.attacks.base import register
 from reinead.attacks.query import QueryAttack
 from reinead.errors import ConfigError
 
@@ -47,6 +47,4 @@ class NAttack(QueryAttack):
             z = (scores - scores.mean(0)) / scores.std(0).clamp_min(1e-8)
             mu = mu + self.alpha / (self.samples * self.sigma) * (z[..., None, None, None] * noise).sum(0)
         patches = torch.where(mask, to_patch(mu), patches)
-        final = self.objective(target, patches)
-        return Optimised(patches, final, [*history, final.mean().item()], self.iterations,
-                         self.iterations * self.per_iteration + 1)
+        return self.finish(target, patches, history)

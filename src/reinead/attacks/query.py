@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from reinead.attacks.base import Attack, AttackTarget, check_positive
+from reinead.attacks.base import Attack, AttackTarget, Optimised, check_positive
 from reinead.errors import ConfigError
 
 
@@ -56,6 +56,12 @@ class QueryAttack(Attack):
         with torch.no_grad():
             outputs = target.defense.predict(target.scenes, patches, target.initial_states, target.generator)
             return target.defense.task.attack_loss(outputs[-1], target.labels).cpu()
+
+    def finish(self, target: AttackTarget, patches: torch.Tensor, history: list[float]) -> Optimised:
+        """The final score (one more query) and the record of a search that used its whole budget."""
+        final = self.objective(target, patches)
+        return Optimised(patches, final, [*history, final.mean().item()], self.iterations,
+                         self.iterations * self.per_iteration + 1)
 
     def probe(self, target: AttackTarget, probes: torch.Tensor) -> torch.Tensor:
         """S x B scores of S probe patches per scene (S x B x 3 x h x w), S queries per scene."""

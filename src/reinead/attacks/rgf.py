@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
-from reinead.attacks.base import Optimised, register
+from reinead.attacks.base import register
 from reinead.attacks.query import QueryAttack
 
 
@@ -40,6 +40,4 @@ class RGF(QueryAttack):
             change = (self.probe(target, probes) - score) / self.sigma
             gradient = (change[..., None, None, None] * directions).mean(0)
             patches = torch.where(mask, (patches + self.alpha * gradient.sign()).clamp(0.0, 1.0), patches)
-        final = self.objective(target, patches)
-        return Optimised(patches, final, [*history, final.mean().item()], self.iterations,
-                         self.iterations * self.per_iteration + 1)
+        return self.finish(target, patches, history)
