@@ -52,7 +52,8 @@ def doa(small_world, clean):
 
 @pytest.fixture(scope="module")
 def test_views(small_world):
-    return view_dataset(small_world, "test", 16, OrbitDynamics(), np.random.default_rng(7))  # 96 images
+    task = Classification(len(small_world.class_names))
+    return view_dataset(small_world, task, "test", 16, OrbitDynamics(), np.random.default_rng(7))  # 96 images
 
 
 def smooth_image(side: int = 64) -> torch.Tensor:

@@ -72,7 +72,7 @@ def test_offline_then_online_training_learns(trained):
 
 def test_backbone_accuracy_helper_counts_right_answers(trained):
     world, task, dynamics, backbone, _ = trained
-    images, labels = view_dataset(world, "test", 1, dynamics, np.random.default_rng(0))
+    images, labels = view_dataset(world, task, "test", 1, dynamics, np.random.default_rng(0))
     with torch.no_grad():
         expected = (backbone(images).argmax(1) == labels).float().mean().item()
     assert accuracy(backbone, task, images, labels) == pytest.approx(expected)

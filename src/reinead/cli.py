@@ -58,6 +58,11 @@ def _add_sheet_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pitch-range", type=float, nargs=2, default=(0.0, 30.0), metavar=("MIN", "MAX"))
 
 
+def _task_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--task", default="classification", choices=("classification", "verification"),
+                        help="what the defender perceives (verification: the face-recognition protocol)")
+
+
 def command_render(args: argparse.Namespace) -> None:
     from reinead.env import OrbitDynamics
 
@@ -70,8 +75,9 @@ def command_demo(args: argparse.Namespace) -> None:
     from reinead.pipeline import load_run_config, run_pipeline
 
     start = time.perf_counter()
-    folder, device = Path(args.out), _device(args.device)
-    config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set)
+    folder = Path(args.out or (DEMO_DIR if args.task == "classification" else f"{DEMO_DIR}-{args.task}"))
+    device = _device(args.device)
+    config = load_run_config(args.preset, Path(args.config) if args.config else None, [f"task={args.task}", *args.set])
     write_sheet(config.world, config.dynamics, folder / "contact_sheet.png", seed=config.seed)
     outcome = run_pipeline(config, folder, device=device)
     print()
@@ -105,7 +111,7 @@ def command_train(args: argparse.Namespace) -> None:
     from reinead.pipeline import load_run_config, train_stages
 
     folder = Path(args.out)
-    config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set)
+    config = load_run_config(args.preset, Path(args.config) if args.config else None, [f"task={args.task}", *args.set])
     if (folder / "checkpoints").is_dir() and any((folder / "checkpoints").iterdir()) and not args.resume:
         raise ConfigError(f"{folder} already holds checkpoints: pass --resume to continue that run, "
                           "or choose another --out")
@@ -133,6 +139,9 @@ def command_attack(args: argparse.Namespace) -> None:
     create_attack(args.attack, **params)  # refuses bad names and parameters before any work
     folder = Path(args.out or f"reports/attack/{args.attack}-{args.defense}")
     trained, config = load_trained(Path(args.defender), _device(args.device))
+    if config.task != "classification":
+        raise ConfigError(f"reinead attack reports classification runs; {args.defender} is a {config.task} run: "
+                          f"use reinead evaluate --task {config.task}")
     defenses = build_defenses(trained, config)
     if args.defense not in defenses:
         raise ConfigError(f"unknown defense {args.defense!r}; choose from {', '.join(defenses)}")
@@ -149,13 +158,15 @@ def command_evaluate(args: argparse.Namespace) -> None:
     from reinead.config import apply_overrides, from_dict, load_yaml
     from reinead.eval.benchmark import EvaluateConfig, evaluate_preset, run_evaluation
 
-    folder = Path(args.out)
+    other = args.task != "classification"
+    folder = Path(args.out or ("reports/evaluate" + (f"-{args.task}" if other else "")))
     config = evaluate_preset(args.preset)
     if args.config:
         config = from_dict(EvaluateConfig, load_yaml(Path(args.config)), args.config, config)
-    config = apply_overrides(EvaluateConfig, config, args.set)
+    config = apply_overrides(EvaluateConfig, config, [f"run.task={args.task}", *args.set])
     device, log = _join(_device(args.device))
-    outcome = run_evaluation(config, folder, args.resume, device, log, demo_folder=Path(args.demo))
+    demo = Path(args.demo or (f"{DEMO_DIR}-{args.task}" if other else DEMO_DIR))
+    outcome = run_evaluation(config, folder, args.resume, device, log, demo_folder=demo)
     log("")
     log(outcome["table"])
     files = "results.json, results.md, accuracy_per_step.png" + (", figures/" if config.kind == "benchmark" else "")
@@ -219,7 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = commands.add_parser("demo", help="the main job: train Rein-EAD on the embedded world, attack, report")
     demo.add_argument("--config", help="YAML file of config sections on top of the preset")
-    demo.add_argument("--out", default=str(DEMO_DIR), help="report folder (checkpoints are kept inside)")
+    demo.add_argument("--out", help="report folder, checkpoints kept inside (default reports/demo, or "
+                      "reports/demo-TASK for another task)")
+    _task_argument(demo)
     demo.add_argument("--preset", default="demo", help="demo, full or tiny")
     demo.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override a config field, e.g. --set online.iterations=50")
@@ -232,6 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                        help="override a config field, e.g. --set online.iterations=50")
     train.add_argument("--out", default="runs/train", help="run folder: checkpoints/ and metrics.jsonl")
+    _task_argument(train)
     train.add_argument("--resume", action="store_true", help="continue the run in --out where it stopped")
     train.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
     train.set_defaults(run=command_train)
@@ -243,9 +257,12 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--config", help="YAML file of EvaluateConfig sections on top of the preset")
     evaluate.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                           help="override a config field, e.g. --set seeds=5 or --set run.online.iterations=50")
-    evaluate.add_argument("--out", default="reports/evaluate", help="report folder (its grid resumes there)")
+    evaluate.add_argument("--out", help="report folder, its grid resumes there (default reports/evaluate, or "
+                          "reports/evaluate-TASK for another task)")
+    _task_argument(evaluate)
     evaluate.add_argument("--resume", action="store_true", help="finish the evaluation in --out where it stopped")
-    evaluate.add_argument("--demo", default=str(DEMO_DIR), help="a demo run whose checkpoints to reuse when they match")
+    evaluate.add_argument("--demo", help="a demo run whose checkpoints to reuse when they match (default: the "
+                          "task's demo folder)")
     evaluate.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
     evaluate.set_defaults(run=command_evaluate)
 

@@ -25,11 +25,12 @@ from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.eval.evaluate import HeldOutScenes, evaluate, held_out_scenes
 from reinead.eval.report import episode_picture, write_report
+from reinead.eval.verification import evaluate_verification, verification_sections
 from reinead.io import write_atomically
-from reinead.models.backbone import create_backbone, freeze
+from reinead.models.backbone import Backbone, create_backbone, freeze
 from reinead.models.defender import ActiveDefender, DefenderConfig
 from reinead.rollout import rollout
-from reinead.tasks.classification import Classification
+from reinead.tasks import TASKS, Task, Verification, create_task
 from reinead.train.backbone import BackboneConfig, train_backbone
 from reinead.train.checkpoint import Resumable
 from reinead.train.oapa import OAPAConfig, PatchBank, build_patch_bank
@@ -49,6 +50,7 @@ class RunConfig:
         attacks: registry name -> parameters, for the evaluation.
         test_limit: evaluate on N test scenes spread over the classes (None: all).
         seed: seeds everything not seeded by a stage's own config.
+        task: classification or verification (`reinead.tasks.TASKS`).
     """
 
     world: WorldConfig = field(default_factory=lambda: WorldConfig(patch_fraction=0.4))
@@ -62,6 +64,11 @@ class RunConfig:
                                                    "usp": {"steps": 50, "samples": 2}})
     test_limit: int | None = None
     seed: int = 0
+    task: str = "classification"
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ConfigError(f"unknown task {self.task!r}; choose from {', '.join(TASKS)}")
 
 
 PRESETS: dict[str, RunConfig] = {
@@ -99,8 +106,8 @@ class Trained:
     it was loaded from its checkpoint); the bank is None when a run is loaded for evaluation only."""
 
     world: World
-    task: Classification
-    backbone: torch.nn.Module
+    task: Task
+    backbone: Backbone
     bank: PatchBank | None
     defender: ActiveDefender
     backbone_metrics: dict
@@ -114,10 +121,10 @@ def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) 
 
 
 STAGE_SECTIONS = {
-    "backbone": ("seed", "world", "dynamics", "backbone"),
-    "patch_bank": ("seed", "world", "dynamics", "backbone", "oapa"),
-    "offline": ("seed", "world", "dynamics", "backbone", "oapa", "defender", "offline"),
-    "online": ("seed", "world", "dynamics", "backbone", "oapa", "defender", "offline", "online"),
+    "backbone": ("task", "seed", "world", "dynamics", "backbone"),
+    "patch_bank": ("task", "seed", "world", "dynamics", "backbone", "oapa"),
+    "offline": ("task", "seed", "world", "dynamics", "backbone", "oapa", "defender", "offline"),
+    "online": ("task", "seed", "world", "dynamics", "backbone", "oapa", "defender", "offline", "online"),
 }
 
 
@@ -167,11 +174,20 @@ def saved_seconds(saved: dict) -> float:
     return float(saved.get("seconds", float("nan")))
 
 
-def restore_backbone(saved: dict, config: RunConfig, task, device: str) -> tuple[torch.nn.Module, dict]:
-    """The backbone and its metrics from its checkpoint's state."""
-    backbone = create_backbone(config.backbone.name, task.num_outputs).to(device)
+def restore_backbone(saved: dict, config: RunConfig, world: World, device: str) -> tuple[Task, Backbone, dict]:
+    """The task, the frozen backbone as the defenders use it (`Task.bind`) and the backbone's
+    metrics, from the backbone checkpoint's state."""
+    backbone = create_backbone(config.backbone.name, create_task(config.task, world).num_outputs).to(device)
     backbone.load_state_dict(saved["state"])
-    return backbone, saved["metrics"]
+    task, backbone = create_task(config.task, world).bind(freeze(backbone), world)
+    return task, backbone, saved["metrics"]
+
+
+def perception_backbone(config: RunConfig, world: World) -> Backbone:
+    """An untrained backbone of the run's architecture in the form the defenders use (`Task.bind`),
+    to load a fine-tuned copy's weights into (DOA)."""
+    pretraining = create_task(config.task, world)
+    return pretraining.bind(create_backbone(config.backbone.name, pretraining.num_outputs), world)[1]
 
 
 def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = print,
@@ -189,7 +205,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
 
     torch.manual_seed(config.seed)
     world = World(config.world)
-    task = Classification(len(world.class_names))
+    pretraining = create_task(config.task, world)
     seconds: dict[str, float] = {}
 
     def made_once(name: str, stage: str, make: Callable[[], dict]) -> dict:
@@ -200,14 +216,14 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
         return checkpoints.load(name, stage)
 
     def make_backbone() -> dict:
-        made, metrics = train_backbone(world, task, config.dynamics, config.backbone, record, device)
+        made, metrics = train_backbone(world, pretraining, config.dynamics, config.backbone, record, device)
         return {"state": made.state_dict(), "metrics": metrics}
 
     saved = made_once("backbone", "backbone", make_backbone)
     seconds["backbone"] = saved_seconds(saved)
-    backbone, backbone_metrics = restore_backbone(saved, config, task, device)
-    backbone = freeze(backbone)
-    log(f"backbone: clean single-view test accuracy {100 * backbone_metrics['clean_test_accuracy']:.1f} % "
+    task, backbone, backbone_metrics = restore_backbone(saved, config, world, device)
+    log(f"backbone: clean single-view {pretraining.held_out_split} accuracy "
+        f"{100 * backbone_metrics['clean_test_accuracy']:.1f} % "
         f"({seconds['backbone']:.0f} s)")
     saved = made_once("patch_bank", "patch_bank", lambda: {"bank": build_patch_bank(
         world, backbone, task, config.dynamics, config.oapa).state()})
@@ -302,10 +318,8 @@ def load_trained(path: Path, device: str = "cpu") -> tuple[Trained, RunConfig]:
     if not backbone_file.is_file():
         raise ConfigError(f"{file} needs the backbone checkpoint beside it, {backbone_file}, which is missing")
     world = World(config.world)
-    task = Classification(len(world.class_names))
-    backbone, metrics = restore_backbone(torch.load(backbone_file, map_location="cpu", weights_only=True), config,
-                                         task, device)
-    backbone = freeze(backbone)
+    task, backbone, metrics = restore_backbone(torch.load(backbone_file, map_location="cpu", weights_only=True),
+                                               config, world, device)
     defender = build_defender(world, backbone, config, task.num_outputs).to(device)
     defender.load_state_dict(saved["state"])
     return Trained(world, task, backbone, None, defender.eval(), metrics, {}), config
@@ -320,17 +334,26 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     horizon = config.dynamics.horizon
     defenses = list(build_defenses(trained, config).values())
     data = evaluation_scenes(world, config, config.test_limit)
-    results = evaluate(world, defenses, config.attacks, data, config.seed, log)
+    extra, sections = {}, None
+    if config.task == "verification":
+        results, extra["verification"] = evaluate_verification(world, defenses, config.attacks, data, config.seed, log)
+        sections = verification_sections(results)
+    else:
+        results = evaluate(world, defenses, config.attacks, data, config.seed, log)
     seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage, "total": time.perf_counter() - start}
-    meta = {"backbone": trained.backbone_metrics, "patch_fraction": config.world.patch_fraction, "horizon": horizon,
-            "test_scenes": len(data.labels), "seconds": seconds, "config": to_dict(config)}
-    table = write_report(folder, results, meta)
-    _episode(world, backbone, defender, config, data, folder / "episode.png")
+    meta = {"task": config.task, "backbone": trained.backbone_metrics, "patch_fraction": config.world.patch_fraction,
+            "horizon": horizon, "test_scenes": len(data.labels), **extra, "seconds": seconds,
+            "config": to_dict(config)}
+    table = write_report(folder, results, meta, sections,
+                         per_step_attack="impersonation_eot" if config.task == "verification" else "eot")
+    _episode(world, trained.task, backbone, defender, config, data, folder / "episode.png")
     return {"table": table, "results": results, "seconds": seconds}
 
 
-def _episode(world: World, backbone, defender: ActiveDefender, config: RunConfig, data, path: Path) -> None:
-    """The picture of one test episode with a random-noise patch: what Rein-EAD saw and said."""
+def _episode(world: World, task: Task, backbone, defender: ActiveDefender, config: RunConfig, data,
+             path: Path) -> None:
+    """The picture of one test episode with a random-noise patch: what Rein-EAD saw and said (its
+    class, or for verification its similarity to its own embedding of the clean scene)."""
     scene = data.patched[0]
     patch = torch.rand(1, 3, world.config.patch_texture_size, world.config.patch_texture_size,
                        generator=torch.Generator().manual_seed(config.seed))
@@ -339,6 +362,12 @@ def _episode(world: World, backbone, defender: ActiveDefender, config: RunConfig
                              config.dynamics.horizon, "mean")
         states = trajectory.states[:, 0].numpy()
         images = world.render([scene] * len(states), states, patch.expand(len(states), -1, -1, -1)).image
+        if isinstance(task, Verification):
+            clean = rollout(world, backbone, defender, [data.clean[0]], None, data.initial_states[:1],
+                            config.dynamics, config.dynamics.horizon, "mean").outputs[-1]
+            similarity = [float(torch.cosine_similarity(step, clean).item()) for step in trajectory.outputs]
+            episode_picture(images, states, [f"cos {s:.2f}" for s in similarity], "", path)
+            return
     names = world.class_names
     predictions = [names[int(step[0].argmax())] for step in trajectory.outputs]
     episode_picture(images, states, predictions, names[scene.label], path)

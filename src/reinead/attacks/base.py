@@ -55,7 +55,7 @@ class AttackTarget:
     @cached_property
     def clean_scenes(self) -> list[Scene]:
         """The same objects without the patch: the benign views of feature and belief attacks."""
-        return [Scene(scene.asset) for scene in self.scenes]
+        return [Scene(scene.asset, surroundings=scene.surroundings) for scene in self.scenes]
 
     def views(self, count: int) -> list[np.ndarray]:
         """`count` draws of B states uniform over the feasible region (EoT's 3-D transformations)."""

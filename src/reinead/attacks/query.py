@@ -68,7 +68,7 @@ class QueryAttack(Attack):
         scores = []
         for chunk in probes.split(self.query_batch):
             scenes = [scene for _ in range(len(chunk)) for scene in target.scenes]
-            repeated = AttackTarget(target.defense, scenes, target.labels.repeat(len(chunk)),
+            repeated = AttackTarget(target.defense, scenes, torch.cat([target.labels] * len(chunk)),
                                     np.tile(target.initial_states, (len(chunk), 1)), target.mask,
                                     target.generator)
             scores.append(self.objective(repeated, chunk.flatten(0, 1)).view(len(chunk), -1))

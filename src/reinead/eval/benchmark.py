@@ -33,11 +33,20 @@ from reinead.eval.ablation import run_ablation
 from reinead.eval.evaluate import HeldOutScenes, evaluate
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
 from reinead.eval.report import write_report
+from reinead.eval.verification import evaluate_verification, verification_sections
 from reinead.io import write_atomically, write_json
-from reinead.models.backbone import create_backbone, freeze
+from reinead.models.backbone import freeze
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 from reinead.pipeline import PRESETS as RUN_PRESETS
-from reinead.pipeline import RunConfig, Trained, build_defenses, evaluation_scenes, reusable, train_stages
+from reinead.pipeline import (
+    RunConfig,
+    Trained,
+    build_defenses,
+    evaluation_scenes,
+    perception_backbone,
+    reusable,
+    train_stages,
+)
 from reinead.train.doa import DOAConfig, train_doa
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
 from reinead.world.patch import SHAPES
@@ -146,7 +155,7 @@ def train_baselines(trained: Trained, config: EvaluateConfig, folder: Path, devi
     doa, metrics["doa"], seconds["doa"] = trained_once(
         folder / "doa.pt", {**base, "doa": to_dict(config.baselines.doa)},
         lambda: train_doa(world, backbone, task, run.dynamics, config.baselines.doa, device=device),
-        lambda: create_backbone(run.backbone.name, task.num_outputs))
+        lambda: perception_backbone(run, world))
     return Baselines(models["segmenter"], models["segmenter_dagger"], freeze(doa.to(device)), metrics, seconds)
 
 
@@ -276,20 +285,31 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     baselines = train_baselines(trained, config, folder / "checkpoints", device)
     defenses = all_defenses(trained, baselines, config)
     data = evaluation_scenes(trained.world, config.run, config.test_limit)
-    results = evaluate(trained.world, list(defenses.values()), config.attacks, data, config.run.seed, log,
-                       config.seeds, folder / "grid")
-    swept = sweeps(list(defenses.values()), data, config, folder / "sweeps", log)
+    verification = config.run.task == "verification"
+    extra, sections = {}, {}
+    if verification:  # table 1: both modes; the sweeps and the landscape are classification's figures
+        results, extra["verification"] = evaluate_verification(
+            trained.world, list(defenses.values()), config.attacks, data, config.run.seed, log, config.seeds,
+            folder / "grid")
+        sections = verification_sections(results)
+    else:
+        results = evaluate(trained.world, list(defenses.values()), config.attacks, data, config.run.seed, log,
+                           config.seeds, folder / "grid")
+        extra["sweeps"] = sweeps(list(defenses.values()), data, config, folder / "sweeps", log)
     if not ranks().main:  # rank 0 writes the report
         return {"table": "", "results": results, "seconds": {"total": time.perf_counter() - start}}
     overhead = {name: {"parameters": parameter_count(d), "training_seconds": training_seconds(name, trained, baselines),
                        "inference_ms": inference_ms(d, data)} for name, d in defenses.items()}
     seconds = {"total": time.perf_counter() - start, "training": {**trained.seconds, **baselines.seconds}}
-    meta = {"sweeps": swept, "overhead": overhead, "baselines": baselines.metrics, "seconds": seconds,
-            "test_scenes": len(data.labels), "patch_fraction": config.run.world.patch_fraction,
+    meta = {"task": config.run.task, **extra, "overhead": overhead, "baselines": baselines.metrics,
+            "seconds": seconds, "test_scenes": len(data.labels), "patch_fraction": config.run.world.patch_fraction,
             "horizon": config.run.dynamics.horizon, "config": to_dict(config)}
     per_step = [name for name in ("undefended", "random_movement", "rein_ead") if name in results]
-    table = write_report(folder, results, meta, {"Computational overhead": overhead_table(overhead)},
-                         per_step, config.figure_attack)
+    table = write_report(folder, results, meta, {**sections, "Computational overhead": overhead_table(overhead)},
+                         per_step, f"impersonation_{config.figure_attack}" if verification else config.figure_attack)
+    if verification:
+        return {"table": table, "results": results, "seconds": seconds}
+    swept = extra["sweeps"]
     figures = folder / "figures"
     shared = torch.load(folder / "grid" / "patches" / f"{config.figure_attack}.pt", weights_only=True)
     landscape_figure(defenses, data, shared["patches"], config, figures / "loss_landscape.png")

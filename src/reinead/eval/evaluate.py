@@ -59,14 +59,20 @@ class DefenderResult:
 
 @dataclass(frozen=True)
 class HeldOutScenes:
-    """The held-out scenes of an evaluation, their labels and fixed first views, and the texel
-    mask of their patches' shape."""
+    """The held-out scenes of an evaluation, their labels and fixed first views, the texel mask
+    of their patches' shape, and, where the targets depend on the defender (verification pairs
+    hold its own reference embeddings and threshold), each defender's targets by name."""
 
     clean: list
     patched: list
     labels: torch.Tensor
     initial_states: np.ndarray
     mask: torch.Tensor
+    targets: dict[str, torch.Tensor] | None = None
+
+    def targets_for(self, defense: Defense) -> torch.Tensor:
+        """The targets the defender is judged and attacked against."""
+        return self.labels if self.targets is None else self.targets[defense.name]
 
 
 def held_out_scenes(world: World, dynamics, seed: int, limit: int | None = None, shape: str | None = None,
@@ -88,7 +94,7 @@ def correct_per_step(defense: Defense, scenes: Sequence, patches: torch.Tensor |
     """(horizon + 1) x B booleans: right after each step."""
     with torch.no_grad():
         outputs = defense.predict(scenes, patches, data.initial_states, torch.Generator().manual_seed(seed))
-    return torch.stack([defense.task.correct(step, data.labels) for step in outputs])
+    return torch.stack([defense.task.correct(step, data.targets_for(defense)) for step in outputs])
 
 
 def attack_success_rate(clean_correct: torch.Tensor, attacked_correct: torch.Tensor) -> float:
@@ -99,7 +105,7 @@ def attack_success_rate(clean_correct: torch.Tensor, attacked_correct: torch.Ten
 
 def attack_target(defense: Defense, data: HeldOutScenes, seed: int) -> AttackTarget:
     """The held-out patched scenes as an attack's target, with the attack's own random source."""
-    return AttackTarget(defense, data.patched, data.labels, data.initial_states, data.mask,
+    return AttackTarget(defense, data.patched, data.targets_for(defense), data.initial_states, data.mask,
                         torch.Generator().manual_seed(seed))
 
 

@@ -24,11 +24,20 @@ def results_json(results: dict[str, DefenderResult], meta: dict) -> dict:
     return {"defenders": {name: asdict(result) for name, result in results.items()}, **meta}
 
 
+def column_attack(column: str) -> str | None:
+    """The registered attack a column reports ("eot", or "dodging_eot" for a verification mode)."""
+    return next((a for a in ATTACKS if column == a or column.endswith("_" + a)), None)
+
+
 def ordered_attacks(names: list[str]) -> list[str]:
-    """Attack columns in the paper's order: white-box, transfer, query-based, adaptive, worst case."""
+    """Attack columns in the paper's order: white-box, transfer, query-based, adaptive, worst case
+    (within each mode of a verification table, modes in the order they come)."""
     rank = {threat: k for k, threat in enumerate(THREATS)}
-    known = sorted((n for n in names if n in ATTACKS), key=lambda n: (rank[ATTACKS[n].threat], names.index(n)))
-    return known + [n for n in names if n not in ATTACKS]
+    known = [n for n in names if column_attack(n) is not None]
+    modes = list(dict.fromkeys(n.removesuffix(column_attack(n)) for n in known))
+    known.sort(key=lambda n: (modes.index(n.removesuffix(column_attack(n))), rank[ATTACKS[column_attack(n)].threat],
+                              names.index(n)))
+    return known + [n for n in names if column_attack(n) is None]
 
 
 def _percent(mean: float, std: float) -> str:
@@ -39,7 +48,8 @@ def markdown_table(results: dict[str, DefenderResult]) -> str:
     """Defenders x (clean accuracy, ASR per attack), in percent, in the paper's layout; mean ± std
     over seeds for a stochastic defender."""
     attacks = ordered_attacks(list(next(iter(results.values())).asr))
-    group = {name: ATTACKS[name].threat.replace("_", "-") if name in ATTACKS else "adaptive" for name in attacks}
+    group = {name: ATTACKS[column_attack(name)].threat.replace("_", "-") if column_attack(name) else "adaptive"
+             for name in attacks}
     lines = ["| defender | Acc (%) | " + " | ".join(f"{a.upper()} ({group[a]})" for a in attacks) + " |",
              "| --- | ---: | " + " | ".join("---:" for _ in attacks) + " |"]
     for name, result in results.items():

@@ -1,6 +1,20 @@
 """Tasks: what the prediction y is, what the loss L is, and what counts as correct."""
 
+from reinead.errors import ConfigError
 from reinead.tasks.base import Task
 from reinead.tasks.classification import Classification
+from reinead.tasks.verification import Identities, Verification
 
-__all__ = ["Classification", "Task"]
+TASKS = ("classification", "verification")
+
+
+def create_task(name: str, world) -> Task:
+    """The task a run's backbone is pre-trained on; `Task.bind` gives the task the defenders use."""
+    if name == "classification":
+        return Classification(len(world.class_names))
+    if name == "verification":
+        return Identities(world.num_scenes("train"))
+    raise ConfigError(f"unknown task {name!r}; choose from {', '.join(TASKS)}")
+
+
+__all__ = ["TASKS", "Classification", "Identities", "Task", "Verification", "create_task"]

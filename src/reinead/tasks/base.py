@@ -1,18 +1,25 @@
 """The task interface the trainer, the attacks and the evaluation talk to.
 
-A task says what the perception model's output y_t is and how it is judged: the loss
-L(y_t, y) of the paper's objective and reward, the predictive entropy H(y_t) of its
-regulariser, the probability the model gives the target (the binary-outcome reward of
-appendix C.10), the loss an untargeted attack raises, whether a prediction is correct,
-and how predictions from several views are combined (the random-movement baseline).
-Verification and detection implement the same methods, so nothing else changes.
+A task says what the perception model's output y_t is and how it is judged: the targets y of
+the scenes, the loss L(y_t, y) of the paper's objective and reward, the predictive entropy
+H(y_t) of its regulariser, the probability the model gives the target (the binary-outcome
+reward of appendix C.10), the loss an untargeted attack raises, whether a prediction is
+correct, and how predictions from several views are combined (the random-movement baseline).
+A task may pre-train the backbone on a task of its own (verification pre-trains on its
+training identities) and then `bind` the trained backbone: what it returns is what every
+defender, attack and trainer uses, so nothing else depends on the task.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING
 
 import torch
+
+if TYPE_CHECKING:
+    from reinead.models.backbone import Backbone
+    from reinead.world.world import World
 
 
 class Task(ABC):
@@ -24,6 +31,17 @@ class Task(ABC):
 
     name: str
     num_outputs: int
+    held_out_split: str = "test"
+    """The split on whose fresh views a backbone pre-trained on the task is measured."""
+
+    def labels(self, world: World, split: str) -> torch.Tensor:
+        """The targets y of every scene of a split, in scene order (the class labels here)."""
+        return torch.from_numpy(world.library.labels(split))
+
+    def bind(self, backbone: Backbone, world: World) -> tuple[Task, Backbone]:
+        """The task and the backbone as the defenders use them, once the backbone has been
+        pre-trained on this task in the world (here: both unchanged)."""
+        return self, backbone
 
     @abstractmethod
     def loss(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:

@@ -54,17 +54,17 @@ def render_clean(world: World, split: str, indices: np.ndarray, states: np.ndarr
     return torch.cat(images)
 
 
-def view_dataset(world: World, split: str, views: int, dynamics: OrbitDynamics,
+def view_dataset(world: World, task: Task, split: str, views: int, dynamics: OrbitDynamics,
                  rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """Images and labels of `views` random feasible views of every scene of the split."""
+    """Images and the task's targets of `views` random feasible views of every scene of the split."""
     indices = np.repeat(np.arange(world.num_scenes(split)), views)
     images = render_clean(world, split, indices, dynamics.sample_states(rng, len(indices)))
-    return images, torch.from_numpy(world.library.labels(split)[indices])
+    return images, task.labels(world, split)[torch.from_numpy(indices)]
 
 
 def accuracy(backbone: Backbone, task: Task, images: torch.Tensor, labels: torch.Tensor,
              batch_size: int = 256) -> float:
-    """Share of images the backbone classifies right (single view)."""
+    """Share of images the backbone gets right (single view)."""
     backbone.eval()
     right = 0
     with torch.no_grad():
@@ -96,7 +96,8 @@ def minibatch_epoch(count: int, batch_size: int, optimizer: torch.optim.Optimize
 def train_backbone(world: World, task: Task, dynamics: OrbitDynamics, config: BackboneConfig,
                    log: Callable[[dict], None] | None = None,
                    device: str | torch.device = "cpu") -> tuple[Backbone, dict[str, float]]:
-    """Train the backbone on clean views of the training split; report clean test accuracy."""
+    """Train the backbone on clean views of the training split; report its clean accuracy on
+    fresh views of the task's held-out split (`clean_test_accuracy`)."""
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     backbone = create_backbone(config.name, task.num_outputs).to(device)
@@ -104,12 +105,13 @@ def train_backbone(world: World, task: Task, dynamics: OrbitDynamics, config: Ba
     steps_per_epoch = -(-world.num_scenes("train") * config.views_per_instance // config.batch_size)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.lr, total_steps=config.epochs * steps_per_epoch)
     for epoch in progress(range(config.epochs), "backbone"):
-        images, labels = view_dataset(world, "train", config.views_per_instance, dynamics, rng)
+        images, labels = view_dataset(world, task, "train", config.views_per_instance, dynamics, rng)
         backbone.train()
         loss = minibatch_epoch(len(images), config.batch_size, optimizer, schedule,
                                lambda batch, x=images, y=labels: task.loss(backbone(x[batch]), y[batch]).mean())
         if log is not None:
             log({"phase": "backbone", "epoch": epoch, "loss": loss})
-    test_images, test_labels = view_dataset(world, "test", 4, dynamics, np.random.default_rng(config.seed + 1))
+    test_images, test_labels = view_dataset(world, task, task.held_out_split, 4, dynamics,
+                                            np.random.default_rng(config.seed + 1))
     metrics = {"clean_test_accuracy": accuracy(backbone, task, test_images, test_labels)}
     return backbone, metrics

@@ -122,7 +122,7 @@ def search_corners(backbone: Backbone, task: Task, images: torch.Tensor, labels:
     masks = rectangle_masks(corners.reshape(-1, 2), side, *images.shape[-2:])
     occluded = images.detach().repeat_interleave(count, 0) * (1 - masks) + GREY * masks
     with torch.no_grad():
-        losses = task.loss(backbone(occluded), labels.repeat_interleave(count)).view(batch, count)
+        losses = task.loss(backbone(occluded), labels.repeat_interleave(count, 0)).view(batch, count)
     return corners[torch.arange(batch), losses.argmax(1)]
 
 
@@ -179,7 +179,7 @@ def train_doa(world: World, backbone: Backbone, task: Task, dynamics: OrbitDynam
     steps_per_epoch = -(-world.num_scenes("train") * config.views_per_instance // config.batch_size)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, config.epochs * steps_per_epoch)
     for epoch in progress(range(config.epochs), "doa"):
-        images, labels = view_dataset(world, "train", config.views_per_instance, dynamics, rng)
+        images, labels = view_dataset(world, task, "train", config.views_per_instance, dynamics, rng)
         right = 0
 
         def roa_loss(batch: torch.Tensor, x: torch.Tensor = images, y: torch.Tensor = labels) -> torch.Tensor:
@@ -195,7 +195,7 @@ def train_doa(world: World, backbone: Backbone, task: Task, dynamics: OrbitDynam
         if log is not None:
             log({"phase": "doa", "epoch": epoch, "loss": loss, "roa_train_accuracy": right / len(images)})
     model = freeze(model)
-    test_images, test_labels = view_dataset(world, "test", config.test_views, dynamics,
+    test_images, test_labels = view_dataset(world, task, "test", config.test_views, dynamics,
                                             np.random.default_rng(config.seed + 1))
     metrics = {"clean_test_accuracy": accuracy(model, task, test_images, test_labels),
                "roa_test_accuracy": roa_accuracy(model, task, test_images, test_labels, config),

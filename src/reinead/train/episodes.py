@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from reinead.env import OrbitDynamics
+from reinead.tasks.base import Task
 from reinead.train.oapa import PatchBank
 from reinead.world.scene import Scene
 from reinead.world.world import World
@@ -23,9 +24,10 @@ class EpisodeBatch:
     labels: torch.Tensor
 
 
-def sample_episodes(world: World, bank: PatchBank | None, batch: int, r_patch: float, dynamics: OrbitDynamics,
-                    rng: np.random.Generator) -> EpisodeBatch:
-    """Draw B training scenes uniformly; each carries a bank patch with probability r_patch."""
+def sample_episodes(world: World, task: Task, bank: PatchBank | None, batch: int, r_patch: float,
+                    dynamics: OrbitDynamics, rng: np.random.Generator) -> EpisodeBatch:
+    """Draw B training scenes uniformly, with the task's targets; each carries a bank patch with
+    probability r_patch."""
     indices = rng.integers(world.num_scenes("train"), size=batch)
     patched = rng.random(batch) < r_patch if bank is not None else np.zeros(batch, bool)
     size = world.config.patch_texture_size
@@ -34,5 +36,5 @@ def sample_episodes(world: World, bank: PatchBank | None, batch: int, r_patch: f
         patches[i] = bank.patch_for(int(indices[i]), rng)
     scenes = [world.scene("train", int(index), patched=bool(flag))
               for index, flag in zip(indices, patched, strict=True)]
-    labels = torch.from_numpy(world.library.labels("train")[indices])
+    labels = task.labels(world, "train")[torch.from_numpy(indices)]
     return EpisodeBatch(scenes, patches, dynamics.initial_states(rng, batch), labels)

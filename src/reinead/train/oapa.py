@@ -98,7 +98,7 @@ def build_patch_bank(world: World, backbone: Backbone, task: Task, dynamics: Orb
     defense = Undefended(world, backbone, task, dynamics)
     scenes = np.tile(np.arange(world.num_scenes("train")), config.patches_per_instance)
     states = dynamics.sample_states(rng, len(scenes))
-    labels = torch.from_numpy(world.library.labels("train")[scenes])
+    labels = task.labels(world, "train")[torch.from_numpy(scenes)]
     patches, losses = [], []
     for start in progress(range(0, len(scenes), config.batch_size), "OAPA patch bank"):
         part = slice(start, start + config.batch_size)
@@ -119,7 +119,7 @@ def refresh_patch_bank(bank: PatchBank, world: World, defense: Defense, count: i
     rows = rng.choice(len(bank.patches), size=min(count, len(bank.patches)), replace=False)
     indices = bank.scenes[rows].numpy()
     target = AttackTarget(defense, [world.scene("train", int(i)) for i in indices],
-                          torch.from_numpy(world.library.labels("train")[indices]),
+                          defense.task.labels(world, "train")[torch.from_numpy(indices)],
                           defense.dynamics.initial_states(rng, len(rows)), world.patch_mask(), generator)
     result = create_attack("usp", steps=steps, samples=1).run(target, world.config.patch_texture_size)
     patches, losses = bank.patches.clone(), bank.losses.clone()

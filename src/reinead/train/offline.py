@@ -55,7 +55,7 @@ def train_offline(world: World, backbone: Backbone, defender: ActiveDefender, ta
     optimizer = torch.optim.AdamW(defender.perception_parameters(), lr=config.lr)
     start = resume_state(resumable, defender, optimizer, rng, generator)
     for iteration in progress(range(start, config.iterations), "offline phase"):
-        episodes = sample_episodes(world, bank, share(config.batch), config.r_patch, dynamics, rng)
+        episodes = sample_episodes(world, task, bank, share(config.batch), config.r_patch, dynamics, rng)
         with torch.no_grad():
             trajectory = rollout(world, backbone, defender, episodes.scenes, episodes.patches,
                                  episodes.initial_states, dynamics, horizon, "uniform", generator)

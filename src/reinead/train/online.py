@@ -76,7 +76,7 @@ class OnlineConfig:
 def episode_rewards(task: Task, trajectory: Trajectory, labels: torch.Tensor, config: OnlineConfig) -> torch.Tensor:
     """H x B rewards of the trajectory's H + 1 predictions."""
     steps, batch = trajectory.outputs.shape[:2]
-    flat, targets = trajectory.outputs.reshape(steps * batch, -1), labels.repeat(steps)
+    flat, targets = trajectory.outputs.reshape(steps * batch, -1), torch.cat([labels] * steps)
     per_step = [f(flat, targets).view(steps, batch) for f in (task.loss, lambda o, _: task.entropy(o),
                                                              task.target_probability)]
     return compute_rewards(config.reward, *per_step, config.gamma, config.kappa)
@@ -101,7 +101,7 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
             defense = ReinEAD(world, backbone, task, dynamics, defender, horizon)
             bank = refresh_patch_bank(bank, world, defense, config.refresh_count, config.refresh_steps, rng,
                                       generator)
-        episodes = sample_episodes(world, bank, share(config.batch), config.r_patch, dynamics, rng)
+        episodes = sample_episodes(world, task, bank, share(config.batch), config.r_patch, dynamics, rng)
         with torch.no_grad():
             trajectory = rollout(world, backbone, defender, episodes.scenes, episodes.patches,
                                  episodes.initial_states, dynamics, horizon, "sample", generator)

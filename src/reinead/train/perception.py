@@ -13,5 +13,5 @@ def perception_objective(task: Task, outputs: torch.Tensor, labels: torch.Tensor
     """Mean over T steps and B episodes of L(y_t, y) + lambda H(y_t); outputs T x B x K, labels B."""
     steps, batch = outputs.shape[:2]
     flat = outputs.reshape(steps * batch, -1)
-    targets = labels.repeat(steps)
+    targets = torch.cat([labels] * steps)
     return (task.loss(flat, targets) + entropy_weight * task.entropy(flat)).mean()

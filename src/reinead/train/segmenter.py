@@ -96,7 +96,7 @@ def eot_patches(world: World, backbone: Backbone, task: Task, dynamics: OrbitDyn
     """N x 3 x h x w EoT patches against the backbone, one per scene of the split, in batches."""
     attack = create_attack("eot", steps=config.eot_steps, samples=config.eot_samples)
     defense = Undefended(world, backbone, task, dynamics)
-    labels = torch.from_numpy(world.library.labels(split))
+    labels = task.labels(world, split)
     count, patches = world.num_scenes(split), []
     for start in progress(range(0, count, config.eot_batch_size), f"EoT patches ({split})"):
         indices = range(start, min(start + config.eot_batch_size, count))

@@ -53,11 +53,16 @@ class TexturedMesh:
 
     def face_normals(self) -> np.ndarray:
         """F x 3 unit normals by the right-hand rule (degenerate faces get +z)."""
-        tri = self.triangles.astype(np.float64)
-        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        norm = np.linalg.norm(normals, axis=1, keepdims=True)
-        normals = np.where(norm > 1e-12, normals / np.maximum(norm, 1e-12), [0.0, 0.0, 1.0])
-        return normals.astype(np.float32)
+        return triangle_normals(self.triangles)
+
+
+def triangle_normals(triangles: np.ndarray) -> np.ndarray:
+    """F x 3 float32 unit normals of F x 3 x 3 triangles by the right-hand rule (degenerate faces get +z)."""
+    tri = triangles.astype(np.float64)
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.where(norm > 1e-12, normals / np.maximum(norm, 1e-12), [0.0, 0.0, 1.0])
+    return normals.astype(np.float32)
 
 
 def unit_box_transform(vertices: np.ndarray) -> tuple[np.ndarray, float]:

@@ -8,10 +8,13 @@ in torch, where the gradient is needed: bilinear texture lookup of the object an
 textures (`sample_bilinear`, grid_sample's arithmetic on the hit samples only), shading,
 compositing over the background and the supersampling average. So the image is
 differentiable with respect to both textures, while the geometry (where each pixel lands)
-is a constant of the render.
+is a constant of the render. A scene's surroundings (the detection world's room and
+distractors, `surroundings`) are drawn from their own texture layers, without gradient,
+and count in the image only: the masks and the depth are the target's (object and patch).
 
 Shapes: B scenes, R = image size x supersample pixels per side, N = R * R samples per
-scene, S samples that hit over the batch, T x T object textures, h x w patch textures.
+scene, S samples that hit over the batch, T x T object textures, h x w patch textures,
+L x T x T layers of the surroundings' textures.
 """
 
 from __future__ import annotations
@@ -63,8 +66,10 @@ class Fragments:
         index: S int64 position of each hit among the B * N samples (scene-major, raster order).
         scene: S int64 the scene of each hit.
         grid: S x 2 float32 texture lookup in grid_sample's [-1, 1], into the patch texture
-            where `patch` is true and into the object texture elsewhere.
+            where `patch` is true, the surroundings' layer where `layer` >= 0 and into the
+            object texture elsewhere.
         patch: S bool, the hit is the front of the patch.
+        layer: S int64 the hit's layer of its scene's surroundings textures, -1 on the target.
         shading: S x C float32 Lambert plus ambient light, times the vertex colour when a
             scene has one (C = 3; else C = 1).
         depth: S float32 depth along the optical axis.
@@ -76,6 +81,7 @@ class Fragments:
     scene: np.ndarray
     grid: np.ndarray
     patch: np.ndarray
+    layer: np.ndarray
     shading: np.ndarray
     depth: np.ndarray
 
@@ -92,10 +98,12 @@ class RenderOutput:
     """A rendered batch, all float32 torch tensors.
 
     Attributes:
-        image: B x 3 x H x W in [0, 1], differentiable with respect to the textures.
-        object_mask: B x 1 x H x W share of each pixel covered by the object or its patch.
+        image: B x 3 x H x W in [0, 1], differentiable with respect to the textures; it
+            shows the surroundings too.
+        object_mask: B x 1 x H x W share of each pixel covered by the object (the target)
+            or its patch; surroundings do not count.
         patch_mask: B x 1 x H x W share of each pixel covered by the visible patch.
-        depth: B x 1 x H x W mean depth of the covered samples, 0 on the background.
+        depth: B x 1 x H x W mean depth of the object's and patch's covered samples, 0 elsewhere.
     """
 
     image: torch.Tensor
@@ -163,9 +171,10 @@ def interpolate(geometries: Sequence[SceneGeometry], hits: Sequence[Hits], camer
                                 for g, n in zip(geometries, counts, strict=True)])[face]
         shading = shading * (tints[:, 0:3] + u * tints[:, 3:6] + v * tints[:, 6:9])
     object_faces = np.array([g.object_faces for g in geometries])
-    patch = (local_face >= object_faces[scene]) & facing
+    layer = np.concatenate([g.face_layers for g in geometries])[face]
+    patch = (local_face >= object_faces[scene]) & (layer < 0) & facing
     depth = np.concatenate([h.distance for h in hits])[index]
-    return Fragments(len(hits), samples, index, scene, grid.astype(np.float32), patch,
+    return Fragments(len(hits), samples, index, scene, grid.astype(np.float32), patch, layer,
                      shading.astype(np.float32), depth)
 
 
@@ -214,13 +223,17 @@ def _textures_for(textures: torch.Tensor, batch: int, name: str) -> tuple[torch.
 
 
 def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tensor],
-          patch_textures: torch.Tensor | None, settings: RenderSettings) -> RenderOutput:
+          patch_textures: torch.Tensor | None, settings: RenderSettings,
+          surroundings: tuple[torch.Tensor, torch.Tensor] | None = None) -> RenderOutput:
     """Texture lookup, shading and compositing in torch, then the supersampling average.
 
     Args:
         fragments: the batch's hits.
         object_textures: K x T x T x 3 texels and the B indices of each scene's texture.
         patch_textures: 3 x h x w (shared) or B x 3 x h x w.
+        settings: shading, background and supersampling.
+        surroundings: L x T x T x 3 texels of the surroundings' layers and the B indices of
+            each scene's first layer (`surroundings_textures`), or None when no scene has any.
     """
     textures, texture_of = object_textures
     scene = torch.from_numpy(fragments.scene)
@@ -233,13 +246,20 @@ def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tenso
         on_patch = torch.from_numpy(np.flatnonzero(fragments.patch))
         which = torch.zeros_like(on_patch) if patch_of is None else scene[on_patch]
         color = color.index_put((on_patch,), sample_bilinear(patches, which, grid[on_patch]))
+    around = fragments.layer >= 0
+    if around.any():
+        layers, first = surroundings
+        on_around = torch.from_numpy(np.flatnonzero(around))
+        which = first[scene[on_around]] + torch.from_numpy(fragments.layer[around])
+        color = color.index_put((on_around,), sample_bilinear(layers, which, grid[on_around]))
     color = color * torch.from_numpy(fragments.shading)
     background = torch.tensor(settings.background, dtype=torch.float32)
     canvas = background.expand(fragments.batch * fragments.samples, 3)
     canvas = canvas.index_put((torch.from_numpy(fragments.index),), color)
     side = round(fragments.samples**0.5)
     image = canvas.view(fragments.batch, side, side, 3).permute(0, 3, 1, 2)
-    hit, depth = fragments.plane(), fragments.plane(fragments.depth)
+    target = (~around).astype(np.float32)
+    hit, depth = fragments.plane(target), fragments.plane(fragments.depth * target)
     patch = fragments.plane(fragments.patch.astype(np.float32))
     factor = settings.supersample
     if factor > 1:
@@ -281,7 +301,7 @@ class Renderer:
             textures, texture_of = _textures_for(object_textures, len(scenes), "object textures")
             textures = (textures, torch.zeros(len(scenes), dtype=torch.long) if texture_of is None else texture_of)
         fragments = rasterize(scenes, states, self.camera, self.settings)
-        return shade(fragments, textures, patch_textures, self.settings)
+        return shade(fragments, textures, patch_textures, self.settings, surroundings_textures(scenes))
 
 
 def to_uint8(images: torch.Tensor) -> torch.Tensor:
@@ -296,3 +316,21 @@ def scene_textures(scenes: Sequence[Scene]) -> tuple[torch.Tensor, torch.Tensor]
     which = [slots.setdefault(id(scene.texture), len(slots)) for scene in scenes]
     distinct = {id(scene.texture): scene.texture for scene in scenes}
     return torch.stack(list(distinct.values())), torch.tensor(which)
+
+
+def surroundings_textures(scenes: Sequence[Scene]) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """The distinct surroundings' texture layers of the scenes (L x T x T x 3, no gradient) and
+    the index of each scene's first layer, or None when no scene has surroundings."""
+    if all(scene.surroundings is None for scene in scenes):
+        return None
+    first: dict[int, int] = {}
+    stacks = []
+    for scene in scenes:
+        around = scene.surroundings
+        if around is not None and id(around) not in first:
+            first[id(around)] = sum(len(stack) for stack in stacks)
+            stacks.append(torch.from_numpy(around.textures))
+    if len({stack.shape[1:] for stack in stacks}) > 1:
+        raise ConfigError("the surroundings of a batch must share one texture size")
+    which = [0 if scene.surroundings is None else first[id(scene.surroundings)] for scene in scenes]
+    return torch.cat(stacks), torch.tensor(which)

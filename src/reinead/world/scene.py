@@ -1,8 +1,9 @@
 """A scene x of the paper: one object, its label, and (optionally) a patch on its surface.
 
 The scene owns the geometry the renderer needs: the object's triangles followed by the
-patch's, per-face tables to interpolate from (corner texture coordinates, normals, colours)
-and the Embree ray caster, all built once on first use.
+patch's, then (in the detection world) those of the surroundings, per-face tables to
+interpolate from (corner texture coordinates, normals, colours, texture layers) and the
+Embree ray caster, all built once on first use.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import torch
 from reinead.world.mesh import TexturedMesh
 from reinead.world.patch import Patch
 from reinead.world.raycast import RayCaster
+from reinead.world.surroundings import Surroundings
 
 
 @dataclass(frozen=True)
@@ -43,16 +45,20 @@ def corner_planes(corners: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class SceneGeometry:
-    """Per-face tables of a scene's triangles (object faces first, then the patch's).
+    """Per-face tables of a scene's triangles (object faces first, then the patch's, then the
+    surroundings').
 
     Attributes:
         grid_planes: F x 6 float32 `corner_planes` of the texture coordinates in grid_sample's
-            [-1, 1] (object texture for object faces, patch texture for patch faces).
+            [-1, 1] (object texture for object faces, patch texture for patch faces, the
+            face's layer of the surroundings' textures for theirs).
         tint_planes: F x 9 float32 `corner_planes` of the vertex colours that multiply the
             texture, or None when the mesh has none.
         face_normals: F x 3 float32 unit normals.
         face_points: F x 3 float32 a corner of each face (which side of its plane a camera is).
         object_faces: how many of the F faces belong to the object.
+        face_layers: F int64 layer of the surroundings' textures of each surroundings face,
+            -1 on the target's (object and patch) faces.
         caster: the Embree scene of all F triangles.
     """
 
@@ -61,15 +67,18 @@ class SceneGeometry:
     face_normals: np.ndarray
     face_points: np.ndarray
     object_faces: int
+    face_layers: np.ndarray
     caster: RayCaster
 
 
 @dataclass(frozen=True, eq=False)
 class Scene:
-    """An object with an optional patch; compare scenes by identity."""
+    """An object (the target) with an optional patch and optional surroundings; compare scenes
+    by identity."""
 
     asset: ObjectAsset
     patch: Patch | None = None
+    surroundings: Surroundings | None = None
 
     @property
     def label(self) -> int:
@@ -84,21 +93,35 @@ class Scene:
     def geometry(self) -> SceneGeometry:
         mesh = self.asset.mesh
         triangles, uvs, normals = [mesh.triangles], [mesh.face_uvs], [mesh.face_normals()]
-        tints = None if mesh.vertex_colors is None else [mesh.vertex_colors[mesh.faces]]
+        tints = [None if mesh.vertex_colors is None else mesh.vertex_colors[mesh.faces]]
         if self.patch is not None:
             patch = self.patch
             triangles.append(patch.vertices[patch.faces])
             uvs.append(patch.corner_uvs)
             normals.append(np.broadcast_to(patch.normal, (len(patch.faces), 3)))
-            if tints is not None:
-                tints.append(np.ones((len(patch.faces), 3, 3), np.float32))
+            tints.append(None)
+        target_faces = sum(len(t) for t in triangles)
+        layers = [np.full(target_faces, -1, np.int64)]
+        if self.surroundings is not None:
+            around = self.surroundings
+            triangles.append(around.triangles)
+            uvs.append(around.face_uvs)
+            normals.append(around.face_normals)
+            tints.append(around.face_tints)
+            layers.append(around.face_layers)
         all_triangles = np.concatenate(triangles).astype(np.float32)
         grid = 2.0 * np.concatenate(uvs) - 1.0
+        tint_planes = None
+        if any(t is not None for t in tints):  # white where a part has no vertex colours
+            corners = [np.ones((len(f), 3, 3), np.float32) if t is None else t
+                       for f, t in zip(triangles, tints, strict=True)]
+            tint_planes = corner_planes(np.concatenate(corners)).astype(np.float32)
         return SceneGeometry(
             grid_planes=corner_planes(grid).astype(np.float32),
-            tint_planes=None if tints is None else corner_planes(np.concatenate(tints)).astype(np.float32),
+            tint_planes=tint_planes,
             face_normals=np.concatenate(normals).astype(np.float32),
             face_points=all_triangles[:, 0],
             object_faces=len(mesh.faces),
+            face_layers=np.concatenate(layers),
             caster=RayCaster(all_triangles),
         )

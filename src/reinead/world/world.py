@@ -15,14 +15,17 @@ from weakref import WeakKeyDictionary
 import numpy as np
 import torch
 
+from reinead.errors import ConfigError
 from reinead.world.camera import Camera
 from reinead.world.library import AssetLibrary, ProceduralLibrary, check_split
 from reinead.world.meshfolder import MeshFolderLibrary
 from reinead.world.patch import check_fraction, outline, place_patch, texture_mask
 from reinead.world.render import Renderer, RenderOutput, RenderSettings
 from reinead.world.scene import Scene
+from reinead.world.surroundings import Surroundings, build_surroundings, check_surroundings, choose_distractors
 
 EMBEDDED = "embedded"
+SURROUNDINGS_STREAM = 0x5C3E  # keeps the surroundings' random numbers apart from the objects'
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,11 @@ class WorldConfig:
         patch_shape: rectangle, ellipse, diamond, pentagon, octagon or star.
         patch_texture_size: side of the patch texture, in texels.
         render: shading, background and supersampling (anti-aliasing) of the renderer.
+        ground: stand the object on a textured floor in a closed, textured room, so the
+            background colour shows nowhere (the detection world; `surroundings`).
+        distractors: how many objects of other classes of the same split stand around the
+            object, beside and behind it, never hiding it from yaw in [-60, 60] and pitch in
+            [0, 35]; 0 to 6. They count in the image but not in the object mask.
     """
 
     source: str = EMBEDDED
@@ -56,8 +64,11 @@ class WorldConfig:
     patch_shape: str = "rectangle"
     patch_texture_size: int = 32
     render: RenderSettings = field(default_factory=RenderSettings)
+    ground: bool = False
+    distractors: int = 0
 
     def __post_init__(self) -> None:
+        check_surroundings(self.distractors, self.ground)
         check_fraction(self.patch_fraction)
         outline(self.patch_shape)  # refuses unknown shapes
         Camera(self.image_size)  # refuses small images
@@ -77,9 +88,13 @@ class World:
     def __init__(self, config: WorldConfig | None = None) -> None:
         self.config = config or WorldConfig()
         self.library = open_library(self.config)
+        if self.config.distractors and len(self.library.class_names) < 2:
+            raise ConfigError("distractors need assets of another class than the target's: "
+                              "the world has a single class")
         self.camera = Camera(self.config.image_size)
         self.renderer = Renderer(self.camera, self.config.render)
         self._scenes: dict[tuple, Scene] = {}
+        self._surroundings: dict[tuple[str, int], Surroundings] = {}
         self._front_pixels: WeakKeyDictionary[Scene, float] = WeakKeyDictionary()
 
     @property
@@ -91,7 +106,8 @@ class World:
 
     def scene(self, split: str, index: int, patched: bool = True, shape: str | None = None,
               fraction: float | None = None) -> Scene:
-        """The index-th scene of a split, with a patch of the given (or default) shape and size."""
+        """The index-th scene of a split, with a patch of the given (or default) shape and size,
+        and its surroundings when the config asks for them (the same with or without patch)."""
         check_split(split)
         shape = self.config.patch_shape if shape is None else shape
         fraction = self.config.patch_fraction if fraction is None else check_fraction(fraction)
@@ -99,8 +115,32 @@ class World:
         if key not in self._scenes:
             asset = self.library.asset(split, index)
             patch = place_patch(asset.mesh, self.camera, fraction, shape) if patched else None
-            self._scenes[key] = Scene(asset, patch)
+            self._scenes[key] = Scene(asset, patch, self.surroundings(split, index))
         return self._scenes[key]
+
+    def _surroundings_seed(self, split: str, index: int) -> np.random.SeedSequence:
+        return np.random.SeedSequence([SURROUNDINGS_STREAM, self.config.seed, check_split(split), index])
+
+    def distractors(self, split: str, index: int) -> np.ndarray:
+        """Indices in the split of the assets standing around the index-th scene (none of its class)."""
+        count = self.config.distractors
+        if not 0 <= index < self.num_scenes(split):
+            raise ConfigError(f"scene index {index} is out of range: the {split} split has {self.num_scenes(split)}")
+        choice = np.random.default_rng(self._surroundings_seed(split, index).spawn(2)[0])
+        return choose_distractors(self.library.labels(split), index, count, choice)
+
+    def surroundings(self, split: str, index: int) -> Surroundings | None:
+        """The room and distractors of the index-th scene of a split (None when the config has
+        neither), fixed by (seed, split, index) and built once."""
+        if not self.config.ground and self.config.distractors == 0:
+            return None
+        key = (split, index)
+        if key not in self._surroundings:
+            meshes = [self.library.asset(split, int(other)).mesh for other in self.distractors(split, index)]
+            build = self._surroundings_seed(split, index).spawn(2)[1]
+            self._surroundings[key] = build_surroundings(self.library.asset(split, index).mesh, meshes,
+                                                         self.camera, build, self.config.ground)
+        return self._surroundings[key]
 
     def patch_mask(self, shape: str | None = None) -> torch.Tensor:
         """1 x h x w float mask of the patch texture's texels that the shape shows."""
