@@ -59,8 +59,9 @@ def _add_sheet_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _task_argument(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--task", default="classification", choices=("classification", "verification"),
-                        help="what the defender perceives (verification: the face-recognition protocol)")
+    parser.add_argument("--task", default="classification", choices=("classification", "verification", "detection"),
+                        help="what the defender perceives (verification: the face-recognition protocol; "
+                        "detection: the object's box in a room among distractors)")
 
 
 def command_render(args: argparse.Namespace) -> None:
@@ -77,7 +78,7 @@ def command_demo(args: argparse.Namespace) -> None:
     start = time.perf_counter()
     folder = Path(args.out or (DEMO_DIR if args.task == "classification" else f"{DEMO_DIR}-{args.task}"))
     device = _device(args.device)
-    config = load_run_config(args.preset, Path(args.config) if args.config else None, [f"task={args.task}", *args.set])
+    config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set, args.task)
     write_sheet(config.world, config.dynamics, folder / "contact_sheet.png", seed=config.seed)
     outcome = run_pipeline(config, folder, device=device)
     print()
@@ -111,7 +112,7 @@ def command_train(args: argparse.Namespace) -> None:
     from reinead.pipeline import load_run_config, train_stages
 
     folder = Path(args.out)
-    config = load_run_config(args.preset, Path(args.config) if args.config else None, [f"task={args.task}", *args.set])
+    config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set, args.task)
     if (folder / "checkpoints").is_dir() and any((folder / "checkpoints").iterdir()) and not args.resume:
         raise ConfigError(f"{folder} already holds checkpoints: pass --resume to continue that run, "
                           "or choose another --out")

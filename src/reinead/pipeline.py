@@ -23,6 +23,7 @@ from reinead.defenses.rein_ead import ReinEAD
 from reinead.distributed import gather, on_main, ranks
 from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
+from reinead.eval.detection import boxes_picture, evaluate_detection, write_detection_report
 from reinead.eval.evaluate import HeldOutScenes, evaluate, held_out_scenes
 from reinead.eval.report import episode_picture, write_report
 from reinead.eval.verification import evaluate_verification, verification_sections
@@ -92,6 +93,20 @@ PRESETS: dict[str, RunConfig] = {
         attacks={"mim": {"steps": 3}, "eot": {"steps": 3, "samples": 2}, "usp": {"steps": 3, "samples": 1}},
     ),
 }
+
+
+TASK_SETTINGS: dict[str, tuple[str, ...]] = {
+    "classification": (),
+    "verification": (),
+    "detection": ("world.ground=true", "world.distractors=3", "world.patch_fraction=0.25",
+                  "dynamics.yaw_range=[-60, 60]", "dynamics.initial_spread=[0, 0]",
+                  'attacks={"eot": {"steps": 50, "samples": 4}, "uap": {"steps": 50, "samples": 4}, '
+                  '"sib": {"steps": 50, "samples": 4}, "usp": {"steps": 50, "samples": 2}}'),
+}
+"""What a task changes in a preset, as overrides applied before the user's: detection scenes
+stand in a room among three distractors, with the paper's 25 % patch on the side the first
+view sees, yaw over +-60 degrees, every episode starting at the front view (the view whose
+box is the answer), and the hiding attacks of tables 5 and 6."""
 
 
 def preset(name: str) -> RunConfig:
@@ -273,9 +288,10 @@ def build_defenses(trained: Trained, config: RunConfig) -> dict[str, Defense]:
 
 
 def evaluation_scenes(world: World, config: RunConfig, limit: int | None = None, shape: str | None = None,
-                      fraction: float | None = None) -> HeldOutScenes:
-    """The run's held-out test scenes and their first views, the same for every evaluation of it."""
-    return held_out_scenes(world, config.dynamics, config.seed + 7, limit, shape, fraction)
+                      fraction: float | None = None, task: Task | None = None) -> HeldOutScenes:
+    """The run's held-out test scenes and their first views, the same for every evaluation of it,
+    with the task's targets when it is given."""
+    return held_out_scenes(world, config.dynamics, config.seed + 7, limit, shape, fraction, task)
 
 
 def share_stages(source: Path, target: Path, config: RunConfig) -> None:
@@ -335,6 +351,16 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     defenses = list(build_defenses(trained, config).values())
     data = evaluation_scenes(world, config, config.test_limit)
     extra, sections = {}, None
+    if config.task == "detection":
+        data = evaluation_scenes(world, config, config.test_limit, task=trained.task)
+        detected = evaluate_detection(world, defenses, config.attacks, data, config.seed, log)
+        seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage, "total": time.perf_counter() - start}
+        meta = {"task": config.task, "backbone": trained.backbone_metrics, "test_scenes": len(data.labels),
+                "patch_fraction": config.world.patch_fraction, "horizon": horizon, "seconds": seconds,
+                "config": to_dict(config)}
+        table = write_detection_report(folder, detected, meta)
+        _boxes_episode(world, backbone, defender, config, data, folder / "episode.png")
+        return {"table": table, "results": detected, "seconds": seconds}
     if config.task == "verification":
         results, extra["verification"] = evaluate_verification(world, defenses, config.attacks, data, config.seed, log)
         sections = verification_sections(results)
@@ -373,9 +399,26 @@ def _episode(world: World, task: Task, backbone, defender: ActiveDefender, confi
     episode_picture(images, states, predictions, names[scene.label], path)
 
 
-def load_run_config(preset_name: str, path: Path | None, assignments: list[str]) -> RunConfig:
-    """A preset, then a YAML file's sections on top, then `section.field=value` overrides."""
+def _boxes_episode(world: World, backbone, defender: ActiveDefender, config: RunConfig, data, path: Path) -> None:
+    """The picture of one detection episode with a random-noise patch: Rein-EAD's boxes along it."""
+    scene = data.patched[0]
+    patch = torch.rand(1, 3, world.config.patch_texture_size, world.config.patch_texture_size,
+                       generator=torch.Generator().manual_seed(config.seed))
+    with torch.no_grad():
+        trajectory = rollout(world, backbone, defender, [scene], patch, data.initial_states[:1], config.dynamics,
+                             config.dynamics.horizon, "mean")
+        states = trajectory.states[:, 0].numpy()
+        views = world.render([scene] * len(states), states, patch.expand(len(states), -1, -1, -1)).image
+    boxes_picture(views, views[0], trajectory.outputs[:, 0].cpu(), data.targets[0], path)
+
+
+def load_run_config(preset_name: str, path: Path | None, assignments: list[str], task: str | None = None
+                    ) -> RunConfig:
+    """A preset, then the task's settings (`TASK_SETTINGS`, with `task`), then a YAML file's
+    sections on top, then `section.field=value` overrides."""
     config = preset(preset_name)
+    if task is not None:
+        config = apply_overrides(RunConfig, config, [f"task={task}", *TASK_SETTINGS[task]])
     if path is not None:
         config = from_dict(RunConfig, load_yaml(path), str(path), config)
     return apply_overrides(RunConfig, config, assignments)

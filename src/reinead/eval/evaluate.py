@@ -35,6 +35,7 @@ from reinead.defenses.base import Defense
 from reinead.distributed import barrier, gather, ranks
 from reinead.io import write_atomically
 from reinead.progress import progress
+from reinead.tasks.base import Task
 from reinead.world.world import World
 
 ADAPTIVE_WORST = "adaptive_worst"
@@ -68,33 +69,37 @@ class HeldOutScenes:
     labels: torch.Tensor
     initial_states: np.ndarray
     mask: torch.Tensor
-    targets: dict[str, torch.Tensor] | None = None
+    targets: torch.Tensor | dict[str, torch.Tensor] | None = None
 
     def targets_for(self, defense: Defense) -> torch.Tensor:
-        """The targets the defender is judged and attacked against."""
-        return self.labels if self.targets is None else self.targets[defense.name]
+        """The targets the defender is judged and attacked against: the task's, the same for
+        every defender or each its own, else the class labels."""
+        if isinstance(self.targets, dict):
+            return self.targets[defense.name]
+        return self.labels if self.targets is None else self.targets
 
 
 def held_out_scenes(world: World, dynamics, seed: int, limit: int | None = None, shape: str | None = None,
-                    fraction: float | None = None) -> HeldOutScenes:
+                    fraction: float | None = None, task: Task | None = None) -> HeldOutScenes:
     """`limit` test scenes spread evenly over the split (all by default; the split is ordered by
     class, so every class keeps its share), patched with the given shape and size (the world's by
-    default), and their first views drawn with `seed`."""
+    default), their first views drawn with `seed`, and the task's targets where it is given."""
     total = world.num_scenes("test")
     count = total if limit is None else min(limit, total)
     indices = np.linspace(0, total - 1, count).round().astype(int) if count < total else np.arange(total)
     return HeldOutScenes([world.scene("test", int(i), patched=False) for i in indices],
                          [world.scene("test", int(i), shape=shape, fraction=fraction) for i in indices],
                          torch.from_numpy(world.library.labels("test")[indices]),
-                         dynamics.initial_states(np.random.default_rng(seed), count), world.patch_mask(shape))
+                         dynamics.initial_states(np.random.default_rng(seed), count), world.patch_mask(shape),
+                         None if task is None else task.labels(world, "test")[torch.from_numpy(indices)])
 
 
 def correct_per_step(defense: Defense, scenes: Sequence, patches: torch.Tensor | None, data: HeldOutScenes,
-                     seed: int) -> torch.Tensor:
-    """(horizon + 1) x B booleans: right after each step."""
+                     seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(horizon + 1) x B booleans (right after each step) and the B x K final outputs, on the CPU."""
     with torch.no_grad():
         outputs = defense.predict(scenes, patches, data.initial_states, torch.Generator().manual_seed(seed))
-    return torch.stack([defense.task.correct(step, data.targets_for(defense)) for step in outputs])
+    return torch.stack([defense.task.correct(step, data.targets_for(defense)) for step in outputs]), outputs[-1].cpu()
 
 
 def attack_success_rate(clean_correct: torch.Tensor, attacked_correct: torch.Tensor) -> float:
@@ -128,6 +133,7 @@ class Cell:
         accuracy_per_step: per seed, the accuracy after each step.
         objective: the attack's mean objective along its iterations (empty when clean).
         cost: the attack's cost record (empty when clean).
+        answers: per seed, the B x K final outputs (what a detection AP is computed from).
     """
 
     defense: str
@@ -136,15 +142,17 @@ class Cell:
     accuracy_per_step: list[list[float]]
     objective: list[float]
     cost: dict
+    answers: list = field(default_factory=list)
 
 
 def judge(defense: Defense, data: HeldOutScenes, patches: torch.Tensor | None, seeds: Sequence[int],
           attack: str, result: AttackResult | None = None) -> Cell:
     """The defender's answers on the scenes (patched when `patches` is given) for every seed."""
     scenes = data.clean if patches is None else data.patched
-    steps = [correct_per_step(defense, scenes, patches, data, seed) for seed in seeds]
+    steps, answers = zip(*[correct_per_step(defense, scenes, patches, data, seed) for seed in seeds], strict=True)
     return Cell(defense.name, attack, [s[-1].tolist() for s in steps], [s.float().mean(1).tolist() for s in steps],
-                [] if result is None else result.history, {} if result is None else asdict(result.cost))
+                [] if result is None else result.history, {} if result is None else asdict(result.cost),
+                [a.tolist() for a in answers])
 
 
 class Grid:

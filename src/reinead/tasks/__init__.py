@@ -3,9 +3,10 @@
 from reinead.errors import ConfigError
 from reinead.tasks.base import Task
 from reinead.tasks.classification import Classification
+from reinead.tasks.detection import Detection
 from reinead.tasks.verification import Identities, Verification
 
-TASKS = ("classification", "verification")
+TASKS = ("classification", "verification", "detection")
 
 
 def create_task(name: str, world) -> Task:
@@ -14,7 +15,9 @@ def create_task(name: str, world) -> Task:
         return Classification(len(world.class_names))
     if name == "verification":
         return Identities(world.num_scenes("train"))
+    if name == "detection":
+        return Detection()
     raise ConfigError(f"unknown task {name!r}; choose from {', '.join(TASKS)}")
 
 
-__all__ = ["TASKS", "Classification", "Identities", "Task", "Verification", "create_task"]
+__all__ = ["TASKS", "Classification", "Detection", "Identities", "Task", "Verification", "create_task"]

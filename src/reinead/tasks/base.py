@@ -15,6 +15,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING
 
+import numpy as np
 import torch
 
 if TYPE_CHECKING:
@@ -37,6 +38,11 @@ class Task(ABC):
     def labels(self, world: World, split: str) -> torch.Tensor:
         """The targets y of every scene of a split, in scene order (the class labels here)."""
         return torch.from_numpy(world.library.labels(split))
+
+    def view_labels(self, world: World, split: str, indices: np.ndarray, states: np.ndarray) -> torch.Tensor:
+        """The targets of scenes `indices` seen from `states` (N x 2): the scenes' targets unless
+        they depend on the view (a detector's box)."""
+        return self.labels(world, split)[torch.from_numpy(indices)]
 
     def bind(self, backbone: Backbone, world: World) -> tuple[Task, Backbone]:
         """The task and the backbone as the defenders use them, once the backbone has been

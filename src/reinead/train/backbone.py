@@ -58,8 +58,8 @@ def view_dataset(world: World, task: Task, split: str, views: int, dynamics: Orb
                  rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
     """Images and the task's targets of `views` random feasible views of every scene of the split."""
     indices = np.repeat(np.arange(world.num_scenes(split)), views)
-    images = render_clean(world, split, indices, dynamics.sample_states(rng, len(indices)))
-    return images, task.labels(world, split)[torch.from_numpy(indices)]
+    states = dynamics.sample_states(rng, len(indices))
+    return render_clean(world, split, indices, states), task.view_labels(world, split, indices, states)
 
 
 def accuracy(backbone: Backbone, task: Task, images: torch.Tensor, labels: torch.Tensor,
