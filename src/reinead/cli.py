@@ -159,6 +159,9 @@ def command_evaluate(args: argparse.Namespace) -> None:
     from reinead.config import apply_overrides, from_dict, load_yaml
     from reinead.eval.benchmark import EvaluateConfig, evaluate_preset, run_evaluation
 
+    if args.task == "detection":
+        raise ConfigError("reinead evaluate --task detection is not built yet (the passive baselines and the "
+                          "sweeps are classification's and verification's): run reinead demo --task detection")
     other = args.task != "classification"
     folder = Path(args.out or ("reports/evaluate" + (f"-{args.task}" if other else "")))
     config = evaluate_preset(args.preset)

@@ -192,9 +192,10 @@ def saved_seconds(saved: dict) -> float:
 def restore_backbone(saved: dict, config: RunConfig, world: World, device: str) -> tuple[Task, Backbone, dict]:
     """The task, the frozen backbone as the defenders use it (`Task.bind`) and the backbone's
     metrics, from the backbone checkpoint's state."""
-    backbone = create_backbone(config.backbone.name, create_task(config.task, world).num_outputs).to(device)
+    pretraining = create_task(config.task, world)
+    backbone = create_backbone(config.backbone.name, pretraining.num_outputs).to(device)
     backbone.load_state_dict(saved["state"])
-    task, backbone = create_task(config.task, world).bind(freeze(backbone), world)
+    task, backbone = pretraining.bind(freeze(backbone), world)
     return task, backbone, saved["metrics"]
 
 
