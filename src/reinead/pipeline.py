@@ -377,31 +377,9 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     return {"table": table, "results": results, "seconds": seconds}
 
 
-def _episode(world: World, task: Task, backbone, defender: ActiveDefender, config: RunConfig, data,
-             path: Path) -> None:
-    """The picture of one test episode with a random-noise patch: what Rein-EAD saw and said (its
-    class, or for verification its similarity to its own embedding of the clean scene)."""
-    scene = data.patched[0]
-    patch = torch.rand(1, 3, world.config.patch_texture_size, world.config.patch_texture_size,
-                       generator=torch.Generator().manual_seed(config.seed))
-    with torch.no_grad():
-        trajectory = rollout(world, backbone, defender, [scene], patch, data.initial_states[:1], config.dynamics,
-                             config.dynamics.horizon, "mean")
-        states = trajectory.states[:, 0].numpy()
-        images = world.render([scene] * len(states), states, patch.expand(len(states), -1, -1, -1)).image
-        if isinstance(task, Verification):
-            clean = rollout(world, backbone, defender, [data.clean[0]], None, data.initial_states[:1],
-                            config.dynamics, config.dynamics.horizon, "mean").outputs[-1]
-            similarity = [float(torch.cosine_similarity(step, clean).item()) for step in trajectory.outputs]
-            episode_picture(images, states, [f"cos {s:.2f}" for s in similarity], "", path)
-            return
-    names = world.class_names
-    predictions = [names[int(step[0].argmax())] for step in trajectory.outputs]
-    episode_picture(images, states, predictions, names[scene.label], path)
-
-
-def _boxes_episode(world: World, backbone, defender: ActiveDefender, config: RunConfig, data, path: Path) -> None:
-    """The picture of one detection episode with a random-noise patch: Rein-EAD's boxes along it."""
+def _noise_episode(world: World, backbone, defender: ActiveDefender, config: RunConfig, data):
+    """Rein-EAD's episode on the first held-out scene wearing a random-noise patch: its trajectory
+    and what it saw at each step (T x 3 x H x W)."""
     scene = data.patched[0]
     patch = torch.rand(1, 3, world.config.patch_texture_size, world.config.patch_texture_size,
                        generator=torch.Generator().manual_seed(config.seed))
@@ -410,6 +388,30 @@ def _boxes_episode(world: World, backbone, defender: ActiveDefender, config: Run
                              config.dynamics.horizon, "mean")
         states = trajectory.states[:, 0].numpy()
         views = world.render([scene] * len(states), states, patch.expand(len(states), -1, -1, -1)).image
+    return trajectory, views
+
+
+def _episode(world: World, task: Task, backbone, defender: ActiveDefender, config: RunConfig, data,
+             path: Path) -> None:
+    """The picture of one test episode: what Rein-EAD saw and said (its class, or for verification
+    its similarity to its own embedding of the clean scene)."""
+    trajectory, views = _noise_episode(world, backbone, defender, config, data)
+    states = trajectory.states[:, 0].numpy()
+    if isinstance(task, Verification):
+        with torch.no_grad():
+            clean = rollout(world, backbone, defender, [data.clean[0]], None, data.initial_states[:1],
+                            config.dynamics, config.dynamics.horizon, "mean").outputs[-1]
+        similarity = [float(torch.cosine_similarity(step, clean).item()) for step in trajectory.outputs]
+        episode_picture(views, states, [f"cos {s:.2f}" for s in similarity], "", path)
+        return
+    names = world.class_names
+    predictions = [names[int(step[0].argmax())] for step in trajectory.outputs]
+    episode_picture(views, states, predictions, names[data.patched[0].label], path)
+
+
+def _boxes_episode(world: World, backbone, defender: ActiveDefender, config: RunConfig, data, path: Path) -> None:
+    """The picture of one detection episode: Rein-EAD's boxes along it, drawn on its first view."""
+    trajectory, views = _noise_episode(world, backbone, defender, config, data)
     boxes_picture(views, views[0], trajectory.outputs[:, 0].cpu(), data.targets[0], path)
 
 
