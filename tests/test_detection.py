@@ -84,15 +84,13 @@ def test_demo_detection_runs_and_beats_a_box_in_the_middle(tmp_path):
     from reinead.cli import main
 
     out = tmp_path / "detection"
-    attacks = ('attacks={"eot": {"steps": 2, "samples": 1}, "uap": {"steps": 2, "samples": 1}, '
-               '"sib": {"steps": 2, "samples": 1}, "usp": {"steps": 1, "samples": 1}}')
-    assert main(["demo", "--task", "detection", "--preset", "tiny", "--out", str(out), "--set", attacks,
-                 "--set", "backbone.epochs=20", "--set", "offline.iterations=10", "--set", "online.iterations=2"]) == 0
+    assert main(["demo", "--task", "detection", "--preset", "tiny", "--out", str(out), "--set", "backbone.epochs=20",
+                 "--set", "offline.iterations=10", "--set", "online.iterations=2"]) == 0
     results = json.loads((out / "results.json").read_text())
     defenders = results["defenders"]
     assert set(defenders) == {"undefended", "random_movement", "rein_ead_single_view", "rein_ead"}
     for entry in defenders.values():
-        assert set(entry["ap"]) == {"eot", "uap", "sib", "usp"}
+        assert set(entry["ap"]) == {"eot", "uap", "sib", "advcat", "usp"}
         assert 0.0 <= entry["clean_ap"] <= 1.0
     world = World(from_dict(WorldConfig, results["config"]["world"]))
     truth = Detection().labels(world, "test")

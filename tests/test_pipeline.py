@@ -155,6 +155,26 @@ def test_evaluate_writes_every_defender_and_resumes(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("task", ["verification", "detection"])
+def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, task):
+    attacks = json.dumps({"eot": {"steps": 1, "samples": 1}, "usp": {"steps": 1, "samples": 1}})
+    result = reinead("evaluate", "--task", task, "--preset", "tiny", "--set", f"attacks={attacks}", "--set", "seeds=1",
+                     "--set", "test_limit=12", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    folder = tmp_path / "reports" / f"evaluate-{task}"
+    report = json.loads((folder / "results.json").read_text())
+    assert report["task"] == task and len(report["defenders"]) == 11
+    columns = ({f"{mode}_{a}" for mode in ("impersonation", "dodging") for a in ("eot", "usp")}
+               if task == "verification" else {"eot", "usp"})
+    for figures in report["defenders"].values():
+        values = figures["asr"] if task == "verification" else figures["ap"]
+        assert set(values) == columns and all(0.0 <= v <= 1.0 for v in values.values())
+    text = (folder / "results.md").read_text()
+    assert "## Computational overhead" in text
+    assert ("## Dodging" in text) if task == "verification" else (folder / "episode.png").is_file()
+
+
+@pytest.mark.slow
 def test_ablation_trains_every_variant_once_and_shares_the_backbone(tmp_path):
     from reinead.eval.ablation import VARIANTS, run_ablation
     from reinead.pipeline import PRESETS

@@ -157,17 +157,14 @@ def command_attack(args: argparse.Namespace) -> None:
 
 def command_evaluate(args: argparse.Namespace) -> None:
     from reinead.config import apply_overrides, from_dict, load_yaml
-    from reinead.eval.benchmark import EvaluateConfig, evaluate_preset, run_evaluation
+    from reinead.eval.benchmark import EvaluateConfig, evaluate_preset, for_task, run_evaluation
 
-    if args.task == "detection":
-        raise ConfigError("reinead evaluate --task detection is not built yet (the passive baselines and the "
-                          "sweeps are classification's and verification's): run reinead demo --task detection")
     other = args.task != "classification"
     folder = Path(args.out or ("reports/evaluate" + (f"-{args.task}" if other else "")))
-    config = evaluate_preset(args.preset)
+    config = for_task(evaluate_preset(args.preset), args.task)
     if args.config:
         config = from_dict(EvaluateConfig, load_yaml(Path(args.config)), args.config, config)
-    config = apply_overrides(EvaluateConfig, config, [f"run.task={args.task}", *args.set])
+    config = apply_overrides(EvaluateConfig, config, args.set)
     device, log = _join(_device(args.device))
     demo = Path(args.demo or (f"{DEMO_DIR}-{args.task}" if other else DEMO_DIR))
     outcome = run_evaluation(config, folder, args.resume, device, log, demo_folder=demo)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,14 +23,13 @@ from reinead.defenses.rein_ead import ReinEAD
 from reinead.distributed import gather, on_main, ranks
 from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
-from reinead.eval.detection import boxes_picture, evaluate_detection, write_detection_report
+from reinead.eval.detection import boxes_episode, evaluate_detection, write_detection_report
 from reinead.eval.evaluate import HeldOutScenes, evaluate, held_out_scenes
-from reinead.eval.report import episode_picture, write_report
+from reinead.eval.report import episode_picture, noise_episode, write_report
 from reinead.eval.verification import evaluate_verification, verification_sections
 from reinead.io import write_atomically
 from reinead.models.backbone import Backbone, create_backbone, freeze
 from reinead.models.defender import ActiveDefender, DefenderConfig
-from reinead.rollout import rollout
 from reinead.tasks import TASKS, Task, Verification, create_task
 from reinead.train.backbone import BackboneConfig, train_backbone
 from reinead.train.checkpoint import Resumable
@@ -95,18 +94,40 @@ PRESETS: dict[str, RunConfig] = {
 }
 
 
-TASK_SETTINGS: dict[str, tuple[str, ...]] = {
-    "classification": (),
-    "verification": (),
-    "detection": ("world.ground=true", "world.distractors=3", "world.patch_fraction=0.25",
-                  "dynamics.yaw_range=[-60, 60]", "dynamics.initial_spread=[0, 0]",
-                  'attacks={"eot": {"steps": 50, "samples": 4}, "uap": {"steps": 50, "samples": 4}, '
-                  '"sib": {"steps": 50, "samples": 4}, "usp": {"steps": 50, "samples": 2}}'),
+@dataclass(frozen=True)
+class TaskSettings:
+    """What a task changes in a preset, applied before the user's settings.
+
+    Attributes:
+        overrides: `section.field=value` settings of the run.
+        attacks: the attacks of the task's tables (None: the preset's); one the preset does not
+            budget gets the preset's EoT budget.
+    """
+
+    overrides: tuple[str, ...] = ()
+    attacks: tuple[str, ...] | None = None
+
+    def budgets(self, attacks: dict[str, dict]) -> dict[str, dict]:
+        """The task's attacks with the budgets of `attacks` (all of them when the task names none)."""
+        if self.attacks is None:
+            return attacks
+        return {name: dict(attacks.get(name, attacks["eot"])) for name in self.attacks}
+
+    def apply(self, config: RunConfig) -> RunConfig:
+        config = apply_overrides(RunConfig, config, list(self.overrides))
+        return replace(config, attacks=self.budgets(config.attacks))
+
+
+TASK_SETTINGS: dict[str, TaskSettings] = {
+    "classification": TaskSettings(),
+    "verification": TaskSettings(),
+    "detection": TaskSettings(("world.ground=true", "world.distractors=3", "world.patch_fraction=0.25",
+                               "dynamics.yaw_range=[-60, 60]", "dynamics.initial_spread=[0, 0]"),
+                              ("eot", "uap", "sib", "advcat", "usp")),
 }
-"""What a task changes in a preset, as overrides applied before the user's: detection scenes
-stand in a room among three distractors, with the paper's 25 % patch on the side the first
-view sees, yaw over +-60 degrees, every episode starting at the front view (the view whose
-box is the answer), and the hiding attacks of tables 5 and 6."""
+"""Detection scenes stand in a room among three distractors, with the paper's 25 % patch on the
+side the first view sees, yaw over +-60 degrees, every episode starting at the front view (the
+view whose box is the answer), and the hiding attacks of tables 5 and 6."""
 
 
 def preset(name: str) -> RunConfig:
@@ -346,21 +367,21 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     """Train what is missing in `folder/checkpoints`, evaluate, write the report into `folder`."""
     start = time.perf_counter()
     trained = train_stages(config, folder, log, device)
-    world, backbone, defender = trained.world, trained.backbone, trained.defender
+    world = trained.world
     stage = time.perf_counter()
     horizon = config.dynamics.horizon
-    defenses = list(build_defenses(trained, config).values())
-    data = evaluation_scenes(world, config, config.test_limit)
+    named = build_defenses(trained, config)
+    defenses = list(named.values())
+    data = evaluation_scenes(world, config, config.test_limit, task=trained.task)
     extra, sections = {}, None
     if config.task == "detection":
-        data = evaluation_scenes(world, config, config.test_limit, task=trained.task)
         detected = evaluate_detection(world, defenses, config.attacks, data, config.seed, log)
         seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage, "total": time.perf_counter() - start}
         meta = {"task": config.task, "backbone": trained.backbone_metrics, "test_scenes": len(data.labels),
                 "patch_fraction": config.world.patch_fraction, "horizon": horizon, "seconds": seconds,
                 "config": to_dict(config)}
         table = write_detection_report(folder, detected, meta)
-        _boxes_episode(world, backbone, defender, config, data, folder / "episode.png")
+        boxes_episode(named["rein_ead"], data, config.seed, folder / "episode.png")
         return {"table": table, "results": detected, "seconds": seconds}
     if config.task == "verification":
         results, extra["verification"] = evaluate_verification(world, defenses, config.attacks, data, config.seed, log)
@@ -373,46 +394,24 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
             "config": to_dict(config)}
     table = write_report(folder, results, meta, sections,
                          per_step_attack="impersonation_eot" if config.task == "verification" else "eot")
-    _episode(world, trained.task, backbone, defender, config, data, folder / "episode.png")
+    _episode(named["rein_ead"], data, config.seed, folder / "episode.png")
     return {"table": table, "results": results, "seconds": seconds}
 
 
-def _noise_episode(world: World, backbone, defender: ActiveDefender, config: RunConfig, data):
-    """Rein-EAD's episode on the first held-out scene wearing a random-noise patch: its trajectory
-    and what it saw at each step (T x 3 x H x W)."""
-    scene = data.patched[0]
-    patch = torch.rand(1, 3, world.config.patch_texture_size, world.config.patch_texture_size,
-                       generator=torch.Generator().manual_seed(config.seed))
-    with torch.no_grad():
-        trajectory = rollout(world, backbone, defender, [scene], patch, data.initial_states[:1], config.dynamics,
-                             config.dynamics.horizon, "mean")
-        states = trajectory.states[:, 0].numpy()
-        views = world.render([scene] * len(states), states, patch.expand(len(states), -1, -1, -1)).image
-    return trajectory, views
-
-
-def _episode(world: World, task: Task, backbone, defender: ActiveDefender, config: RunConfig, data,
-             path: Path) -> None:
+def _episode(defense: Defense, data: HeldOutScenes, seed: int, path: Path) -> None:
     """The picture of one test episode: what Rein-EAD saw and said (its class, or for verification
     its similarity to its own embedding of the clean scene)."""
-    trajectory, views = _noise_episode(world, backbone, defender, config, data)
-    states = trajectory.states[:, 0].numpy()
-    if isinstance(task, Verification):
+    response, views = noise_episode(defense, data, seed)
+    states = response.states[:, 0].numpy()
+    if isinstance(defense.task, Verification):
         with torch.no_grad():
-            clean = rollout(world, backbone, defender, [data.clean[0]], None, data.initial_states[:1],
-                            config.dynamics, config.dynamics.horizon, "mean").outputs[-1]
-        similarity = [float(torch.cosine_similarity(step, clean).item()) for step in trajectory.outputs]
+            clean = defense.predict(data.clean[:1], None, data.initial_states[:1])[-1]
+        similarity = [float(torch.cosine_similarity(step, clean).item()) for step in response.outputs]
         episode_picture(views, states, [f"cos {s:.2f}" for s in similarity], "", path)
         return
-    names = world.class_names
-    predictions = [names[int(step[0].argmax())] for step in trajectory.outputs]
+    names = defense.world.class_names
+    predictions = [names[int(step[0].argmax())] for step in response.outputs]
     episode_picture(views, states, predictions, names[data.patched[0].label], path)
-
-
-def _boxes_episode(world: World, backbone, defender: ActiveDefender, config: RunConfig, data, path: Path) -> None:
-    """The picture of one detection episode: Rein-EAD's boxes along it, drawn on its first view."""
-    trajectory, views = _noise_episode(world, backbone, defender, config, data)
-    boxes_picture(views, views[0], trajectory.outputs[:, 0].cpu(), data.targets[0], path)
 
 
 def load_run_config(preset_name: str, path: Path | None, assignments: list[str], task: str | None = None
@@ -421,7 +420,7 @@ def load_run_config(preset_name: str, path: Path | None, assignments: list[str],
     sections on top, then `section.field=value` overrides."""
     config = preset(preset_name)
     if task is not None:
-        config = apply_overrides(RunConfig, config, [f"task={task}", *TASK_SETTINGS[task]])
+        config = TASK_SETTINGS[task].apply(replace(config, task=task))
     if path is not None:
         config = from_dict(RunConfig, load_yaml(path), str(path), config)
     return apply_overrides(RunConfig, config, assignments)

@@ -1,11 +1,12 @@
 """Patch attacks through the 3-D world, registered by name (`create_attack`).
 
-White box on the backbone: fgsm, pgd, mim, eot, uap, sib, genap. Transfer: transfer.
+White box on the backbone: fgsm, pgd, mim, eot, uap, sib, genap, advcat. Transfer: transfer.
 Query-based: rgf, nattack. Adaptive, on the whole defender: usp, perception, policy,
 full_pipeline.
 """
 
 from reinead.attacks import (  # noqa: F401  (each module registers its attacks)
+    advcat,
     eot,
     full_pipeline,
     genap,

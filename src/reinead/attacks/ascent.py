@@ -43,6 +43,21 @@ def sign_gradient_ascent(objective: Objective, patches: torch.Tensor, mask: torc
     return patches, final, [*history, final.mean().item()]
 
 
+def adam_ascent(objective: Callable[[], torch.Tensor], groups: list[dict], steps: int) -> list[float]:
+    """Maximise objective() -> B values over the parameters of Adam's `groups` (each with its
+    learning rate) for `steps` steps; returns the mean objective before every step. The attacks
+    that search a parametrised space of patches (a generator's latent, a camouflage) share it."""
+    optimizer = torch.optim.Adam(groups)
+    history = []
+    for _ in range(steps):
+        value = objective()
+        history.append(value.mean().item())
+        optimizer.zero_grad()
+        (-value.sum()).backward()
+        optimizer.step()
+    return history
+
+
 class SignGradientAttack(Attack):
     """Parameters and `optimise` of the attacks that climb their objective by `sign_gradient_ascent`.
 

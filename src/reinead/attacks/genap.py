@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from reinead.attacks.ascent import adam_ascent
 from reinead.attacks.base import Attack, Optimised, check_positive, register
 from reinead.attacks.eot import expected_loss
 
@@ -75,18 +76,12 @@ class GenAP(Attack):
         mask = target.mask.bool()
         generator = self.generator(patches.shape[-1])
         latent = torch.randn(len(patches), self.latent_dim, generator=target.generator).requires_grad_(True)
-        optimizer = torch.optim.Adam([latent], lr=self.lr)
 
         def patch(z: torch.Tensor) -> torch.Tensor:
             return torch.where(mask, generator(z), patches)
 
-        history = []
-        for _ in range(self.steps):
-            value = self.objective(target, patch(latent))
-            history.append(value.mean().item())
-            optimizer.zero_grad()
-            (-value.sum()).backward()
-            optimizer.step()
+        history = adam_ascent(lambda: self.objective(target, patch(latent)), [{"params": [latent], "lr": self.lr}],
+                              self.steps)
         with torch.no_grad():
             final_patches = patch(latent)
             final = self.objective(target, final_patches)

@@ -13,7 +13,7 @@ import json
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -30,6 +30,7 @@ from reinead.defenses.sac import SAC
 from reinead.distributed import barrier, on_main, ranks
 from reinead.errors import ConfigError
 from reinead.eval.ablation import run_ablation
+from reinead.eval.detection import boxes_episode, evaluate_detection, write_detection_report
 from reinead.eval.evaluate import HeldOutScenes, evaluate
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
 from reinead.eval.report import write_report
@@ -39,6 +40,7 @@ from reinead.models.backbone import freeze
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 from reinead.pipeline import PRESETS as RUN_PRESETS
 from reinead.pipeline import (
+    TASK_SETTINGS,
     RunConfig,
     Trained,
     build_defenses,
@@ -106,6 +108,8 @@ class EvaluateConfig:
             raise ConfigError(f"unknown evaluation kind {self.kind!r}; choose from benchmark, ablation")
         if self.seeds < 1:
             raise ConfigError(f"seeds must be at least 1, got {self.seeds}")
+        if self.kind == "ablation" and self.run.task != "classification":
+            raise ConfigError(f"the ablation preset is classification's; it does not run {self.run.task}")
 
 
 @dataclass
@@ -284,17 +288,17 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     trained = train_stages(config.run, train_folder, log, device)
     baselines = train_baselines(trained, config, folder / "checkpoints", device)
     defenses = all_defenses(trained, baselines, config)
-    data = evaluation_scenes(trained.world, config.run, config.test_limit)
-    verification = config.run.task == "verification"
+    data = evaluation_scenes(trained.world, config.run, config.test_limit, task=trained.task)
+    task, grid = config.run.task, (trained.world, list(defenses.values()), config.attacks, data, config.run.seed,
+                                   log, config.seeds, folder / "grid")
     extra, sections = {}, {}
-    if verification:  # table 1: both modes; the sweeps and the landscape are classification's figures
-        results, extra["verification"] = evaluate_verification(
-            trained.world, list(defenses.values()), config.attacks, data, config.run.seed, log, config.seeds,
-            folder / "grid")
+    if task == "verification":  # table 1: both modes; the sweeps and the landscape are classification's figures
+        results, extra["verification"] = evaluate_verification(*grid)
         sections = verification_sections(results)
+    elif task == "detection":  # tables 5 and 6: AP under each hiding attack
+        results = evaluate_detection(*grid)
     else:
-        results = evaluate(trained.world, list(defenses.values()), config.attacks, data, config.run.seed, log,
-                           config.seeds, folder / "grid")
+        results = evaluate(*grid)
         extra["sweeps"] = sweeps(list(defenses.values()), data, config, folder / "sweeps", log)
     if not ranks().main:  # rank 0 writes the report
         return {"table": "", "results": results, "seconds": {"total": time.perf_counter() - start}}
@@ -304,10 +308,15 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     meta = {"task": config.run.task, **extra, "overhead": overhead, "baselines": baselines.metrics,
             "seconds": seconds, "test_scenes": len(data.labels), "patch_fraction": config.run.world.patch_fraction,
             "horizon": config.run.dynamics.horizon, "config": to_dict(config)}
+    sections["Computational overhead"] = overhead_table(overhead)
+    if task == "detection":
+        table = write_detection_report(folder, results, meta, sections)
+        boxes_episode(defenses["rein_ead"], data, config.run.seed, folder / "episode.png")
+        return {"table": table, "results": results, "seconds": seconds}
     per_step = [name for name in ("undefended", "random_movement", "rein_ead") if name in results]
-    table = write_report(folder, results, meta, {**sections, "Computational overhead": overhead_table(overhead)},
-                         per_step, f"impersonation_{config.figure_attack}" if verification else config.figure_attack)
-    if verification:
+    table = write_report(folder, results, meta, sections, per_step,
+                         f"impersonation_{config.figure_attack}" if task == "verification" else config.figure_attack)
+    if task == "verification":
         return {"table": table, "results": results, "seconds": seconds}
     swept = extra["sweeps"]
     figures = folder / "figures"
@@ -342,6 +351,13 @@ PRESETS: dict[str, EvaluateConfig] = {
             "usp": {"steps": 1, "samples": 1}, "policy": {"steps": 1}},
         test_limit=6, seeds=2, patch_fractions=(0.2, 0.3), patch_shapes=("rectangle", "star"), iterations=(1, 2)),
 }
+
+
+def for_task(config: EvaluateConfig, task: str) -> EvaluateConfig:
+    """The evaluation of a task: its run settings and its attacks (`TASK_SETTINGS`)."""
+    settings = TASK_SETTINGS[task]
+    return replace(config, run=settings.apply(replace(config.run, task=task)),
+                   attacks=settings.budgets(config.attacks))
 
 
 def evaluate_preset(name: str) -> EvaluateConfig:

@@ -20,7 +20,7 @@ from PIL import Image, ImageDraw
 
 from reinead.defenses.base import Defense
 from reinead.eval.evaluate import CLEAN, Grid, HeldOutScenes
-from reinead.eval.report import ordered_attacks
+from reinead.eval.report import noise_episode, ordered_attacks
 from reinead.io import write_atomically, write_json
 from reinead.tasks.detection import Detection, average_precision, box_iou, decode
 from reinead.world.render import to_uint8
@@ -83,12 +83,22 @@ def detection_table(results: dict[str, DetectionResult]) -> str:
                               "lower it.\n")
 
 
-def write_detection_report(folder: Path, results: dict[str, DetectionResult], meta: dict) -> str:
-    """results.json ({"defenders": {NAME: {"clean_ap", "ap": {ATTACK: ...}, ...}}, ...}) and results.md."""
+def write_detection_report(folder: Path, results: dict[str, DetectionResult], meta: dict,
+                           sections: dict[str, str] | None = None) -> str:
+    """results.json ({"defenders": {NAME: {"clean_ap", "ap": {ATTACK: ...}, ...}}, ...}) and results.md
+    (the table, then any further `sections`); returns the table."""
     table = detection_table(results)
+    text = table + "".join(f"\n## {title}\n\n{body}" for title, body in (sections or {}).items())
     write_json(folder / "results.json", {"defenders": {n: asdict(r) for n, r in results.items()}, **meta})
-    write_atomically(folder / "results.md", lambda target: target.write_text(table))
+    write_atomically(folder / "results.md", lambda target: target.write_text(text))
     return table
+
+
+def boxes_episode(defense: Defense, data: HeldOutScenes, seed: int, path: Path) -> Path:
+    """The picture of the defender's episode on the first held-out scene wearing a random-noise
+    patch: its boxes along the episode (`boxes_picture`)."""
+    response, views = noise_episode(defense, data, seed)
+    return boxes_picture(views, views[0], response.outputs[:, 0].cpu(), data.targets_for(defense)[0], path)
 
 
 def boxes_picture(views: torch.Tensor, first: torch.Tensor, outputs: torch.Tensor, truth: torch.Tensor,

@@ -14,7 +14,8 @@ import torch
 from PIL import Image, ImageDraw
 
 from reinead.attacks import ATTACKS, THREATS
-from reinead.eval.evaluate import DefenderResult
+from reinead.defenses.base import Defense, Response
+from reinead.eval.evaluate import DefenderResult, HeldOutScenes
 from reinead.io import write_atomically, write_json
 from reinead.world.render import to_uint8
 
@@ -76,6 +77,19 @@ def plot_accuracy_per_step(results: dict[str, DefenderResult], attack: str, path
     write_atomically(path, lambda target: figure.savefig(target, format="png", dpi=120))
     plt.close(figure)
     return path
+
+
+def noise_episode(defense: Defense, data: HeldOutScenes, seed: int) -> tuple[Response, torch.Tensor]:
+    """The defender's episode on the first held-out scene wearing a random-noise patch: its
+    response and what it saw at each step (T x 3 x H x W)."""
+    world, scene = defense.world, data.patched[0]
+    size = world.config.patch_texture_size
+    patch = torch.rand(1, 3, size, size, generator=torch.Generator().manual_seed(seed))
+    with torch.no_grad():
+        response = defense.respond([scene], patch, data.initial_states[:1], torch.Generator().manual_seed(seed))
+        states = response.states[:, 0].numpy()
+        views = world.render([scene] * len(states), states, patch.expand(len(states), -1, -1, -1)).image
+    return response, views
 
 
 def episode_picture(images: torch.Tensor, states: np.ndarray, predictions: list[str], truth: str, path: Path) -> Path:
