@@ -141,3 +141,27 @@ def test_unknown_attack_and_parameters_are_refused():
         create_attack("mim", alpha=2.0)
     with pytest.raises(ConfigError, match="method"):
         create_attack("transfer", method="fgsm")
+
+
+def test_advcat_palette_and_mosaic_by_hand():
+    from reinead.attacks.advcat import kmeans, mosaic
+
+    points = torch.tensor([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [1.0, 1.0, 1.0], [0.9, 1.0, 1.0]])
+    centres = kmeans(points, 2, torch.Generator().manual_seed(0))
+    assert sorted(centres[:, 0].tolist()) == pytest.approx([0.05, 0.95])
+    # two control points, left and right: the hard mosaic paints each half the colour of its point
+    control = torch.tensor([[[0.25, 0.5], [0.75, 0.5]]])
+    colours = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]])
+    texture = mosaic(control, colours, 4, None)
+    assert texture.shape == (1, 3, 4, 4)
+    assert texture[0, 0, :, :2].eq(1).all() and texture[0, 2, :, 2:].eq(1).all()
+    soft = mosaic(control, colours, 4, 1.0)  # soft cells blend the colours
+    assert 0 < soft[0, 0, 0, 0].item() < 1
+
+
+def test_advcat_patch_uses_only_the_scene_colours(small_world, undefended):
+    target = make_target(small_world, undefended)
+    result = create_attack("advcat", steps=2, samples=1).run(target)
+    shown = target.mask[0].bool()
+    for patch in result.patches:  # every texel the shape shows is one of the K = 4 base colours
+        assert len(torch.unique(patch.permute(1, 2, 0)[shown], dim=0)) <= 4
