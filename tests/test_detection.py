@@ -85,7 +85,7 @@ def test_demo_detection_runs_and_beats_a_box_in_the_middle(tmp_path):
 
     out = tmp_path / "detection"
     assert main(["demo", "--task", "detection", "--preset", "tiny", "--out", str(out), "--set", "backbone.epochs=20",
-                 "--set", "offline.iterations=10", "--set", "online.iterations=2"]) == 0
+                 "--set", "offline.iterations=100", "--set", "online.iterations=2"]) == 0
     results = json.loads((out / "results.json").read_text())
     defenders = results["defenders"]
     assert set(defenders) == {"undefended", "random_movement", "rein_ead_single_view", "rein_ead"}
@@ -99,3 +99,37 @@ def test_demo_detection_runs_and_beats_a_box_in_the_middle(tmp_path):
     assert defenders["undefended"]["clean_ap"] > constant
     assert defenders["rein_ead"]["clean_ap"] > constant
     assert (out / "episode.png").is_file() and "Clean" in (out / "results.md").read_text()
+
+
+def test_absent_target_loss_and_judgement_by_hand():
+    task = Detection()
+    empty = torch.zeros(1, 4)
+    confident = encode(torch.tensor([[0.2, 0.2, 0.6, 0.7]]), 0.9)
+    # only the objectness term, towards 0: -log(1 - 0.9)
+    assert task.loss(confident, empty).item() == pytest.approx(-math.log(0.1), rel=1e-4)
+    assert task.correct(confident, empty).tolist() == [False]
+    assert task.correct(encode(torch.tensor([[0.2, 0.2, 0.6, 0.7]]), 0.1), empty).tolist() == [True]
+    assert task.target_probability(confident, empty).item() == pytest.approx(0.1, rel=1e-4)
+
+
+def test_absent_scenes_show_the_surroundings_without_the_target(room_world):
+    present, absent = room_world.scene("train", 0, patched=False), room_world.scene("train", 0, present=False)
+    output = room_world.render([present, absent], np.zeros((2, 2)))
+    assert output.object_mask[1].sum() == 0 and output.object_mask[0].sum() > 100
+    outside = output.object_mask[0, 0] == 0  # off the target the two renders agree
+    assert torch.allclose(output.image[0][:, outside], output.image[1][:, outside])
+    task = create_task("detection", room_world)
+    boxes = task.view_labels(room_world, "train", np.array([0, 0]), np.zeros((2, 2)), np.array([True, False]))
+    assert boxes[1].eq(0).all() and (boxes[0, 2:] > boxes[0, :2]).all()
+
+
+def test_training_episodes_leave_a_share_of_targets_out(room_world):
+    from reinead.env import OrbitDynamics
+    from reinead.train.episodes import sample_episodes
+
+    task = create_task("detection", room_world)
+    episodes = sample_episodes(room_world, task, None, 64, 0.0, OrbitDynamics(initial_spread=(0.0, 0.0)),
+                               np.random.default_rng(0))
+    absent = ~(episodes.labels[:, 2:] > episodes.labels[:, :2]).all(1)
+    assert 0.1 < absent.float().mean().item() < 0.45  # about the task's 25 %
+    assert all(scene.patch is None for scene, gone in zip(episodes.scenes, absent, strict=True) if gone)

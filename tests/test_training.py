@@ -76,3 +76,13 @@ def test_backbone_accuracy_helper_counts_right_answers(trained):
     with torch.no_grad():
         expected = (backbone(images).argmax(1) == labels).float().mean().item()
     assert accuracy(backbone, task, images, labels) == pytest.approx(expected)
+
+
+def test_view_dataset_without_negatives_draws_what_it_always_drew(trained):
+    """A task without negatives (absent_share 0) draws no extra random numbers, so classification's
+    training views are what they were before detection's negatives existed."""
+    world, task, dynamics, _, _ = trained
+    rng, reference = np.random.default_rng(3), np.random.default_rng(3)
+    view_dataset(world, task, "test", 1, dynamics, rng)
+    dynamics.sample_states(reference, world.num_scenes("test"))
+    assert rng.random() == reference.random()

@@ -34,14 +34,19 @@ class Task(ABC):
     num_outputs: int
     held_out_split: str = "test"
     """The split on whose fresh views a backbone pre-trained on the task is measured."""
+    absent_share: float = 0.0
+    """Share of training views and episodes whose target is left out of the scene
+    (`World.scene(present=False)`): a detector's negatives, from which its objectness learns
+    what no object looks like."""
 
     def labels(self, world: World, split: str) -> torch.Tensor:
         """The targets y of every scene of a split, in scene order (the class labels here)."""
         return torch.from_numpy(world.library.labels(split))
 
-    def view_labels(self, world: World, split: str, indices: np.ndarray, states: np.ndarray) -> torch.Tensor:
-        """The targets of scenes `indices` seen from `states` (N x 2): the scenes' targets unless
-        they depend on the view (a detector's box)."""
+    def view_labels(self, world: World, split: str, indices: np.ndarray, states: np.ndarray,
+                    present: np.ndarray | None = None) -> torch.Tensor:
+        """The targets of scenes `indices` seen from `states` (N x 2), their targets left out where
+        `present` is false: the scenes' targets unless they depend on the view (a detector's box)."""
         return self.labels(world, split)[torch.from_numpy(indices)]
 
     def bind(self, backbone: Backbone, world: World) -> tuple[Task, Backbone]:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+from weakref import WeakKeyDictionary
 
 import numpy as np
 import torch
@@ -34,6 +35,11 @@ def decode(outputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """B objectness logits and B x 4 boxes (x0, y0, x1, y1) as shares of the image side."""
     centre, size = torch.sigmoid(outputs[:, 1:3]), torch.sigmoid(outputs[:, 3:5])
     return outputs[:, 0], torch.cat([centre - size / 2, centre + size / 2], dim=1)
+
+
+def present_in(targets: torch.Tensor) -> torch.Tensor:
+    """B floats: 1 where the target box has an area, 0 for the empty box of an absent target."""
+    return ((targets[:, 2:] > targets[:, :2]).all(1)).float()
 
 
 def box_iou(a: torch.Tensor, b: torch.Tensor, generalised: bool = False) -> torch.Tensor:
@@ -68,26 +74,40 @@ class Detection(Task):
 
     name = "detection"
     num_outputs = 5
+    absent_share = 0.25
 
     def __init__(self, confidence: float = 0.25, box_weight: float = 5.0) -> None:
         self.confidence, self.box_weight = confidence, box_weight
+        self._front: WeakKeyDictionary = WeakKeyDictionary()  # world -> split -> boxes
 
     def labels(self, world, split: str) -> torch.Tensor:
-        """The targets' boxes in the front view (0, 0), the first view of a detection episode."""
-        count = world.num_scenes(split)
-        return target_boxes(world, [world.scene(split, i, patched=False) for i in range(count)], np.zeros((count, 2)))
+        """The targets' boxes in the front view (0, 0), the first view of a detection episode
+        (rendered once per world and split: every training iteration asks for them)."""
+        known = self._front.setdefault(world, {})
+        if split not in known:
+            count = world.num_scenes(split)
+            known[split] = target_boxes(world, [world.scene(split, i, patched=False) for i in range(count)],
+                                        np.zeros((count, 2)))
+        return known[split]
 
-    def view_labels(self, world, split: str, indices: np.ndarray, states: np.ndarray) -> torch.Tensor:
-        """The box of each view: what the passive detector is pre-trained on."""
-        return target_boxes(world, [world.scene(split, int(i), patched=False) for i in indices], states)
+    def view_labels(self, world, split: str, indices: np.ndarray, states: np.ndarray,
+                    present: np.ndarray | None = None) -> torch.Tensor:
+        """The box of each view (what the passive detector is pre-trained on), the empty box
+        (zeros) where the target is absent."""
+        present = np.ones(len(indices), bool) if present is None else present
+        return target_boxes(world, [world.scene(split, int(i), patched=False, present=bool(p))
+                                    for i, p in zip(indices, present, strict=True)], states)
 
     def loss(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+        """Objectness towards the IoU (towards 0 where the target is absent) plus, where it is
+        present, the box terms."""
         logit, boxes = decode(outputs)
         targets = targets.to(outputs.device)
-        iou = box_iou(boxes, targets)
+        present = present_in(targets)
+        iou = box_iou(boxes, targets) * present
         objectness = F.binary_cross_entropy_with_logits(logit, iou.detach(), reduction="none")
         box = F.l1_loss(boxes, targets, reduction="none").sum(1) + 1 - box_iou(boxes, targets, generalised=True)
-        return objectness + self.box_weight * box
+        return objectness + self.box_weight * box * present
 
     def attack_loss(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
         """The hiding loss: -log sigmoid(objectness), which rises as the object disappears."""
@@ -100,15 +120,20 @@ class Detection(Task):
         return -(p * F.logsigmoid(logit) + (1 - p) * F.logsigmoid(-logit))
 
     def target_probability(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        """The objectness times the IoU with the true box."""
+        """The objectness times the IoU with the true box; where the target is absent, one less
+        the objectness."""
         logit, boxes = decode(outputs)
-        return torch.sigmoid(logit) * box_iou(boxes, targets.to(outputs.device))
+        targets = targets.to(outputs.device)
+        score = torch.sigmoid(logit)
+        return torch.where(present_in(targets) > 0, score * box_iou(boxes, targets), 1 - score)
 
     def correct(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        """Detected (objectness >= confidence) with IoU >= 0.5."""
+        """Detected (objectness >= confidence) with IoU >= 0.5; where the target is absent, nothing found."""
         logit, boxes = decode(outputs.detach())
+        targets = targets.to(outputs.device)
         found = torch.sigmoid(logit) >= self.confidence
-        return (found & (box_iou(boxes, targets.to(outputs.device)) >= 0.5)).cpu()
+        right = torch.where(present_in(targets) > 0, found & (box_iou(boxes, targets) >= 0.5), ~found)
+        return right.cpu()
 
     def fuse(self, outputs: torch.Tensor) -> torch.Tensor:
         """The mean objectness over the views with the first view's box: later views see the

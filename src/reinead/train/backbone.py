@@ -44,22 +44,34 @@ class BackboneConfig:
 
 
 def render_clean(world: World, split: str, indices: np.ndarray, states: np.ndarray,
-                 chunk: int = 256) -> torch.Tensor:
-    """N x 3 x H x W clean renders of scenes `indices` from `states`, without gradient."""
+                 present: np.ndarray | None = None, chunk: int = 256) -> torch.Tensor:
+    """N x 3 x H x W clean renders of scenes `indices` from `states`, without gradient, the
+    target left out where `present` is false."""
+    present = np.ones(len(indices), bool) if present is None else present
     images = []
     with torch.no_grad():
         for start in range(0, len(indices), chunk):
-            scenes = [world.scene(split, int(i), patched=False) for i in indices[start:start + chunk]]
+            scenes = [world.scene(split, int(i), patched=False, present=bool(p))
+                      for i, p in zip(indices[start:start + chunk], present[start:start + chunk], strict=True)]
             images.append(world.render(scenes, states[start:start + chunk]).image)
     return torch.cat(images)
 
 
 def view_dataset(world: World, task: Task, split: str, views: int, dynamics: OrbitDynamics,
-                 rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """Images and the task's targets of `views` random feasible views of every scene of the split."""
+                 rng: np.random.Generator, absent_share: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Images and the task's targets of `views` random feasible views of every scene of the split,
+    a share `absent_share` of them without their target (training a detector's negatives)."""
     indices = np.repeat(np.arange(world.num_scenes(split)), views)
     states = dynamics.sample_states(rng, len(indices))
-    return render_clean(world, split, indices, states), task.view_labels(world, split, indices, states)
+    present = absent_draws(rng, len(indices), absent_share)
+    return (render_clean(world, split, indices, states, present),
+            task.view_labels(world, split, indices, states, present))
+
+
+def absent_draws(rng: np.random.Generator, count: int, share: float) -> np.ndarray:
+    """count booleans, false with probability `share` (no draw at all when it is 0, so tasks
+    without negatives keep their random streams)."""
+    return rng.random(count) >= share if share > 0 else np.ones(count, bool)
 
 
 def accuracy(backbone: Backbone, task: Task, images: torch.Tensor, labels: torch.Tensor,
@@ -105,7 +117,8 @@ def train_backbone(world: World, task: Task, dynamics: OrbitDynamics, config: Ba
     steps_per_epoch = -(-world.num_scenes("train") * config.views_per_instance // config.batch_size)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.lr, total_steps=config.epochs * steps_per_epoch)
     for epoch in progress(range(config.epochs), "backbone"):
-        images, labels = view_dataset(world, task, "train", config.views_per_instance, dynamics, rng)
+        images, labels = view_dataset(world, task, "train", config.views_per_instance, dynamics, rng,
+                                      task.absent_share)
         backbone.train()
         loss = minibatch_epoch(len(images), config.batch_size, optimizer, schedule,
                                lambda batch, x=images, y=labels: task.loss(backbone(x[batch]), y[batch]).mean())

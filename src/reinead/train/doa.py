@@ -179,7 +179,8 @@ def train_doa(world: World, backbone: Backbone, task: Task, dynamics: OrbitDynam
     steps_per_epoch = -(-world.num_scenes("train") * config.views_per_instance // config.batch_size)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, config.epochs * steps_per_epoch)
     for epoch in progress(range(config.epochs), "doa"):
-        images, labels = view_dataset(world, task, "train", config.views_per_instance, dynamics, rng)
+        images, labels = view_dataset(world, task, "train", config.views_per_instance, dynamics, rng,
+                                      task.absent_share)
         right = 0
 
         def roa_loss(batch: torch.Tensor, x: torch.Tensor = images, y: torch.Tensor = labels) -> torch.Tensor:

@@ -37,6 +37,16 @@ class ObjectAsset:
     mesh: TexturedMesh
 
 
+def absent_asset(asset: ObjectAsset) -> ObjectAsset:
+    """The asset with its object taken away: one triangle of no area at the origin, which no ray
+    hits, with the object's texture (so a scene keeps its texture shape). Its scene shows only
+    its surroundings, and its object mask is empty."""
+    mesh = asset.mesh
+    empty = TexturedMesh(np.zeros((3, 3), np.float32), np.array([[0, 1, 2]]), np.zeros((1, 3, 2), np.float32),
+                         mesh.texture)
+    return ObjectAsset(asset.class_name, asset.label, f"{asset.name} (absent)", empty)
+
+
 def corner_planes(corners: np.ndarray) -> np.ndarray:
     """F x 3 x C per-corner values as F x 3C (corner 0, corner 1 - corner 0, corner 2 - corner 0),
     so a value at Embree barycentrics (u, v) is plane[:C] + u plane[C:2C] + v plane[2C:]."""

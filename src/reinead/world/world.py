@@ -21,7 +21,7 @@ from reinead.world.library import AssetLibrary, ProceduralLibrary, check_split
 from reinead.world.meshfolder import MeshFolderLibrary
 from reinead.world.patch import check_fraction, outline, place_patch, texture_mask
 from reinead.world.render import Renderer, RenderOutput, RenderSettings
-from reinead.world.scene import Scene
+from reinead.world.scene import Scene, absent_asset
 from reinead.world.surroundings import Surroundings, build_surroundings, check_surroundings, choose_distractors
 
 EMBEDDED = "embedded"
@@ -105,10 +105,18 @@ class World:
         return self.library.count(split)
 
     def scene(self, split: str, index: int, patched: bool = True, shape: str | None = None,
-              fraction: float | None = None) -> Scene:
+              fraction: float | None = None, present: bool = True) -> Scene:
         """The index-th scene of a split, with a patch of the given (or default) shape and size,
-        and its surroundings when the config asks for them (the same with or without patch)."""
+        and its surroundings when the config asks for them (the same with or without patch).
+        With `present` false the target is left out (`absent_asset`) and only its surroundings
+        show: a detector's negative."""
         check_split(split)
+        if not present:
+            key = (split, index, "absent")
+            if key not in self._scenes:
+                self._scenes[key] = Scene(absent_asset(self.library.asset(split, index)), None,
+                                          self.surroundings(split, index))
+            return self._scenes[key]
         shape = self.config.patch_shape if shape is None else shape
         fraction = self.config.patch_fraction if fraction is None else check_fraction(fraction)
         key = (split, index, shape, fraction) if patched else (split, index)
