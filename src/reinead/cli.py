@@ -83,8 +83,8 @@ def command_demo(args: argparse.Namespace) -> None:
     outcome = run_pipeline(config, folder, device=device)
     print()
     print(outcome["table"])
-    print(f"demo: report written to {folder} (results.json, results.md, accuracy_per_step.png, episode.png, "
-          f"contact_sheet.png) in {time.perf_counter() - start:.0f} s")
+    files = ", ".join(sorted(path.name for path in folder.iterdir() if path.is_file() and path.suffix != ".jsonl"))
+    print(f"demo: report written to {folder} ({files}) in {time.perf_counter() - start:.0f} s")
 
 
 def _device(name: str) -> str:

@@ -122,12 +122,14 @@ TASK_SETTINGS: dict[str, TaskSettings] = {
     "classification": TaskSettings(),
     "verification": TaskSettings(),
     "detection": TaskSettings(("world.ground=true", "world.distractors=3", "world.patch_fraction=0.25",
-                               "dynamics.yaw_range=[-60, 60]", "dynamics.initial_spread=[0, 0]"),
+                               "dynamics.yaw_range=[-60, 60]", "dynamics.initial_spread=[0, 0]", "test_limit=60"),
                               ("eot", "uap", "sib", "advcat", "usp")),
 }
 """Detection scenes stand in a room among three distractors, with the paper's 25 % patch on the
 side the first view sees, yaw over +-60 degrees, every episode starting at the front view (the
-view whose box is the answer), and the hiding attacks of tables 5 and 6."""
+view whose box is the answer), and the hiding attacks of tables 5 and 6. The room makes every
+render about 4.5 times dearer, so the demo judges 60 held-out scenes (5 a class), not all 120:
+on all of them it took 24 minutes on 2 cores."""
 
 
 def preset(name: str) -> RunConfig:
