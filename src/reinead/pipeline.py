@@ -23,14 +23,12 @@ from reinead.defenses.rein_ead import ReinEAD
 from reinead.distributed import gather, on_main, ranks
 from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
-from reinead.eval.detection import boxes_episode, evaluate_detection, write_detection_report
-from reinead.eval.evaluate import HeldOutScenes, evaluate, held_out_scenes
-from reinead.eval.report import episode_picture, noise_episode, write_report
-from reinead.eval.verification import evaluate_verification, verification_sections
+from reinead.eval.evaluate import HeldOutScenes, held_out_scenes
+from reinead.eval.tasks import episode_figure, evaluate_task, write_task_report
 from reinead.io import write_atomically
 from reinead.models.backbone import Backbone, create_backbone, freeze
 from reinead.models.defender import ActiveDefender, DefenderConfig
-from reinead.tasks import TASKS, Task, Verification, create_task
+from reinead.tasks import TASKS, Task, create_task
 from reinead.train.backbone import BackboneConfig, train_backbone
 from reinead.train.checkpoint import Resumable
 from reinead.train.oapa import OAPAConfig, PatchBank, build_patch_bank
@@ -371,49 +369,17 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     trained = train_stages(config, folder, log, device)
     world = trained.world
     stage = time.perf_counter()
-    horizon = config.dynamics.horizon
     named = build_defenses(trained, config)
-    defenses = list(named.values())
     data = evaluation_scenes(world, config, config.test_limit, task=trained.task)
-    extra, sections = {}, None
-    if config.task == "detection":
-        detected = evaluate_detection(world, defenses, config.attacks, data, config.seed, log)
-        seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage, "total": time.perf_counter() - start}
-        meta = {"task": config.task, "backbone": trained.backbone_metrics, "test_scenes": len(data.labels),
-                "patch_fraction": config.world.patch_fraction, "horizon": horizon, "seconds": seconds,
-                "config": to_dict(config)}
-        table = write_detection_report(folder, detected, meta)
-        boxes_episode(named["rein_ead"], data, config.seed, folder / "episode.png")
-        return {"table": table, "results": detected, "seconds": seconds}
-    if config.task == "verification":
-        results, extra["verification"] = evaluate_verification(world, defenses, config.attacks, data, config.seed, log)
-        sections = verification_sections(results)
-    else:
-        results = evaluate(world, defenses, config.attacks, data, config.seed, log)
+    results, extra, sections = evaluate_task(config.task, world, list(named.values()), config.attacks, data,
+                                             config.seed, log)
     seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage, "total": time.perf_counter() - start}
     meta = {"task": config.task, "backbone": trained.backbone_metrics, "patch_fraction": config.world.patch_fraction,
-            "horizon": horizon, "test_scenes": len(data.labels), **extra, "seconds": seconds,
+            "horizon": config.dynamics.horizon, "test_scenes": len(data.labels), **extra, "seconds": seconds,
             "config": to_dict(config)}
-    table = write_report(folder, results, meta, sections,
-                         per_step_attack="impersonation_eot" if config.task == "verification" else "eot")
-    _episode(named["rein_ead"], data, config.seed, folder / "episode.png")
+    table = write_task_report(config.task, folder, results, meta, sections)
+    episode_figure(named["rein_ead"], data, config.seed, folder / "episode.png")
     return {"table": table, "results": results, "seconds": seconds}
-
-
-def _episode(defense: Defense, data: HeldOutScenes, seed: int, path: Path) -> None:
-    """The picture of one test episode: what Rein-EAD saw and said (its class, or for verification
-    its similarity to its own embedding of the clean scene)."""
-    response, views = noise_episode(defense, data, seed)
-    states = response.states[:, 0].numpy()
-    if isinstance(defense.task, Verification):
-        with torch.no_grad():
-            clean = defense.predict(data.clean[:1], None, data.initial_states[:1])[-1]
-        similarity = [float(torch.cosine_similarity(step, clean).item()) for step in response.outputs]
-        episode_picture(views, states, [f"cos {s:.2f}" for s in similarity], "", path)
-        return
-    names = defense.world.class_names
-    predictions = [names[int(step[0].argmax())] for step in response.outputs]
-    episode_picture(views, states, predictions, names[data.patched[0].label], path)
 
 
 def load_run_config(preset_name: str, path: Path | None, assignments: list[str], task: str | None = None

@@ -30,11 +30,9 @@ from reinead.defenses.sac import SAC
 from reinead.distributed import barrier, on_main, ranks
 from reinead.errors import ConfigError
 from reinead.eval.ablation import run_ablation
-from reinead.eval.detection import boxes_episode, evaluate_detection, write_detection_report
 from reinead.eval.evaluate import HeldOutScenes, evaluate
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
-from reinead.eval.report import write_report
-from reinead.eval.verification import evaluate_verification, verification_sections
+from reinead.eval.tasks import episode_figure, evaluate_task, write_task_report
 from reinead.io import write_atomically, write_json
 from reinead.models.backbone import freeze
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
@@ -289,16 +287,10 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     baselines = train_baselines(trained, config, folder / "checkpoints", device)
     defenses = all_defenses(trained, baselines, config)
     data = evaluation_scenes(trained.world, config.run, config.test_limit, task=trained.task)
-    task, grid = config.run.task, (trained.world, list(defenses.values()), config.attacks, data, config.run.seed,
-                                   log, config.seeds, folder / "grid")
-    extra, sections = {}, {}
-    if task == "verification":  # table 1: both modes; the sweeps and the landscape are classification's figures
-        results, extra["verification"] = evaluate_verification(*grid)
-        sections = verification_sections(results)
-    elif task == "detection":  # tables 5 and 6: AP under each hiding attack
-        results = evaluate_detection(*grid)
-    else:
-        results = evaluate(*grid)
+    task = config.run.task
+    results, extra, sections = evaluate_task(task, trained.world, list(defenses.values()), config.attacks, data,
+                                             config.run.seed, log, config.seeds, folder / "grid")
+    if task == "classification":  # the sweeps and the landscape are classification's figures
         extra["sweeps"] = sweeps(list(defenses.values()), data, config, folder / "sweeps", log)
     if not ranks().main:  # rank 0 writes the report
         return {"table": "", "results": results, "seconds": {"total": time.perf_counter() - start}}
@@ -309,14 +301,11 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
             "seconds": seconds, "test_scenes": len(data.labels), "patch_fraction": config.run.world.patch_fraction,
             "horizon": config.run.dynamics.horizon, "config": to_dict(config)}
     sections["Computational overhead"] = overhead_table(overhead)
-    if task == "detection":
-        table = write_detection_report(folder, results, meta, sections)
-        boxes_episode(defenses["rein_ead"], data, config.run.seed, folder / "episode.png")
-        return {"table": table, "results": results, "seconds": seconds}
     per_step = [name for name in ("undefended", "random_movement", "rein_ead") if name in results]
-    table = write_report(folder, results, meta, sections, per_step,
-                         f"impersonation_{config.figure_attack}" if task == "verification" else config.figure_attack)
-    if task == "verification":
+    table = write_task_report(task, folder, results, meta, sections, per_step, config.figure_attack)
+    if task == "detection":
+        episode_figure(defenses["rein_ead"], data, config.run.seed, folder / "episode.png")
+    if task != "classification":
         return {"table": table, "results": results, "seconds": seconds}
     swept = extra["sweeps"]
     figures = folder / "figures"

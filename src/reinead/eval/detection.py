@@ -11,7 +11,7 @@ rates: the share of scenes found (objectness over the confidence) with IoU >= 0.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,8 +20,8 @@ from PIL import Image, ImageDraw
 
 from reinead.defenses.base import Defense
 from reinead.eval.evaluate import CLEAN, Grid, HeldOutScenes
-from reinead.eval.report import noise_episode, ordered_attacks
-from reinead.io import write_atomically, write_json
+from reinead.eval.report import noise_episode, ordered_attacks, percent, write_results
+from reinead.io import write_atomically
 from reinead.tasks.detection import Detection, average_precision, box_iou, decode
 from reinead.world.render import to_uint8
 from reinead.world.world import World
@@ -67,17 +67,13 @@ def evaluate_detection(world: World, defenses: Sequence[Defense], attacks: dict[
     return results
 
 
-def _percent(mean: float, std: float) -> str:
-    return f"{100 * mean:.1f} ± {100 * std:.1f}" if std > 0 else f"{100 * mean:.1f}"
-
-
 def detection_table(results: dict[str, DetectionResult]) -> str:
     """Defenders x (clean AP, AP under each attack) in percent, the layout of tables 5 and 6."""
     attacks = ordered_attacks(list(next(iter(results.values())).ap))
     lines = ["| defender | Clean | " + " | ".join(a.upper() for a in attacks) + " |",
              "| --- | ---: | " + " | ".join("---:" for _ in attacks) + " |"]
-    lines += [f"| {name} | {_percent(r.clean_ap, r.clean_ap_std)} | "
-              + " | ".join(_percent(r.ap[a], r.ap_std.get(a, 0.0)) for a in attacks) + " |"
+    lines += [f"| {name} | {percent(r.clean_ap, r.clean_ap_std)} | "
+              + " | ".join(percent(r.ap[a], r.ap_std.get(a, 0.0)) for a in attacks) + " |"
               for name, r in results.items()]
     return "\n".join(lines) + ("\n\nCells are AP@[.50:.95] in % (COCO evaluation, pycocotools); hiding attacks "
                               "lower it.\n")
@@ -88,9 +84,7 @@ def write_detection_report(folder: Path, results: dict[str, DetectionResult], me
     """results.json ({"defenders": {NAME: {"clean_ap", "ap": {ATTACK: ...}, ...}}, ...}) and results.md
     (the table, then any further `sections`); returns the table."""
     table = detection_table(results)
-    text = table + "".join(f"\n## {title}\n\n{body}" for title, body in (sections or {}).items())
-    write_json(folder / "results.json", {"defenders": {n: asdict(r) for n, r in results.items()}, **meta})
-    write_atomically(folder / "results.md", lambda target: target.write_text(text))
+    write_results(folder, results, meta, table, sections)
     return table
 
 

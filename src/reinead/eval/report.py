@@ -20,9 +20,17 @@ from reinead.io import write_atomically, write_json
 from reinead.world.render import to_uint8
 
 
-def results_json(results: dict[str, DefenderResult], meta: dict) -> dict:
-    """The shape the demo promises: {"defenders": {NAME: {"clean_accuracy", "asr": {ATTACK: ...}}}}."""
+def results_json(results: dict, meta: dict) -> dict:
+    """The shape the demo promises: {"defenders": {NAME: {"clean_accuracy", "asr": {ATTACK: ...}}}}
+    (for detection {"clean_ap", "ap": {ATTACK: ...}}), then the meta."""
     return {"defenders": {name: asdict(result) for name, result in results.items()}, **meta}
+
+
+def write_results(folder: Path, results: dict, meta: dict, table: str, sections: dict[str, str] | None = None) -> None:
+    """results.json (`results_json`) and results.md: the table, then any further `sections`."""
+    text = table + "".join(f"\n## {title}\n\n{body}" for title, body in (sections or {}).items())
+    write_json(folder / "results.json", results_json(results, meta))
+    write_atomically(folder / "results.md", lambda target: target.write_text(text))
 
 
 def column_attack(column: str) -> str | None:
@@ -41,7 +49,7 @@ def ordered_attacks(names: list[str]) -> list[str]:
     return known + [n for n in names if column_attack(n) is None]
 
 
-def _percent(mean: float, std: float) -> str:
+def percent(mean: float, std: float) -> str:
     return f"{100 * mean:.1f} ± {100 * std:.1f}" if std > 0 else f"{100 * mean:.1f}"
 
 
@@ -54,8 +62,8 @@ def markdown_table(results: dict[str, DefenderResult]) -> str:
     lines = ["| defender | Acc (%) | " + " | ".join(f"{a.upper()} ({group[a]})" for a in attacks) + " |",
              "| --- | ---: | " + " | ".join("---:" for _ in attacks) + " |"]
     for name, result in results.items():
-        cells = [_percent(result.asr[a], result.asr_std.get(a, 0.0)) for a in attacks]
-        lines.append(f"| {name} | {_percent(result.clean_accuracy, result.clean_accuracy_std)} | "
+        cells = [percent(result.asr[a], result.asr_std.get(a, 0.0)) for a in attacks]
+        lines.append(f"| {name} | {percent(result.clean_accuracy, result.clean_accuracy_std)} | "
                      + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n\nCells are ASR in %: the share of clean-correct scenes the attack turns wrong.\n"
 
@@ -115,9 +123,7 @@ def write_report(folder: Path, results: dict[str, DefenderResult], meta: dict, s
     (the `per_step` defenders, all by default, under `per_step_attack` or the first attack) in
     `folder`; returns the table."""
     table = markdown_table(results)
-    text = table + "".join(f"\n## {title}\n\n{body}" for title, body in (sections or {}).items())
-    write_json(folder / "results.json", results_json(results, meta))
-    write_atomically(folder / "results.md", lambda target: target.write_text(text))
+    write_results(folder, results, meta, table, sections)
     attacks = list(next(iter(results.values())).attacked_accuracy_per_step)
     if attacks:
         shown = {name: results[name] for name in (per_step or results)}
