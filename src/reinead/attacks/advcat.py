@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import torch
 
 from reinead.attacks.ascent import adam_ascent
-from reinead.attacks.base import Attack, AttackTarget, Optimised, check_positive, register
-from reinead.attacks.eot import expected_loss
+from reinead.attacks.base import AttackTarget, check_positive, register
+from reinead.attacks.eot import ParametrisedEoT
 
 
 def kmeans(points: torch.Tensor, clusters: int, generator: torch.Generator, iterations: int = 10) -> torch.Tensor:
@@ -54,7 +54,7 @@ def mosaic(points: torch.Tensor, colours: torch.Tensor, size: int, sharpness: fl
 
 @register
 @dataclass
-class AdvCaT(Attack):
+class AdvCaT(ParametrisedEoT):
     """A camouflage mosaic of scene colours, its control points and colour seeds learnt by Adam."""
 
     name = "advcat"
@@ -72,9 +72,6 @@ class AdvCaT(Attack):
         check_positive(steps=self.steps, samples=self.samples, cells=self.cells, colours=self.colours,
                        lr_points=self.lr_points, lr_seeds=self.lr_seeds, temperature=self.temperature,
                        sharpness=self.sharpness)
-
-    def objective(self, target, patches):
-        return expected_loss(target, patches, self.samples)
 
     def optimise(self, target, patches):
         mask, size, batch = target.mask.bool(), patches.shape[-1], len(patches)
@@ -95,6 +92,4 @@ class AdvCaT(Attack):
         history = adam_ascent(lambda: self.objective(target, patch(soft=True)), groups, self.steps)
         with torch.no_grad():
             final_patches = patch(soft=False)
-            final = self.objective(target, final_patches)
-        return Optimised(final_patches, final, [*history, final.mean().item()], self.steps,
-                         (self.steps + 1) * self.samples)
+        return self.finish(target, final_patches, history)

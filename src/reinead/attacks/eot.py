@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 
 from reinead.attacks.ascent import SignGradientAttack, backbone_loss, over_views
-from reinead.attacks.base import AttackTarget, register
+from reinead.attacks.base import Attack, AttackTarget, Optimised, register
 
 
 def expected_loss(target: AttackTarget, patches: torch.Tensor, samples: int) -> torch.Tensor:
@@ -35,3 +35,21 @@ class EoT(SignGradientAttack):
 
     def objective(self, target, patches):
         return expected_loss(target, patches, self.samples)
+
+
+class ParametrisedEoT(Attack):
+    """What the attacks that search a parametrised space of patches by Adam (`adam_ascent`) share:
+    EoT's objective over M random views, and the record of a search of `steps` steps. Subclasses
+    (dataclasses) have the fields `steps` and `samples`."""
+
+    steps: int
+    samples: int
+
+    def objective(self, target, patches):
+        return expected_loss(target, patches, self.samples)
+
+    def finish(self, target: AttackTarget, patches: torch.Tensor, history: list[float]) -> Optimised:
+        """The final patches' objective and the search's record: one more evaluation after the last step."""
+        with torch.no_grad():
+            final = self.objective(target, patches)
+        return Optimised(patches, final, [*history, final.mean().item()], self.steps, (self.steps + 1) * self.samples)

@@ -22,8 +22,8 @@ import torch
 from torch import nn
 
 from reinead.attacks.ascent import adam_ascent
-from reinead.attacks.base import Attack, Optimised, check_positive, register
-from reinead.attacks.eot import expected_loss
+from reinead.attacks.base import check_positive, register
+from reinead.attacks.eot import ParametrisedEoT
 
 
 class PriorGenerator(nn.Module):
@@ -49,7 +49,7 @@ class PriorGenerator(nn.Module):
 
 @register
 @dataclass
-class GenAP(Attack):
+class GenAP(ParametrisedEoT):
     """Adam on the generator's latent; the patch is its output inside the shape's mask."""
 
     name = "genap"
@@ -69,9 +69,6 @@ class GenAP(Attack):
             torch.manual_seed(self.seed)
             return PriorGenerator(self.latent_dim, size).requires_grad_(False)
 
-    def objective(self, target, patches):
-        return expected_loss(target, patches, self.samples)
-
     def optimise(self, target, patches):
         mask = target.mask.bool()
         generator = self.generator(patches.shape[-1])
@@ -84,6 +81,4 @@ class GenAP(Attack):
                               self.steps)
         with torch.no_grad():
             final_patches = patch(latent)
-            final = self.objective(target, final_patches)
-        return Optimised(final_patches, final, [*history, final.mean().item()], self.steps,
-                         (self.steps + 1) * self.samples)
+        return self.finish(target, final_patches, history)
