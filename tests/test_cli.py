@@ -20,6 +20,8 @@ def test_render_writes_a_contact_sheet(tmp_path):
     assert str(out) in result.stdout
     sheet = Image.open(out)
     assert sheet.height > 12 * 32 and sheet.width > 10 * 32  # 12 classes x (5 views x 2)
+    result = reinead("render", "--out", str(out), "--size", "32", "--shades", "2")
+    assert result.returncode == 0 and Image.open(out).height > 24 * 32  # red and cyan of each
 
 
 @pytest.mark.parametrize(("args", "message"), [
@@ -30,6 +32,7 @@ def test_render_writes_a_contact_sheet(tmp_path):
     (["--pitch-range", "30", "0"], "pitch_range is inverted"),
     (["--size", "8"], "image size must be at least 16"),
     (["--source", "/no/such/folder"], "does not exist"),
+    (["--shades", "5"], "shades must be one of 1, 2, 3, 4, 6, not 5"),
 ])
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, args, message):
     out = tmp_path / "sheet.png"

@@ -1,12 +1,15 @@
 """The embedded object library: classes, determinism, unit box, split by instance."""
 
+import colorsys
+
 import numpy as np
 import pytest
 
 from reinead.errors import ConfigError
 from reinead.world.library import ProceduralLibrary
-from reinead.world.objects import CLASSES, build_object
+from reinead.world.objects import CLASSES, build_object, shade_names, shaded
 from reinead.world.textures import PATTERNS, procedural_texture
+from reinead.world.world import WorldConfig
 
 
 def test_at_least_twelve_named_classes():
@@ -59,3 +62,43 @@ def test_textures_are_two_coloured_images(pattern):
     assert texture.shape == (32, 32, 3) and texture.min() >= 0 and texture.max() <= 1
     if pattern != "plain":
         assert texture[..., 0].std() > 0.05  # a pattern, not a flat colour
+
+
+def _hue(rgb: np.ndarray) -> float:
+    return colorsys.rgb_to_hsv(*rgb)[0]
+
+
+@pytest.mark.parametrize("name", list(CLASSES))
+def test_a_shade_recolours_the_body_and_nothing_else(name):
+    parts = CLASSES[name](np.random.default_rng(3))
+    recoloured = shaded(parts, np.random.default_rng(4), hue=0.5)
+    changed = [index for index, (old, new) in enumerate(zip(parts, recoloured)) if old.colors is not new.colors]
+    assert len(changed) == 1 and recoloured[changed[0]].mesh is parts[changed[0]].mesh
+    first, second = recoloured[changed[0]].colors
+    assert abs(_hue(first) - 0.5) <= 0.05 + 1e-6 and abs(_hue(second) - 0.58) <= 0.05 + 1e-6
+
+
+def test_the_body_is_the_part_the_front_view_sees_most():
+    back = shaded(CLASSES["chair"](np.random.default_rng(3)), np.random.default_rng(4), hue=0.5)[2]
+    assert abs(_hue(back.colors[0]) - 0.5) <= 0.05 + 1e-6  # the chair's back, not its seat
+
+
+def test_shades_split_each_class_by_the_hue_of_its_body():
+    library = ProceduralLibrary(classes=("mug", "house"), train_instances=3, test_instances=1, shades=2)
+    assert library.class_names == ("red-mug", "cyan-mug", "red-house", "cyan-house")
+    assert library.count("train") == 12 and list(library.labels("test")) == [0, 1, 2, 3]
+    assert library.asset("test", 1).name == "cyan-mug/test/000"
+    red, cyan = library.asset("train", 0).mesh, library.asset("train", 3).mesh
+    assert not np.array_equal(red.vertices, cyan.vertices)  # shade k joins the seed
+    assert shade_names(3) == ("red", "green", "blue") and shade_names(6)[1] == "yellow"
+
+
+def test_one_shade_is_the_plain_world():
+    plain = ProceduralLibrary(classes=("mug", "car"), train_instances=1, test_instances=1)
+    assert plain.class_names == ("mug", "car")
+    car = build_object("car", np.random.SeedSequence([0, list(CLASSES).index("car"), 1, 0]))
+    assert np.array_equal(plain.asset("test", 1).mesh.texture, car.texture)  # no extra draw
+    with pytest.raises(ConfigError, match="shades must be one of"):
+        ProceduralLibrary(shades=5)
+    with pytest.raises(ConfigError, match="shades split the embedded classes"):
+        WorldConfig(source="/data/meshes", shades=2)

@@ -27,6 +27,8 @@ def _world_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fraction", type=float, default=0.2, help="patch share of the front-view box")
     parser.add_argument("--supersample", type=int, default=1, help="samples per pixel side")
     parser.add_argument("--seed", type=int, default=0, help="seeds the objects and the patch texture")
+    parser.add_argument("--shades", type=int, default=1,
+                        help="split each embedded class by the hue of its body (1, 2, 3, 4 or 6)")
 
 
 def _world_config(args: argparse.Namespace):
@@ -34,7 +36,7 @@ def _world_config(args: argparse.Namespace):
     from reinead.world.world import WorldConfig
 
     return WorldConfig(source=args.source, image_size=args.size, patch_shape=args.shape, patch_fraction=args.fraction,
-                       seed=args.seed, render=RenderSettings(supersample=args.supersample))
+                       seed=args.seed, shades=args.shades, render=RenderSettings(supersample=args.supersample))
 
 
 def write_sheet(config, dynamics, out: Path, split: str = "test", instance: int = 0, seed: int = 0) -> Path:

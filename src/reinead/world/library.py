@@ -12,7 +12,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from reinead.errors import ConfigError
-from reinead.world.objects import CLASSES, build_object
+from reinead.world.objects import CLASSES, SHADES, build_object, shade_names
 from reinead.world.scene import ObjectAsset
 
 SPLITS = ("train", "test")
@@ -60,7 +60,9 @@ class ProceduralLibrary(AssetLibrary):
     """The embedded world: every class of `objects.CLASSES` (or a chosen subset).
 
     Instance i of class c in a split is built from the seed (seed, c, split, i), so the
-    train and test instances differ and every instance is reproducible on its own.
+    train and test instances differ and every instance is reproducible on its own. With
+    `shades` above 1 the world is fine-grained: each class splits into that many classes
+    by the hue of the object's body ("red-mug", "cyan-mug"), and shade k joins the seed.
     """
 
     def __init__(
@@ -70,6 +72,7 @@ class ProceduralLibrary(AssetLibrary):
         test_instances: int = 10,
         seed: int = 0,
         texture_size: int = 128,
+        shades: int = 1,
     ) -> None:
         names = tuple(CLASSES) if classes is None else tuple(classes)
         unknown = [name for name in names if name not in CLASSES]
@@ -78,8 +81,13 @@ class ProceduralLibrary(AssetLibrary):
                               f"choose from {', '.join(CLASSES)}")
         if train_instances < 1 or test_instances < 1:
             raise ConfigError("each split needs at least one instance per class")
+        if shades not in SHADES:
+            raise ConfigError(f"shades must be one of {', '.join(map(str, SHADES))}, not {shades}")
         super().__init__()
-        self.class_names = names
+        self._shapes = names
+        self._shades = shades
+        self.class_names = names if shades == 1 else tuple(
+            f"{hue}-{name}" for name in names for hue in shade_names(shades))
         self._instances = (train_instances, test_instances)
         self._seed = seed
         self._texture_size = texture_size
@@ -92,8 +100,12 @@ class ProceduralLibrary(AssetLibrary):
 
     def _load(self, split: str, index: int) -> ObjectAsset:
         label, instance = divmod(index, self._instances[check_split(split)])
+        shape, shade = divmod(label, self._shades)
+        entropy = [self._seed, list(CLASSES).index(self._shapes[shape]), check_split(split), instance]
+        hue = None
+        if self._shades > 1:
+            entropy.append(shade)
+            hue = shade / self._shades
+        mesh = build_object(self._shapes[shape], np.random.SeedSequence(entropy), self._texture_size, hue)
         name = self.class_names[label]
-        class_id = list(CLASSES).index(name)
-        seed = np.random.SeedSequence([self._seed, class_id, check_split(split), instance])
-        mesh = build_object(name, seed, self._texture_size)
         return ObjectAsset(name, label, f"{name}/{split}/{instance:03d}", mesh)

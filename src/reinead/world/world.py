@@ -35,6 +35,8 @@ class WorldConfig:
     Attributes:
         source: "embedded" for the procedural library, or the path of a mesh folder.
         classes: the procedural classes to use (None: all of them).
+        shades: split each procedural class into this many by the hue of its body (1, 2, 3,
+            4 or 6): a fine-grained world, harder for the backbone and easier for a patch.
         train_instances: procedural instances per class in the train split.
         test_instances: procedural instances per class in the test split.
         test_fraction: share of each mesh-folder class held out for testing.
@@ -54,6 +56,7 @@ class WorldConfig:
 
     source: str = EMBEDDED
     classes: tuple[str, ...] | None = None
+    shades: int = 1
     train_instances: int = 40
     test_instances: int = 10
     test_fraction: float = 0.2
@@ -69,6 +72,8 @@ class WorldConfig:
 
     def __post_init__(self) -> None:
         check_surroundings(self.distractors, self.ground)
+        if self.shades != 1 and self.source != EMBEDDED:
+            raise ConfigError("shades split the embedded classes; a mesh folder's classes are its own")
         check_fraction(self.patch_fraction)
         outline(self.patch_shape)  # refuses unknown shapes
         Camera(self.image_size)  # refuses small images
@@ -78,7 +83,7 @@ def open_library(config: WorldConfig) -> AssetLibrary:
     """The asset library the config names."""
     if config.source == EMBEDDED:
         return ProceduralLibrary(config.classes, config.train_instances, config.test_instances,
-                                 config.seed, config.texture_size)
+                                 config.seed, config.texture_size, config.shades)
     return MeshFolderLibrary(Path(config.source), config.test_fraction, config.seed, config.texture_size)
 
 
