@@ -20,14 +20,20 @@ def reinead(*args, cwd=None):
 @pytest.mark.slow
 def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path):
     out = tmp_path / "demo"
-    result = reinead("demo", "--preset", "tiny", "--out", str(out), "--set", "world.image_size=32")
+    result = reinead("demo", "--preset", "tiny", "--out", str(out), "--set", "world.image_size=32",
+                     "--set", "block_fractions=[0.2]", "--set", "block_limit=4")
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((out / "results.json").read_text())
-    assert set(report["defenders"]) == {"undefended", "random_movement", "rein_ead_single_view", "rein_ead"}
-    for figures in report["defenders"].values():
+    block = report["blocks"]["0.2"]
+    assert block["test_scenes"] == 4 and report["test_scenes"] == 12  # the second block's own scenes
+    for figures in [*report["defenders"].values(), *block["defenders"].values()]:
         assert 0 <= figures["clean_accuracy"] <= 1
         assert set(figures["asr"]) == {"mim", "eot", "usp"}
         assert all(0 <= value <= 1 for value in figures["asr"].values())
+    assert set(report["defenders"]) == set(block["defenders"]) == {
+        "undefended", "random_movement", "rein_ead_single_view", "rein_ead"}
+    assert "## Patch 20% of the box (4 held-out scenes)" in (out / "results.md").read_text()
+    assert "Patch 20% of the box" in result.stdout
     for name in ("results.md", "accuracy_per_step.png", "episode.png", "contact_sheet.png", "metrics.jsonl"):
         assert (out / name).is_file(), name
     assert "| rein_ead |" in result.stdout
@@ -61,6 +67,16 @@ def test_config_file_and_overrides(tmp_path):
     path.write_text("online: [1, 2]\n")
     with pytest.raises(ConfigError, match="mapping"):
         load_run_config("tiny", path, [])
+
+
+def test_the_demo_world_is_fine_grained_and_the_other_tasks_keep_twelve_classes():
+    demo = load_run_config("demo", None, [])
+    assert demo.world.shades == 3 and demo.block_fractions == (0.2,)
+    for task in ("verification", "detection"):
+        config = load_run_config("demo", None, [], task)
+        assert config.world.shades == 1 and config.world.train_instances == 40 and config.block_fractions == ()
+    with pytest.raises(ConfigError, match="patch fraction must lie in"):
+        load_run_config("demo", None, ["block_fractions=[0.9]"])
 
 
 def test_a_device_this_machine_lacks_is_refused_before_anything_is_written(tmp_path):

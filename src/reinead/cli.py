@@ -85,6 +85,8 @@ def command_demo(args: argparse.Namespace) -> None:
     outcome = run_pipeline(config, folder, device=device)
     print()
     print(outcome["table"])
+    for title, body in outcome["sections"].items():
+        print(f"{title}\n\n{body}")
     files = ", ".join(sorted(path.name for path in folder.iterdir() if path.is_file() and path.suffix != ".jsonl"))
     print(f"demo: report written to {folder} ({files}) in {time.perf_counter() - start:.0f} s")
 

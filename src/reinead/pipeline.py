@@ -24,7 +24,8 @@ from reinead.distributed import gather, on_main, ranks
 from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.eval.evaluate import HeldOutScenes, held_out_scenes
-from reinead.eval.tasks import episode_figure, evaluate_task, write_task_report
+from reinead.eval.report import results_json
+from reinead.eval.tasks import episode_figure, evaluate_task, task_table, write_task_report
 from reinead.io import write_atomically
 from reinead.models.backbone import Backbone, create_backbone, freeze
 from reinead.models.defender import ActiveDefender, DefenderConfig
@@ -34,6 +35,7 @@ from reinead.train.checkpoint import Resumable
 from reinead.train.oapa import OAPAConfig, PatchBank, build_patch_bank
 from reinead.train.offline import OfflineConfig, train_offline
 from reinead.train.online import OnlineConfig, train_online
+from reinead.world.patch import check_fraction
 from reinead.world.world import World, WorldConfig
 
 
@@ -47,6 +49,11 @@ class RunConfig:
         backbone, oapa, defender, offline, online: the stages.
         attacks: registry name -> parameters, for the evaluation.
         test_limit: evaluate on N test scenes spread over the classes (None: all).
+        block_fractions: patch sizes of the report's further blocks, each the same defenders
+            and attacks on held-out scenes wearing a patch of that share of the front-view box
+            (the first block wears `world.patch_fraction`).
+        block_limit: held-out scenes of each further block, spread over the classes (None:
+            test_limit's).
         seed: seeds everything not seeded by a stage's own config.
         task: classification or verification (`reinead.tasks.TASKS`).
     """
@@ -61,16 +68,21 @@ class RunConfig:
     attacks: dict = field(default_factory=lambda: {"mim": {"steps": 50}, "eot": {"steps": 50, "samples": 4},
                                                    "usp": {"steps": 50, "samples": 2}})
     test_limit: int | None = None
+    block_fractions: tuple[float, ...] = ()
+    block_limit: int | None = None
     seed: int = 0
     task: str = "classification"
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
             raise ConfigError(f"unknown task {self.task!r}; choose from {', '.join(TASKS)}")
+        for fraction in self.block_fractions:
+            check_fraction(fraction)
 
 
 PRESETS: dict[str, RunConfig] = {
-    "demo": RunConfig(backbone=BackboneConfig(epochs=6)),
+    "demo": RunConfig(world=WorldConfig(shades=3, train_instances=20, test_instances=5, patch_fraction=0.35),
+                      backbone=BackboneConfig(epochs=6), test_limit=144, block_fractions=(0.2,), block_limit=72),
     "full": RunConfig(
         dynamics=OrbitDynamics(horizon=8),
         backbone=BackboneConfig(epochs=15, views_per_instance=8),
@@ -116,10 +128,14 @@ class TaskSettings:
         return replace(config, attacks=self.budgets(config.attacks))
 
 
+COARSE_WORLD = ("world.shades=1", "world.train_instances=40", "world.test_instances=10", "block_fractions=[]")
+"""Verification and detection run on the twelve classes, not the demo's fine-grained 36: their
+targets are identities and boxes, and their demos were measured there."""
+
 TASK_SETTINGS: dict[str, TaskSettings] = {
     "classification": TaskSettings(),
-    "verification": TaskSettings(),
-    "detection": TaskSettings(("world.ground=true", "world.distractors=3", "world.patch_fraction=0.25",
+    "verification": TaskSettings(COARSE_WORLD + ("world.patch_fraction=0.4", "test_limit=null")),
+    "detection": TaskSettings(COARSE_WORLD + ("world.ground=true", "world.distractors=3", "world.patch_fraction=0.25",
                                "dynamics.yaw_range=[-60, 60]", "dynamics.initial_spread=[0, 0]", "test_limit=60"),
                               ("eot", "uap", "sib", "advcat", "usp")),
 }
@@ -363,6 +379,23 @@ def load_trained(path: Path, device: str = "cpu") -> tuple[Trained, RunConfig]:
     return Trained(world, task, backbone, None, defender.eval(), metrics, {}), config
 
 
+def evaluate_blocks(config: RunConfig, world: World, defenses: list[Defense], task: Task,
+                    sections: dict[str, str], log: Callable[[str], None]) -> dict[str, dict]:
+    """The further blocks of the report (`RunConfig.block_fractions`): each block's table joins
+    `sections`, and its results (in results.json's shape) are returned by patch fraction."""
+    blocks = {}
+    for fraction in config.block_fractions:
+        log(f"further block: a patch of {fraction:.0%} of the box")
+        data = evaluation_scenes(world, config, config.block_limit or config.test_limit, fraction=fraction,
+                                 task=task)
+        results, _, block_sections = evaluate_task(config.task, world, defenses, config.attacks, data,
+                                                   config.seed, log)
+        title = f"Patch {fraction:.0%} of the box ({len(data.labels)} held-out scenes)"
+        sections[title] = task_table(config.task, results, block_sections)
+        blocks[str(fraction)] = results_json(results, {"test_scenes": len(data.labels)})
+    return blocks
+
+
 def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = print, device: str = "cpu") -> dict:
     """Train what is missing in `folder/checkpoints`, evaluate, write the report into `folder`."""
     start = time.perf_counter()
@@ -373,13 +406,14 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     data = evaluation_scenes(world, config, config.test_limit, task=trained.task)
     results, extra, sections = evaluate_task(config.task, world, list(named.values()), config.attacks, data,
                                              config.seed, log)
+    blocks = evaluate_blocks(config, world, list(named.values()), trained.task, sections, log)
     seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage, "total": time.perf_counter() - start}
     meta = {"task": config.task, "backbone": trained.backbone_metrics, "patch_fraction": config.world.patch_fraction,
-            "horizon": config.dynamics.horizon, "test_scenes": len(data.labels), **extra, "seconds": seconds,
-            "config": to_dict(config)}
+            "horizon": config.dynamics.horizon, "test_scenes": len(data.labels), **extra,
+            **({"blocks": blocks} if blocks else {}), "seconds": seconds, "config": to_dict(config)}
     table = write_task_report(config.task, folder, results, meta, sections)
     episode_figure(named["rein_ead"], data, config.seed, folder / "episode.png")
-    return {"table": table, "results": results, "seconds": seconds}
+    return {"table": table, "sections": sections, "results": results, "seconds": seconds}
 
 
 def load_run_config(preset_name: str, path: Path | None, assignments: list[str], task: str | None = None

@@ -10,9 +10,9 @@ from pathlib import Path
 import torch
 
 from reinead.defenses.base import Defense
-from reinead.eval.detection import boxes_episode, evaluate_detection, write_detection_report
+from reinead.eval.detection import boxes_episode, detection_table, evaluate_detection, write_detection_report
 from reinead.eval.evaluate import HeldOutScenes, evaluate
-from reinead.eval.report import episode_picture, noise_episode, write_report
+from reinead.eval.report import episode_picture, markdown_table, noise_episode, write_report
 from reinead.eval.verification import evaluate_verification, verification_sections
 from reinead.world.world import World
 
@@ -29,6 +29,16 @@ def evaluate_task(task: str, world: World, defenses: Sequence[Defense], attacks:
     if task == "detection":
         return evaluate_detection(*grid), {}, {}
     return evaluate(*grid), {}, {}
+
+
+def task_table(task: str, results: dict, sections: dict[str, str]) -> str:
+    """The task's table of a grid's results: ASR, AP (tables 5 and 6) or, for verification, the
+    two halves of table 1 (`sections`, as `evaluate_task` returned them) one after the other."""
+    if task == "detection":
+        return detection_table(results)
+    if task == "verification":
+        return "\n".join(f"{title}\n\n{body}" for title, body in sections.items())
+    return markdown_table(results)
 
 
 def write_task_report(task: str, folder: Path, results: dict, meta: dict, sections: dict[str, str],
