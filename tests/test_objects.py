@@ -72,7 +72,8 @@ def _hue(rgb: np.ndarray) -> float:
 def test_a_shade_recolours_the_body_and_nothing_else(name):
     parts = CLASSES[name](np.random.default_rng(3))
     recoloured = shaded(parts, np.random.default_rng(4), hue=0.5)
-    changed = [index for index, (old, new) in enumerate(zip(parts, recoloured)) if old.colors is not new.colors]
+    pairs = enumerate(zip(parts, recoloured, strict=True))
+    changed = [index for index, (old, new) in pairs if old.colors is not new.colors]
     assert len(changed) == 1 and recoloured[changed[0]].mesh is parts[changed[0]].mesh
     first, second = recoloured[changed[0]].colors
     assert abs(_hue(first) - 0.5) <= 0.05 + 1e-6 and abs(_hue(second) - 0.58) <= 0.05 + 1e-6

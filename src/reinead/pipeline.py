@@ -134,8 +134,8 @@ targets are identities and boxes, and their demos were measured there."""
 
 TASK_SETTINGS: dict[str, TaskSettings] = {
     "classification": TaskSettings(),
-    "verification": TaskSettings(COARSE_WORLD + ("world.patch_fraction=0.4", "test_limit=null")),
-    "detection": TaskSettings(COARSE_WORLD + ("world.ground=true", "world.distractors=3", "world.patch_fraction=0.25",
+    "verification": TaskSettings((*COARSE_WORLD, "world.patch_fraction=0.4", "test_limit=null")),
+    "detection": TaskSettings((*COARSE_WORLD, "world.ground=true", "world.distractors=3", "world.patch_fraction=0.25",
                                "dynamics.yaw_range=[-60, 60]", "dynamics.initial_spread=[0, 0]", "test_limit=60"),
                               ("eot", "uap", "sib", "advcat", "usp")),
 }

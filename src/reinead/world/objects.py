@@ -295,7 +295,7 @@ def shaded(parts: list[Part], rng: np.random.Generator, hue: float) -> list[Part
 
     body = max(range(len(parts)), key=lambda index: front_area(parts[index]))
     recoloured = Part(parts[body].mesh, parts[body].mapping, _colors(rng, hue))
-    return parts[:body] + [recoloured] + parts[body + 1:]
+    return [*parts[:body], recoloured, *parts[body + 1:]]
 
 
 def build_object(class_name: str, seed: int | np.random.SeedSequence, texture_size: int = 128,
