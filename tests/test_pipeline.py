@@ -69,12 +69,12 @@ def test_config_file_and_overrides(tmp_path):
         load_run_config("tiny", path, [])
 
 
-def test_the_demo_world_is_fine_grained_and_the_other_tasks_keep_twelve_classes():
+def test_the_demo_world_is_fine_grained_with_a_second_block_for_classification_only():
     demo = load_run_config("demo", None, [])
     assert demo.world.shades == 3 and demo.block_fractions == (0.2,)
     for task in ("verification", "detection"):
-        config = load_run_config("demo", None, [], task)
-        assert config.world.shades == 1 and config.world.train_instances == 40 and config.block_fractions == ()
+        assert load_run_config("demo", None, [], task).block_fractions == ()
+    assert load_run_config("tiny", None, [], "detection").world.train_instances == preset("tiny").world.train_instances
     with pytest.raises(ConfigError, match="patch fraction must lie in"):
         load_run_config("demo", None, ["block_fractions=[0.9]"])
 

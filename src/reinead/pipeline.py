@@ -128,22 +128,20 @@ class TaskSettings:
         return replace(config, attacks=self.budgets(config.attacks))
 
 
-COARSE_WORLD = ("world.shades=1", "world.train_instances=40", "world.test_instances=10", "block_fractions=[]")
-"""Verification and detection run on the twelve classes, not the demo's fine-grained 36: their
-targets are identities and boxes, and their demos were measured there."""
-
 TASK_SETTINGS: dict[str, TaskSettings] = {
     "classification": TaskSettings(),
-    "verification": TaskSettings((*COARSE_WORLD, "world.patch_fraction=0.4", "test_limit=null")),
-    "detection": TaskSettings((*COARSE_WORLD, "world.ground=true", "world.distractors=3", "world.patch_fraction=0.25",
-                               "dynamics.yaw_range=[-60, 60]", "dynamics.initial_spread=[0, 0]", "test_limit=60"),
+    "verification": TaskSettings(("block_fractions=[]", "test_limit=120")),
+    "detection": TaskSettings(("block_fractions=[]", "world.ground=true", "world.distractors=3",
+                               "world.patch_fraction=0.25", "dynamics.yaw_range=[-60, 60]",
+                               "dynamics.initial_spread=[0, 0]", "test_limit=60"),
                               ("eot", "uap", "sib", "advcat", "usp")),
 }
-"""Detection scenes stand in a room among three distractors, with the paper's 25 % patch on the
-side the first view sees, yaw over +-60 degrees, every episode starting at the front view (the
-view whose box is the answer), and the hiding attacks of tables 5 and 6. The room makes every
-render about 4.5 times dearer, so the demo judges 60 held-out scenes (5 a class), not all 120:
-on all of them it took 24 minutes on 2 cores."""
+"""Verification and detection have one block, and verification judges 120 held-out identities, so
+their demos keep to their time. Detection scenes stand in a room among three distractors, with the
+paper's 25 % patch on the side the first view sees, yaw over +-60 degrees, every episode starting
+at the front view (the view whose box is the answer), and the hiding attacks of tables 5 and 6.
+The room makes every render about 4.5 times dearer, so the demo judges 60 held-out scenes: all 120
+of the twelve-class world took 24 minutes on 2 cores."""
 
 
 def preset(name: str) -> RunConfig:
