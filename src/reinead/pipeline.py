@@ -55,7 +55,7 @@ class RunConfig:
         block_limit: held-out scenes of each further block, spread over the classes (None:
             test_limit's).
         seed: seeds everything not seeded by a stage's own config.
-        task: classification or verification (`reinead.tasks.TASKS`).
+        task: classification, verification or detection (`reinead.tasks.TASKS`).
     """
 
     world: WorldConfig = field(default_factory=lambda: WorldConfig(patch_fraction=0.4))

@@ -5,7 +5,8 @@ proportions, colours and procedural textures are drawn from the generator, so an
 instance is fixed by its seed and the library needs nothing downloaded. Builders model an
 object with y up and its front towards +z; `assemble` turns it by 180 degrees about y, so
 the front faces -z, the side the camera sees at yaw = pitch = 0 (see `camera`).
-Parts of one material (a chair's legs) share a tile of the object's texture atlas.
+Parts of one material (a chair's legs) share a tile of the object's texture atlas. A shade
+(`shaded`) recolours an instance's body around a given hue: the fine-grained world's classes.
 """
 
 from __future__ import annotations
