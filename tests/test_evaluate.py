@@ -7,7 +7,9 @@ import torch
 
 from reinead.defenses.base import Undefended
 from reinead.env import OrbitDynamics
-from reinead.eval.evaluate import ADAPTIVE_WORST, attack_success_rate, evaluate, held_out_scenes
+from reinead.eval.detection import DetectionResult
+from reinead.eval.evaluate import ADAPTIVE_WORST, DefenderResult, attack_success_rate, evaluate, held_out_scenes
+from reinead.eval.tasks import task_table
 
 
 @pytest.fixture(scope="module")
@@ -51,3 +53,12 @@ def test_a_stopped_grid_resumes_with_the_cells_it_had_not_finished(small_world, 
     cells = (tmp_path / "cells.jsonl").read_text().splitlines()
     assert len(cells) == 2 + 2 + 2  # clean, fgsm, usp for each defender
     assert len(json.loads(cells[1])["correct"]) == 3  # the random mover, judged with three seeds
+
+
+def test_each_task_has_its_table_of_a_block():
+    asr = DefenderResult(0.9, [0.9], asr={"eot": 0.25})
+    assert "| undefended | 90.0 | 25.0 |" in task_table("classification", {"undefended": asr}, {})
+    ap = DetectionResult(0.5, ap={"eot": 0.125})
+    assert "| undefended | 50.0 | 12.5 |" in task_table("detection", {"undefended": ap}, {})
+    halves = {"Impersonation": "table one", "Dodging": "table two"}
+    assert task_table("verification", {}, halves) == "Impersonation\n\ntable one\nDodging\n\ntable two"
