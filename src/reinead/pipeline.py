@@ -53,7 +53,8 @@ class RunConfig:
             and attacks on held-out scenes wearing a patch of that share of the front-view box
             (the first block wears `world.patch_fraction`).
         block_limit: held-out scenes of each further block, spread over the classes (None:
-            test_limit's).
+            test_limit's). Blocks are the demo's report; `reinead evaluate` has its patch-size
+            sweep instead.
         seed: seeds everything not seeded by a stage's own config.
         task: classification, verification or detection (`reinead.tasks.TASKS`).
     """
@@ -378,10 +379,10 @@ def load_trained(path: Path, device: str = "cpu") -> tuple[Trained, RunConfig]:
 
 
 def evaluate_blocks(config: RunConfig, world: World, defenses: list[Defense], task: Task,
-                    sections: dict[str, str], log: Callable[[str], None]) -> dict[str, dict]:
-    """The further blocks of the report (`RunConfig.block_fractions`): each block's table joins
-    `sections`, and its results (in results.json's shape) are returned by patch fraction."""
-    blocks = {}
+                    log: Callable[[str], None]) -> tuple[dict[str, str], dict[str, dict]]:
+    """The further blocks of the report (`RunConfig.block_fractions`): each block's table as a
+    report section, and its results (in results.json's shape) by patch fraction."""
+    sections, blocks = {}, {}
     for fraction in config.block_fractions:
         log(f"further block: a patch of {fraction:.0%} of the box")
         data = evaluation_scenes(world, config, config.block_limit or config.test_limit, fraction=fraction,
@@ -391,7 +392,7 @@ def evaluate_blocks(config: RunConfig, world: World, defenses: list[Defense], ta
         title = f"Patch {fraction:.0%} of the box ({len(data.labels)} held-out scenes)"
         sections[title] = task_table(config.task, results, block_sections)
         blocks[str(fraction)] = results_json(results, {"test_scenes": len(data.labels)})
-    return blocks
+    return sections, blocks
 
 
 def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = print, device: str = "cpu") -> dict:
@@ -402,9 +403,10 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     stage = time.perf_counter()
     named = build_defenses(trained, config)
     data = evaluation_scenes(world, config, config.test_limit, task=trained.task)
-    results, extra, sections = evaluate_task(config.task, world, list(named.values()), config.attacks, data,
-                                             config.seed, log)
-    blocks = evaluate_blocks(config, world, list(named.values()), trained.task, sections, log)
+    defenses = list(named.values())
+    results, extra, sections = evaluate_task(config.task, world, defenses, config.attacks, data, config.seed, log)
+    block_sections, blocks = evaluate_blocks(config, world, defenses, trained.task, log)
+    sections = {**sections, **block_sections}
     seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage, "total": time.perf_counter() - start}
     meta = {"task": config.task, "backbone": trained.backbone_metrics, "patch_fraction": config.world.patch_fraction,
             "horizon": config.dynamics.horizon, "test_scenes": len(data.labels), **extra,
