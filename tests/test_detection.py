@@ -88,7 +88,8 @@ def test_demo_detection_runs_and_beats_a_box_in_the_middle(tmp_path):
                  "--set", "offline.iterations=100", "--set", "online.iterations=2"]) == 0
     results = json.loads((out / "results.json").read_text())
     defenders = results["defenders"]
-    assert set(defenders) == {"undefended", "random_movement", "rein_ead_single_view", "rein_ead"}
+    assert set(defenders) == {"undefended", "random_movement", "rein_ead_single_view", "rein_ead_random",
+                             "rein_ead_sweep", "rein_ead"}
     for entry in defenders.values():
         assert set(entry["ap"]) == {"eot", "uap", "sib", "advcat", "usp"}
         assert 0.0 <= entry["clean_ap"] <= 1.0

@@ -4,12 +4,17 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 
 from reinead.config import apply_overrides
+from reinead.env import GEOMETRIES, OrbitDynamics, with_geometry
 from reinead.errors import ConfigError
 from reinead.pipeline import RunConfig, load_run_config, preset
+
+DEMO_DEFENDERS = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
+                  "rein_ead")
 
 
 def reinead(*args, cwd=None):
@@ -21,7 +26,8 @@ def reinead(*args, cwd=None):
 def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path):
     out = tmp_path / "demo"
     result = reinead("demo", "--preset", "tiny", "--out", str(out), "--set", "world.image_size=32",
-                     "--set", "block_fractions=[0.2]", "--set", "block_limit=4")
+                     "--set", "block_fractions=[0.2]", "--set", "block_limit=4",
+                     "--set", "further_geometries=[\"visible\"]")
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((out / "results.json").read_text())
     block = report["blocks"]["0.2"]
@@ -30,13 +36,24 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path):
         assert 0 <= figures["clean_accuracy"] <= 1
         assert set(figures["asr"]) == {"mim", "eot", "usp"}
         assert all(0 <= value <= 1 for value in figures["asr"].values())
-    assert set(report["defenders"]) == set(block["defenders"]) == {
-        "undefended", "random_movement", "rein_ead_single_view", "rein_ead"}
+    assert set(report["defenders"]) == set(block["defenders"]) == set(DEMO_DEFENDERS)
     assert "## Patch 20% of the box (4 held-out scenes)" in (out / "results.md").read_text()
     assert "Patch 20% of the box" in result.stdout
-    for name in ("results.md", "accuracy_per_step.png", "episode.png", "contact_sheet.png", "metrics.jsonl"):
+    for name in ("results.md", "accuracy_per_step.png", "visited_states.png", "episode.png", "contact_sheet.png",
+                 "metrics.jsonl"):
         assert (out / name).is_file(), name
     assert "| rein_ead |" in result.stdout
+    # the mean |action| of each step: none for a single view, the sweep's the full yaw bound
+    moves = report["defenders"]
+    assert moves["rein_ead_single_view"]["mean_abs_action"]["clean"] == []
+    assert moves["rein_ead_sweep"]["mean_abs_action"]["eot"] == [[45.0, 0.0], [45.0, 0.0]]
+    visited = np.array(moves["rein_ead_sweep"]["visited_states"]["clean"][0])
+    assert visited.shape == (3, 12, 2) and np.all(visited[-1, :, 0] >= 85)  # at the edge, +-5 of the start
+    # the visible setting: its own run, its own table, in the region where the patch stays in sight
+    visible = json.loads((out / "visible" / "results.json").read_text())
+    assert visible["config"]["dynamics"]["yaw_range"] == [-35.0, 35.0]
+    assert "Geometry visible" in (out / "results.md").read_text() and "Geometry visible" in result.stdout
+    assert report["config"]["dynamics"]["yaw_range"] == [-90.0, 90.0]
 
 
 @pytest.mark.slow
@@ -69,11 +86,21 @@ def test_config_file_and_overrides(tmp_path):
         load_run_config("tiny", path, [])
 
 
-def test_the_demo_world_is_fine_grained_with_a_second_block_for_classification_only():
+def test_each_task_runs_in_the_paper_region_and_the_demo_also_in_the_visible_one():
     demo = load_run_config("demo", None, [])
-    assert demo.world.shades == 3 and demo.block_fractions == (0.2,)
-    for task in ("verification", "detection"):
-        assert load_run_config("demo", None, [], task).block_fractions == ()
+    assert demo.world.shades == 3 and demo.world.patch_fraction == 0.2 and demo.further_geometries == ("visible",)
+    assert (demo.dynamics.yaw_range, demo.dynamics.pitch_range) == ((-90, 90), (0, 90))
+    regions = {"verification": ((-20, 20), (-14, 14)), "detection": ((-60, 60), (0, 30))}
+    for task, region in regions.items():
+        config = load_run_config("demo", None, [], task)
+        assert config.further_geometries == () and config.online.r_patch == 0.4
+        assert (config.dynamics.yaw_range, config.dynamics.pitch_range) == region
+    for name in GEOMETRIES:  # every edge two actions from the front view (visible: the demo's four)
+        dynamics = with_geometry(OrbitDynamics(), name)
+        actions = 4 if name == "visible" else 2
+        assert np.all(np.abs(np.concatenate([dynamics.low, dynamics.high])) <= actions * np.tile(dynamics.max_step, 2))
+    with pytest.raises(ConfigError, match="unknown geometry"):
+        load_run_config("demo", None, ["further_geometries=[\"sideways\"]"])
     assert load_run_config("tiny", None, [], "detection").world.train_instances == preset("tiny").world.train_instances
     with pytest.raises(ConfigError, match="patch fraction must lie in"):
         load_run_config("demo", None, ["block_fractions=[0.9]"])
@@ -150,7 +177,8 @@ def test_evaluate_writes_every_defender_and_resumes(tmp_path):
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((tmp_path / "ev" / "results.json").read_text())
     assert list(report["defenders"]) == ["undefended", "random_movement", "jpeg", "lgs", "sac", "sac_dagger", "pz",
-                                         "pz_dagger", "doa", "rein_ead_single_view", "rein_ead"]
+                                         "pz_dagger", "doa", "rein_ead_single_view", "rein_ead_random",
+                                         "rein_ead_sweep", "rein_ead"]
     for figures in report["defenders"].values():
         assert set(figures["asr"]) == {"eot", "usp", "policy", "adaptive_worst"}
         assert figures["asr"]["adaptive_worst"] >= max(figures["asr"]["usp"], figures["asr"]["policy"])
@@ -179,7 +207,7 @@ def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, task):
     assert result.returncode == 0, result.stderr[-2000:]
     folder = tmp_path / "reports" / f"evaluate-{task}"
     report = json.loads((folder / "results.json").read_text())
-    assert report["task"] == task and len(report["defenders"]) == 11
+    assert report["task"] == task and len(report["defenders"]) == 13
     columns = ({f"{mode}_{a}" for mode in ("impersonation", "dodging") for a in ("eot", "usp")}
                if task == "verification" else {"eot", "usp"})
     for figures in report["defenders"].values():

@@ -138,7 +138,8 @@ def test_demo_verification_runs_and_learns_above_chance(tmp_path):
     results = json.loads((out / "results.json").read_text())
     assert results["task"] == "verification"
     defenders = results["defenders"]
-    assert set(defenders) == {"undefended", "random_movement", "rein_ead_single_view", "rein_ead"}
+    assert set(defenders) == {"undefended", "random_movement", "rein_ead_single_view", "rein_ead_random",
+                             "rein_ead_sweep", "rein_ead"}
     for entry in defenders.values():
         assert set(entry["asr"]) == {f"{mode}_{attack}" for mode in ("impersonation", "dodging")
                                      for attack in ("mim", "eot", "usp")}

@@ -281,7 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
     attack.add_argument("--attack", help="registry name (see --list)")
     attack.add_argument("--defender", help="run folder or checkpoints/defender_online.pt of a trained run")
     attack.add_argument("--defense", default="rein_ead",
-                        help="undefended, random_movement, rein_ead_single_view or rein_ead")
+                        help="undefended, random_movement, rein_ead_single_view, rein_ead_random, rein_ead_sweep "
+                             "or rein_ead")
     attack.add_argument("--preset", default="paper", help="paper (the paper's settings) or quick")
     attack.add_argument("--set", action="append", default=[], metavar="PARAMETER=VALUE",
                         help="override an attack parameter, e.g. --set steps=50")

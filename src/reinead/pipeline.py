@@ -21,7 +21,7 @@ from reinead.defenses.base import Defense, Undefended
 from reinead.defenses.random_movement import RandomMovement
 from reinead.defenses.rein_ead import ReinEAD
 from reinead.distributed import gather, on_main, ranks
-from reinead.env import OrbitDynamics
+from reinead.env import OrbitDynamics, with_geometry
 from reinead.errors import ConfigError
 from reinead.eval.evaluate import HeldOutScenes, held_out_scenes
 from reinead.eval.report import results_json
@@ -55,12 +55,14 @@ class RunConfig:
         block_limit: held-out scenes of each further block, spread over the classes (None:
             test_limit's). Blocks are the demo's report; `reinead evaluate` has its patch-size
             sweep instead.
+        further_geometries: names of `env.GEOMETRIES` that the demo also trains and evaluates in
+            (each a whole run of its own, in the sub-folder of its name, with its own table).
         seed: seeds everything not seeded by a stage's own config.
         task: classification, verification or detection (`reinead.tasks.TASKS`).
     """
 
     world: WorldConfig = field(default_factory=lambda: WorldConfig(patch_fraction=0.4))
-    dynamics: OrbitDynamics = field(default_factory=lambda: OrbitDynamics(horizon=4))
+    dynamics: OrbitDynamics = field(default_factory=lambda: with_geometry(OrbitDynamics(horizon=4), "classification"))
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     oapa: OAPAConfig = field(default_factory=OAPAConfig)
     defender: DefenderConfig = field(default_factory=DefenderConfig)
@@ -71,6 +73,7 @@ class RunConfig:
     test_limit: int | None = None
     block_fractions: tuple[float, ...] = ()
     block_limit: int | None = None
+    further_geometries: tuple[str, ...] = ()
     seed: int = 0
     task: str = "classification"
 
@@ -79,13 +82,15 @@ class RunConfig:
             raise ConfigError(f"unknown task {self.task!r}; choose from {', '.join(TASKS)}")
         for fraction in self.block_fractions:
             check_fraction(fraction)
+        for name in self.further_geometries:
+            with_geometry(self.dynamics, name)
 
 
 PRESETS: dict[str, RunConfig] = {
-    "demo": RunConfig(world=WorldConfig(shades=3, train_instances=20, test_instances=5, patch_fraction=0.35),
-                      backbone=BackboneConfig(epochs=6), test_limit=144, block_fractions=(0.2,), block_limit=72),
+    "demo": RunConfig(world=WorldConfig(shades=3, train_instances=20, test_instances=5, patch_fraction=0.2),
+                      backbone=BackboneConfig(epochs=6), test_limit=144, further_geometries=("visible",)),
     "full": RunConfig(
-        dynamics=OrbitDynamics(horizon=8),
+        dynamics=with_geometry(OrbitDynamics(horizon=8), "classification"),
         backbone=BackboneConfig(epochs=15, views_per_instance=8),
         oapa=OAPAConfig(patches_per_instance=2),
         offline=OfflineConfig(iterations=600),
@@ -95,7 +100,7 @@ PRESETS: dict[str, RunConfig] = {
     "tiny": RunConfig(
         world=WorldConfig(classes=("mug", "car", "tree", "house"), train_instances=4, test_instances=3,
                           patch_fraction=0.4),
-        dynamics=OrbitDynamics(horizon=2),
+        dynamics=with_geometry(OrbitDynamics(horizon=2), "classification"),
         backbone=BackboneConfig(epochs=6, views_per_instance=12),
         oapa=OAPAConfig(steps=3),
         offline=OfflineConfig(iterations=20, batch=16),
@@ -110,11 +115,13 @@ class TaskSettings:
     """What a task changes in a preset, applied before the user's settings.
 
     Attributes:
+        geometry: the task's feasible region and per-step bound (`env.GEOMETRIES`).
         overrides: `section.field=value` settings of the run.
         attacks: the attacks of the task's tables (None: the preset's); one the preset does not
             budget gets the preset's EoT budget.
     """
 
+    geometry: str = "classification"
     overrides: tuple[str, ...] = ()
     attacks: tuple[str, ...] | None = None
 
@@ -125,22 +132,28 @@ class TaskSettings:
         return {name: dict(attacks.get(name, attacks["eot"])) for name in self.attacks}
 
     def apply(self, config: RunConfig) -> RunConfig:
+        config = replace(config, dynamics=with_geometry(config.dynamics, self.geometry))
         config = apply_overrides(RunConfig, config, list(self.overrides))
         return replace(config, attacks=self.budgets(config.attacks))
 
 
 TASK_SETTINGS: dict[str, TaskSettings] = {
     "classification": TaskSettings(),
-    "verification": TaskSettings(("block_fractions=[]", "test_limit=120")),
-    "detection": TaskSettings(("block_fractions=[]", "world.ground=true", "world.distractors=3",
-                               "world.patch_fraction=0.25", "dynamics.yaw_range=[-60, 60]",
-                               "dynamics.initial_spread=[0, 0]", "test_limit=60"),
+    "verification": TaskSettings("face", ("further_geometries=[]", "offline.r_patch=0.4", "online.r_patch=0.4",
+                                          "test_limit=120")),
+    "detection": TaskSettings("detection", ("further_geometries=[]", "offline.r_patch=0.4", "online.r_patch=0.4",
+                                            "world.ground=true", "world.distractors=3",
+                                            "world.patch_fraction=0.25", "dynamics.initial_spread=[0, 0]",
+                                            "test_limit=60"),
                               ("eot", "uap", "sib", "advcat", "usp")),
 }
-"""Verification and detection have one block, and verification judges 120 held-out identities, so
-their demos keep to their time. Detection scenes stand in a room among three distractors, with the
-paper's 25 % patch on the side the first view sees, yaw over +-60 degrees, every episode starting
-at the front view (the view whose box is the answer), and the hiding attacks of tables 5 and 6.
+"""Each task in the paper's region of its hyper-parameter table (`env.GEOMETRIES`). Verification
+and detection have one setting, and verification judges 120 held-out identities, so their demos
+keep to their time; verification keeps the demo's horizon of 4 where the paper's Rein-EAD takes 16
+steps (a budget cut: `--set dynamics.horizon=16` is the paper's). Both train on the paper's r_patch
+of 0.4 (classification's is 0.8, the default). Detection scenes stand in a room among three distractors,
+with the paper's 25 % patch on the side the first view sees, every episode starting at the front
+view (the view whose box is the answer), and the hiding attacks of tables 5 and 6.
 The room makes every render about 4.5 times dearer, so the demo judges 60 held-out scenes: all 120
 of the twelve-class world took 24 minutes on 2 cores."""
 
@@ -314,12 +327,17 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
 
 
 def build_defenses(trained: Trained, config: RunConfig) -> dict[str, Defense]:
-    """The demo's defenders by name: undefended, random movement, and Rein-EAD with its
-    single-view control, all on the same frozen backbone."""
+    """The demo's defenders by name, all on the same frozen backbone: undefended, random movement,
+    and Rein-EAD with the controls of its policy: the same perception model standing still
+    (single view), moving at random (uniform actions) and sweeping to the region's edge."""
     world, task, backbone, dynamics = trained.world, trained.task, trained.backbone, config.dynamics
     defenses = [Undefended(world, backbone, task, dynamics),
                 RandomMovement(world, backbone, task, dynamics, dynamics.horizon),
                 ReinEAD(world, backbone, task, dynamics, trained.defender, 0, "rein_ead_single_view"),
+                ReinEAD(world, backbone, task, dynamics, trained.defender, dynamics.horizon, "rein_ead_random",
+                        "uniform"),
+                ReinEAD(world, backbone, task, dynamics, trained.defender, dynamics.horizon, "rein_ead_sweep",
+                        "sweep"),
                 ReinEAD(world, backbone, task, dynamics, trained.defender, dynamics.horizon)]
     return {defense.name: defense for defense in defenses}
 
@@ -396,7 +414,9 @@ def evaluate_blocks(config: RunConfig, world: World, defenses: list[Defense], ta
 
 
 def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = print, device: str = "cpu") -> dict:
-    """Train what is missing in `folder/checkpoints`, evaluate, write the report into `folder`."""
+    """Train what is missing in `folder/checkpoints`, evaluate, write the report into `folder`;
+    each of `config.further_geometries` is a run of its own in `folder/NAME`, its table a section
+    of this report."""
     start = time.perf_counter()
     trained = train_stages(config, folder, log, device)
     world = trained.world
@@ -407,11 +427,20 @@ def run_pipeline(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     results, extra, sections = evaluate_task(config.task, world, defenses, config.attacks, data, config.seed, log)
     block_sections, blocks = evaluate_blocks(config, world, defenses, trained.task, log)
     sections = {**sections, **block_sections}
-    seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage, "total": time.perf_counter() - start}
+    seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage}
+    for name in config.further_geometries:
+        log(f"further geometry: {name} ({folder / name})")
+        further = replace(config, dynamics=with_geometry(config.dynamics, name), further_geometries=())
+        outcome = run_pipeline(further, folder / name, log, device)
+        dynamics = further.dynamics
+        sections[f"Geometry {name}: yaw {list(dynamics.yaw_range)}, pitch {list(dynamics.pitch_range)}, "
+                 f"step {list(dynamics.max_step)} (own training, {folder / name})"] = outcome["table"]
+        seconds[f"geometry_{name}"] = outcome["seconds"]["total"]
+    seconds["total"] = time.perf_counter() - start
     meta = {"task": config.task, "backbone": trained.backbone_metrics, "patch_fraction": config.world.patch_fraction,
             "horizon": config.dynamics.horizon, "test_scenes": len(data.labels), **extra,
             **({"blocks": blocks} if blocks else {}), "seconds": seconds, "config": to_dict(config)}
-    table = write_task_report(config.task, folder, results, meta, sections)
+    table = write_task_report(config.task, folder, results, meta, sections, dynamics=config.dynamics)
     episode_figure(named["rein_ead"], data, config.seed, folder / "episode.png")
     return {"table": table, "sections": sections, "results": results, "seconds": seconds}
 

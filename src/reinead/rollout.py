@@ -24,7 +24,7 @@ from reinead.models.defender import ActiveDefender, DefenderOutput
 from reinead.world.scene import Scene
 from reinead.world.world import World
 
-POLICIES = ("mean", "sample", "uniform")
+POLICIES = ("mean", "sample", "uniform", "sweep")
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,10 @@ class Trajectory:
     beliefs: torch.Tensor
     values: torch.Tensor
     log_probs: torch.Tensor
+
+    def select(self, episodes: torch.Tensor) -> Trajectory:
+        """The sub-batch of the given episode indices (a PPO minibatch)."""
+        return Trajectory(**{name: value[:, episodes] for name, value in vars(self).items()})
 
 
 def replay(defender: ActiveDefender, trajectory: Trajectory) -> DefenderOutput:
@@ -81,6 +85,12 @@ def uniform_actions(generator: torch.Generator, horizon: int, batch: int, dynami
     return (2 * torch.rand(horizon, batch, 2, generator=generator) - 1) * bound
 
 
+def sweep_actions(horizon: int, batch: int, dynamics: OrbitDynamics) -> torch.Tensor:
+    """H x B x 2 actions of a fixed sweep: the largest yaw step every step, no pitch, so the camera
+    turns to the region's edge as fast as it may (a policy-free control for the learned policy)."""
+    return torch.tensor([dynamics.max_step[0], 0.0]).expand(horizon, batch, 2).clone()
+
+
 def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: Sequence[Scene],
             patch_textures: torch.Tensor | None, initial_states: np.ndarray, dynamics: OrbitDynamics,
             horizon: int, policy: str | torch.Tensor = "mean", generator: torch.Generator | None = None,
@@ -89,8 +99,8 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
 
     Args:
         policy: "mean" (test time), "sample" (training: Gaussian exploration with the
-            defender's fixed std), "uniform" (actions uniform over the bounds), or an
-            H x B x 2 tensor of actions to take.
+            defender's fixed std), "uniform" (actions uniform over the bounds), "sweep"
+            (`sweep_actions`), or an H x B x 2 tensor of actions to take.
         generator: the random source of "sample" and "uniform".
         checkpointing: recompute each observation in the backward pass instead of storing it
             (`observe`); the outputs and gradients are the same.
@@ -98,7 +108,9 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
     if isinstance(policy, str) and policy not in POLICIES:
         raise ValueError(f"unknown policy {policy!r}; choose from {POLICIES} or give actions")
     batch = len(scenes)
-    given = uniform_actions(generator, horizon, batch, dynamics) if policy == "uniform" else policy
+    given = {"uniform": lambda: uniform_actions(generator, horizon, batch, dynamics),
+             "sweep": lambda: sweep_actions(horizon, batch, dynamics)}.get(policy, lambda: policy)() \
+        if isinstance(policy, str) else policy
     states = np.asarray(initial_states, dtype=np.float64)
     previous = torch.zeros(batch, 2)
     cache = None

@@ -95,7 +95,7 @@ def backbone_loss(target: AttackTarget, patches: torch.Tensor, states: np.ndarra
 
 
 def over_views(target: AttackTarget, samples: int, value: Callable[[np.ndarray], torch.Tensor]) -> torch.Tensor:
-    """The mean of value(states) -> B over `samples` draws of views from the feasible region."""
+    """The mean of value(states) -> B over `samples` draws of views (`AttackTarget.views`)."""
     return torch.stack([value(states) for states in target.views(samples)]).mean(0)
 
 

@@ -58,9 +58,14 @@ class AttackTarget:
         return [Scene(scene.asset, surroundings=scene.surroundings) for scene in self.scenes]
 
     def views(self, count: int) -> list[np.ndarray]:
-        """`count` draws of B states uniform over the feasible region (EoT's 3-D transformations)."""
+        """`count` draws of B views across the action range around each first view: s_0 plus an
+        action uniform over the per-step bounds, clipped to the region (MeshAdv's 3-D
+        transformations "across the action range", the paper's classification appendix). Drawing
+        over the whole region instead would count views where the patch is out of sight."""
         rng = np.random.default_rng(int(torch.randint(2**31, (1,), generator=self.generator)))
-        return [self.defense.dynamics.sample_states(rng, len(self.scenes)) for _ in range(count)]
+        dynamics, bound = self.defense.dynamics, np.asarray(self.defense.dynamics.max_step)
+        return [dynamics.transition(np.asarray(self.initial_states, dtype=np.float64),
+                                    rng.uniform(-bound, bound, size=(len(self.scenes), 2))) for _ in range(count)]
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,9 @@
 """EoT over views (Athalye et al. 2018; the MeshAdv form of the paper's appendix D.3).
 
-Threat model: white box on the backbone; the attacker knows the feasible region of the
-camera but not the defender's trajectory, so it maximises the backbone's loss in
-expectation over M views drawn uniformly from that region at every step (paper: N = 100,
+Threat model: white box on the backbone; the attacker knows the first view and the action
+range of the camera but not the defender's trajectory, so it maximises the backbone's loss in
+expectation over M views drawn across the action range around the first view at every step
+(`AttackTarget.views`; paper: N = 100,
 alpha = 8/255, M = 128 for classification).
 """
 
@@ -17,14 +18,14 @@ from reinead.attacks.base import Attack, AttackTarget, Optimised, register
 
 
 def expected_loss(target: AttackTarget, patches: torch.Tensor, samples: int) -> torch.Tensor:
-    """B backbone losses averaged over `samples` random feasible views."""
+    """B backbone losses averaged over `samples` random views within one action of the first."""
     return over_views(target, samples, lambda states: backbone_loss(target, patches, states))
 
 
 @register
 @dataclass
 class EoT(SignGradientAttack):
-    """The backbone's loss averaged over M random feasible views per step."""
+    """The backbone's loss averaged over M random views within one action of the first, per step."""
 
     name = "eot"
     threat = "white_box"

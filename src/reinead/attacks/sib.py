@@ -7,7 +7,7 @@ of the same view without the patch: it maximises
 
     mu1 * L(y, y_true) + mu2 * ||f(o_patched) - f(o_clean)||^2 / ||f(o_clean)||^2
 
-averaged over M random feasible views per step (paper: mu1 = mu2 = 0.5). The feature term
+averaged over M random views around the first view per step (paper: mu1 = mu2 = 0.5). The feature term
 is relative so that the two terms stay comparable whatever the backbone's feature scale.
 """
 

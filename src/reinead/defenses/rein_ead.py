@@ -6,14 +6,16 @@ from reinead.defenses.base import Defense, Response
 from reinead.models.defender import ActiveDefender
 from reinead.rollout import rollout
 
-TEST_POLICIES = ("mean", "uniform")
+TEST_POLICIES = ("mean", "uniform", "sweep")
 
 
 class ReinEAD(Defense):
     """The perception and policy models of the paper; horizon 0 is the `rein_ead_single_view`
     control: the same trained model stopped after its first observation. With `policy="uniform"`
     the perception model moves at random instead (the "perception model only" row of the
-    ablation), which makes the defender stochastic."""
+    ablation), which makes the defender stochastic; with `policy="sweep"` it turns to the
+    region's edge at full speed (`rollout.sweep_actions`). Both are the policy-free controls that
+    tell what the learned policy adds to the same perception model."""
 
     def __init__(self, world, backbone, task, dynamics, defender: ActiveDefender, horizon: int,
                  name: str = "rein_ead", policy: str = "mean") -> None:

@@ -52,7 +52,7 @@ from reinead.train.segmenter import SegmenterConfig, train_segmenter
 from reinead.world.patch import SHAPES
 
 DEFENDERS = ("undefended", "random_movement", "jpeg", "lgs", "sac", "sac_dagger", "pz", "pz_dagger", "doa",
-             "rein_ead_single_view", "rein_ead")
+             "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep", "rein_ead")
 
 
 @dataclass(frozen=True)
@@ -302,7 +302,8 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
             "horizon": config.run.dynamics.horizon, "config": to_dict(config)}
     sections["Computational overhead"] = overhead_table(overhead)
     per_step = [name for name in ("undefended", "random_movement", "rein_ead") if name in results]
-    table = write_task_report(task, folder, results, meta, sections, per_step, config.figure_attack)
+    table = write_task_report(task, folder, results, meta, sections, per_step, config.figure_attack,
+                              config.run.dynamics)
     if task == "detection":
         episode_figure(defenses["rein_ead"], data, config.run.seed, folder / "episode.png")
     if task != "classification":

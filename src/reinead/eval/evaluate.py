@@ -25,6 +25,7 @@ import json
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -56,6 +57,12 @@ class DefenderResult:
     attacked_accuracy_per_step: dict[str, list[float]] = field(default_factory=dict)
     attack_objective: dict[str, list[float]] = field(default_factory=dict)
     attack_cost: dict[str, dict[str, float]] = field(default_factory=dict)
+    mean_abs_action: dict[str, list[list[float]]] = field(default_factory=dict)
+    """Clean and under each attack: the mean |d_yaw|, |d_pitch| in degrees of each step's action
+    (empty rows for a single view), over the scenes and seeds."""
+    visited_states: dict[str, list] = field(default_factory=dict)
+    """Clean and under each attack: the (H + 1) x B x 2 camera states of the first seed's
+    episodes, in degrees (where the policy goes)."""
 
 
 @dataclass(frozen=True)
@@ -94,12 +101,29 @@ def held_out_scenes(world: World, dynamics, seed: int, limit: int | None = None,
                          None if task is None else task.labels(world, "test")[torch.from_numpy(indices)])
 
 
+class Judgement(NamedTuple):
+    """A defender's episodes on the held-out scenes, on the CPU.
+
+    Attributes:
+        correct: (horizon + 1) x B booleans, right after each step.
+        answers: B x K final outputs.
+        states: (horizon + 1) x B x 2 camera states it visited, in degrees.
+        actions: horizon x B x 2 actions it took, in degrees.
+    """
+
+    correct: torch.Tensor
+    answers: torch.Tensor
+    states: torch.Tensor
+    actions: torch.Tensor
+
+
 def correct_per_step(defense: Defense, scenes: Sequence, patches: torch.Tensor | None, data: HeldOutScenes,
-                     seed: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(horizon + 1) x B booleans (right after each step) and the B x K final outputs, on the CPU."""
+                     seed: int) -> Judgement:
+    """The defender's answers after each step, and where it went, on the scenes."""
     with torch.no_grad():
-        outputs = defense.predict(scenes, patches, data.initial_states, torch.Generator().manual_seed(seed))
-    return torch.stack([defense.task.correct(step, data.targets_for(defense)) for step in outputs]), outputs[-1].cpu()
+        response = defense.respond(scenes, patches, data.initial_states, torch.Generator().manual_seed(seed))
+    correct = torch.stack([defense.task.correct(step, data.targets_for(defense)) for step in response.outputs])
+    return Judgement(correct.cpu(), response.outputs[-1].cpu(), response.states.cpu(), response.actions.cpu())
 
 
 def attack_success_rate(clean_correct: torch.Tensor, attacked_correct: torch.Tensor) -> float:
@@ -134,6 +158,8 @@ class Cell:
         objective: the attack's mean objective along its iterations (empty when clean).
         cost: the attack's cost record (empty when clean).
         answers: per seed, the B x K final outputs (what a detection AP is computed from).
+        mean_abs_action: per seed, the mean |d_yaw|, |d_pitch| of each step's action (H x 2).
+        states: per seed, the (H + 1) x B x 2 camera states visited (where the policy goes).
     """
 
     defense: str
@@ -143,16 +169,20 @@ class Cell:
     objective: list[float]
     cost: dict
     answers: list = field(default_factory=list)
+    mean_abs_action: list = field(default_factory=list)
+    states: list = field(default_factory=list)
 
 
 def judge(defense: Defense, data: HeldOutScenes, patches: torch.Tensor | None, seeds: Sequence[int],
           attack: str, result: AttackResult | None = None) -> Cell:
     """The defender's answers on the scenes (patched when `patches` is given) for every seed."""
     scenes = data.clean if patches is None else data.patched
-    steps, answers = zip(*[correct_per_step(defense, scenes, patches, data, seed) for seed in seeds], strict=True)
-    return Cell(defense.name, attack, [s[-1].tolist() for s in steps], [s.float().mean(1).tolist() for s in steps],
+    runs = [correct_per_step(defense, scenes, patches, data, seed) for seed in seeds]
+    return Cell(defense.name, attack, [r.correct[-1].tolist() for r in runs],
+                [r.correct.float().mean(1).tolist() for r in runs],
                 [] if result is None else result.history, {} if result is None else asdict(result.cost),
-                [a.tolist() for a in answers])
+                [r.answers.tolist() for r in runs], [r.actions.abs().mean(1).tolist() for r in runs],
+                [r.states.round(decimals=2).tolist() for r in runs])
 
 
 class Grid:
@@ -246,6 +276,8 @@ class Grid:
             accuracy = clean.float().mean(1)
             entry = DefenderResult(float(accuracy.mean()), _mean(self.cells[name, CLEAN].accuracy_per_step),
                                    _std(accuracy))
+            entry.mean_abs_action[CLEAN] = _mean(self.cells[name, CLEAN].mean_abs_action)
+            entry.visited_states[CLEAN] = self.cells[name, CLEAN].states[:1]
             broken = torch.zeros_like(clean)
             for attack in attacks:
                 cell = self.cells[name, attack]
@@ -254,6 +286,8 @@ class Grid:
                 entry.asr[attack], entry.asr_std[attack] = float(rates.mean()), _std(rates)
                 entry.attacked_accuracy_per_step[attack] = _mean(cell.accuracy_per_step)
                 entry.attack_objective[attack], entry.attack_cost[attack] = cell.objective, cell.cost
+                entry.mean_abs_action[attack] = _mean(cell.mean_abs_action)
+                entry.visited_states[attack] = cell.states[:1]
                 if attack in adaptive:
                     broken |= clean & ~attacked
             if len(adaptive) > 1:
@@ -263,8 +297,10 @@ class Grid:
         return results
 
 
-def _mean(rows: list[list[float]]) -> list[float]:
-    return np.mean(np.asarray(rows, dtype=float), axis=0).tolist()
+def _mean(rows: list) -> list:
+    """The element-wise mean of equal-shaped rows (one per seed); [] for none (cells written
+    before a field existed)."""
+    return np.mean(np.asarray(rows, dtype=float), axis=0).tolist() if rows else []
 
 
 def _std(values: torch.Tensor) -> float:

@@ -15,7 +15,7 @@ from PIL import Image, ImageDraw
 
 from reinead.attacks import ATTACKS, THREATS
 from reinead.defenses.base import Defense, Response
-from reinead.eval.evaluate import DefenderResult, HeldOutScenes
+from reinead.eval.evaluate import CLEAN, DefenderResult, HeldOutScenes
 from reinead.io import write_atomically, write_json
 from reinead.world.render import to_uint8
 
@@ -87,6 +87,36 @@ def plot_accuracy_per_step(results: dict[str, DefenderResult], attack: str, path
     return path
 
 
+MOVERS = ("rein_ead", "rein_ead_random", "random_movement")
+"""The defenders whose visited states `plot_visited_states` draws: the learned policy beside
+uniform random actions of the same perception model and of the backbone."""
+
+
+def plot_visited_states(results: dict[str, DefenderResult], attack: str, region: tuple[tuple[float, float], ...],
+                        path: Path) -> Path | None:
+    """Where each of `MOVERS` (those in `results`) went: its camera states after the first step
+    over the feasible region `region` ((yaw min, max), (pitch min, max)), clean and under
+    `attack`; None when none of them is in the results."""
+    shown = [name for name in MOVERS if name in results and results[name].visited_states.get(CLEAN)]
+    if not shown:
+        return None
+    figure, axes = plt.subplots(1, len(shown), figsize=(4 * len(shown), 3.6), squeeze=False)
+    for axis, name in zip(axes[0], shown, strict=True):
+        for key, color, label in ((CLEAN, "tab:blue", "clean"), (attack, "tab:red", attack)):
+            rows = results[name].visited_states.get(key) or []
+            if rows:
+                states = np.asarray(rows[0])[1:].reshape(-1, 2)
+                axis.scatter(states[:, 0], states[:, 1], s=6, alpha=0.35, color=color, label=label)
+        axis.set(xlim=region[0], ylim=region[1], xlabel="yaw (deg)", ylabel="pitch (deg)", title=name)
+        axis.grid(alpha=0.3)
+        axis.legend(loc="upper right", fontsize=7)
+    figure.suptitle("camera states visited after the first step")
+    figure.tight_layout()
+    write_atomically(path, lambda target: figure.savefig(target, format="png", dpi=110))
+    plt.close(figure)
+    return path
+
+
 def noise_episode(defense: Defense, data: HeldOutScenes, seed: int) -> tuple[Response, torch.Tensor]:
     """The defender's episode on the first held-out scene wearing a random-noise patch: its
     response and what it saw at each step (T x 3 x H x W)."""
@@ -118,10 +148,12 @@ def episode_picture(images: torch.Tensor, states: np.ndarray, predictions: list[
 
 
 def write_report(folder: Path, results: dict[str, DefenderResult], meta: dict, sections: dict[str, str] | None = None,
-                 per_step: list[str] | None = None, per_step_attack: str = "eot") -> str:
-    """results.json, results.md (the table, then any further `sections`) and accuracy_per_step.png
-    (the `per_step` defenders, all by default, under `per_step_attack` or the first attack) in
-    `folder`; returns the table."""
+                 per_step: list[str] | None = None, per_step_attack: str = "eot",
+                 region: tuple[tuple[float, float], ...] | None = None) -> str:
+    """results.json, results.md (the table, then any further `sections`), accuracy_per_step.png
+    (the `per_step` defenders, all by default, under `per_step_attack` or the first attack) and,
+    given the feasible `region` ((yaw min, max), (pitch min, max)), visited_states.png (under USP
+    where it ran) in `folder`; returns the table."""
     table = markdown_table(results)
     write_results(folder, results, meta, table, sections)
     attacks = list(next(iter(results.values())).attacked_accuracy_per_step)
@@ -129,4 +161,7 @@ def write_report(folder: Path, results: dict[str, DefenderResult], meta: dict, s
         shown = {name: results[name] for name in (per_step or results)}
         attack = per_step_attack if per_step_attack in attacks else attacks[0]
         plot_accuracy_per_step(shown, attack, folder / "accuracy_per_step.png")
+        if region is not None:
+            adaptive = "usp" if "usp" in attacks else attack
+            plot_visited_states(results, adaptive, region, folder / "visited_states.png")
     return table

@@ -10,6 +10,7 @@ from pathlib import Path
 import torch
 
 from reinead.defenses.base import Defense
+from reinead.env import OrbitDynamics
 from reinead.eval.detection import boxes_episode, detection_table, evaluate_detection, write_detection_report
 from reinead.eval.evaluate import HeldOutScenes, evaluate
 from reinead.eval.report import episode_picture, markdown_table, noise_episode, write_report
@@ -42,13 +43,16 @@ def task_table(task: str, results: dict, sections: dict[str, str]) -> str:
 
 
 def write_task_report(task: str, folder: Path, results: dict, meta: dict, sections: dict[str, str],
-                      per_step: list[str] | None = None, figure_attack: str = "eot") -> str:
+                      per_step: list[str] | None = None, figure_attack: str = "eot",
+                      dynamics: OrbitDynamics | None = None) -> str:
     """results.json and results.md in the task's layout (and, but for detection, the accuracy per
-    step under `figure_attack`, impersonation's for verification); returns the main table."""
+    step under `figure_attack`, impersonation's for verification, and, given the dynamics, the
+    states the movers visited); returns the main table."""
     if task == "detection":
         return write_detection_report(folder, results, meta, sections)
     per_step_attack = f"impersonation_{figure_attack}" if task == "verification" else figure_attack
-    return write_report(folder, results, meta, sections, per_step, per_step_attack)
+    region = None if dynamics is None else (dynamics.yaw_range, dynamics.pitch_range)
+    return write_report(folder, results, meta, sections, per_step, per_step_attack, region)
 
 
 def episode_figure(defense: Defense, data: HeldOutScenes, seed: int, path: Path) -> Path:

@@ -40,8 +40,14 @@ class OnlineConfig:
     Attributes:
         iterations: roll-out and update rounds.
         batch: episodes per round (dealt out across the ranks of a distributed run).
-        lr: AdamW learning rate of all three parts.
-        updates: n, updates per round on the same episodes.
+        lr: AdamW learning rate of the perception model (the paper's lr_online).
+        policy_lr: AdamW learning rate of the action and value heads. Beyond the paper, which
+            gives one rate: the heads start from scratch where the perception model is already
+            trained, and with the episode budget cut to fit 2 cores they need larger steps.
+        updates: n, passes per round over the same episodes.
+        minibatches: beyond the paper (one step a pass): each pass is split into this many
+            minibatches of episodes, one optimiser step each, as CleanRL's PPO does, so a
+            round takes updates x minibatches steps from the data it paid for.
         gamma: the return attenuation factor of the reward and of GAE.
         gae_lambda: GAE's lambda.
         clip: PPO's epsilon.
@@ -59,7 +65,9 @@ class OnlineConfig:
     iterations: int = 100
     batch: int = 64
     lr: float = 3e-4
+    policy_lr: float = 3e-4
     updates: int = 2
+    minibatches: int = 4
     gamma: float = 0.95
     gae_lambda: float = 0.95
     clip: float = 0.2
@@ -88,13 +96,22 @@ def _apply(parameters: list[torch.nn.Parameter], loss: torch.Tensor) -> None:
         parameter.grad = gradient
 
 
+def minibatch_rows(batch: int, minibatches: int, generator: torch.Generator) -> list[torch.Tensor]:
+    """The episodes 0..batch-1 dealt into `minibatches` random parts of near-equal size (one part
+    in order, drawing nothing, when there is one)."""
+    if minibatches == 1:
+        return [torch.arange(batch)]
+    return list(torch.randperm(batch, generator=generator).tensor_split(minibatches))
+
+
 def train_online(world: World, backbone: Backbone, defender: ActiveDefender, task: Task, bank: PatchBank | None,
                  dynamics: OrbitDynamics, horizon: int, config: OnlineConfig, rng: np.random.Generator,
                  generator: torch.Generator, log: Callable[[dict], None] | None = None,
                  resumable: Resumable | None = None) -> None:
     """Algorithm 1 for iterations start..config.iterations."""
     perception, policy = defender.perception_parameters(), defender.policy_parameters() + defender.value_parameters()
-    optimizer = torch.optim.AdamW(defender.parameters(), lr=config.lr)
+    optimizer = torch.optim.AdamW([{"params": perception, "lr": config.lr},
+                                   {"params": policy, "lr": config.policy_lr}])
     start = resume_state(resumable, defender, optimizer, rng, generator)
     for iteration in progress(range(start, config.iterations), "online phase"):
         if bank is not None and config.refresh_every and iteration % config.refresh_every == 0:
@@ -112,16 +129,20 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
             advantages = normalize_advantages(advantages)
         defender.train()
         for _ in range(config.updates):
-            out = replay(defender, trajectory)
-            log_prob = defender.log_prob(out.action_mean[:, :horizon], trajectory.actions.transpose(0, 1))
-            ppo, stats = policy_loss(log_prob, trajectory.log_probs.transpose(0, 1), advantages.T, config.clip)
-            critic = value_loss(out.value[:, :horizon], returns.T)
-            percep = perception_objective(task, out.outputs.transpose(0, 1), episodes.labels, config.entropy_weight)
-            optimizer.zero_grad()
-            _apply(perception, percep)
-            _apply(policy, ppo + config.value_weight * critic)
-            average_gradients(defender.parameters())
-            optimizer.step()
+            for rows in minibatch_rows(len(episodes.scenes), config.minibatches, generator):
+                part = trajectory.select(rows)
+                out = replay(defender, part)
+                log_prob = defender.log_prob(out.action_mean[:, :horizon], part.actions.transpose(0, 1))
+                ppo, stats = policy_loss(log_prob, part.log_probs.transpose(0, 1), advantages[:, rows].T,
+                                         config.clip)
+                critic = value_loss(out.value[:, :horizon], returns[:, rows].T)
+                percep = perception_objective(task, out.outputs.transpose(0, 1), episodes.labels[rows],
+                                              config.entropy_weight)
+                optimizer.zero_grad()
+                _apply(perception, percep)
+                _apply(policy, ppo + config.value_weight * critic)
+                average_gradients(defender.parameters())
+                optimizer.step()
         defender.eval()
         snapshot(resumable, iteration + 1, defender, optimizer, rng, generator)
         if log is not None:
@@ -129,4 +150,5 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
             log({"phase": "online", "iteration": iteration, "losses/policy": ppo.item(), "losses/value": critic.item(),
                  "losses/perception": percep.item(), "losses/clip_fraction": stats.clip_fraction,
                  "losses/approx_kl": stats.approx_kl, "charts/mean_reward": rewards.sum(0).mean().item(),
-                 "charts/final_accuracy": final.item()})
+                 "charts/final_accuracy": final.item(),
+                 "charts/mean_abs_action": trajectory.actions.abs().mean().item()})
