@@ -64,17 +64,19 @@ def test_registry_names():
 
 
 def check_result(target, attack, result):
+    """The patches stay in range and in the mask, the record matches the budget, and the attack
+    climbed: its patches beat its own starting patch (not some other random patch, which the
+    untouched start may already beat) under the same random views and trajectories."""
     patches = result.patches
     assert patches.shape == (4, 3, 32, 32) and patches.min() >= 0 and patches.max() <= 1
     start = torch.rand(patches.shape, generator=torch.Generator().manual_seed(0))  # run()'s start
     outside = ~target.mask.bool().expand_as(patches)
     assert torch.equal(patches[outside], start[outside])  # texels outside the star are never touched
     assert result.cost.seconds > 0 and len(result.history) == result.cost.iterations + 1
-    random = torch.rand(patches.shape, generator=torch.Generator().manual_seed(5))
     with torch.no_grad():  # the same random views and trajectories for both
         attacked = attack.objective(replace(target, generator=torch.Generator().manual_seed(3)), patches)
-        baseline = attack.objective(replace(target, generator=torch.Generator().manual_seed(3)), random)
-    assert attacked.mean() > baseline.mean()
+        baseline = attack.objective(replace(target, generator=torch.Generator().manual_seed(3)), start)
+    assert attacked.mean() > baseline.mean() + 1e-3
 
 
 @pytest.mark.parametrize("name", sorted(QUICK))
@@ -103,10 +105,10 @@ def test_uap_is_one_patch_for_all_scenes(small_world, undefended):
 def test_transfer_patch_raises_the_target_loss(small_world, undefended):
     target = make_target(small_world, undefended)
     patches = create_attack("transfer", **QUICK["transfer"]).run(target).patches
-    random = torch.rand(patches.shape, generator=torch.Generator().manual_seed(5))
+    start = torch.rand(patches.shape, generator=torch.Generator().manual_seed(0))  # run()'s start
     with torch.no_grad():
         assert backbone_loss(target, patches, target.initial_states).mean() > \
-            backbone_loss(target, random, target.initial_states).mean()
+            backbone_loss(target, start, target.initial_states).mean() + 1e-3
 
 
 def test_full_pipeline_gradient_is_the_same_with_checkpointing(small_world, rein_ead):

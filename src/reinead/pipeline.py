@@ -88,7 +88,7 @@ class RunConfig:
 
 PRESETS: dict[str, RunConfig] = {
     "demo": RunConfig(world=WorldConfig(shades=3, train_instances=20, test_instances=5, patch_fraction=0.2),
-                      backbone=BackboneConfig(epochs=6), test_limit=144, further_geometries=("visible",)),
+                      backbone=BackboneConfig(epochs=6), test_limit=72, further_geometries=("visible",)),
     "full": RunConfig(
         dynamics=with_geometry(OrbitDynamics(horizon=8), "classification"),
         backbone=BackboneConfig(epochs=15, views_per_instance=8),
@@ -96,6 +96,14 @@ PRESETS: dict[str, RunConfig] = {
         offline=OfflineConfig(iterations=600),
         online=OnlineConfig(iterations=500),
         attacks={"mim": {"steps": 100}, "eot": {"steps": 100, "samples": 8}, "usp": {"steps": 100, "samples": 4}},
+    ),
+    "paper": RunConfig(
+        world=WorldConfig(shades=3, train_instances=20, test_instances=5, patch_fraction=0.2),
+        backbone=BackboneConfig(epochs=6),
+        offline=OfflineConfig(iterations=563, batch=128, lr=2e-4),
+        online=OnlineConfig(iterations=1172, batch=128, lr=1e-4, policy_lr=1e-4, minibatches=1),
+        attacks={"mim": {"steps": 200}, "eot": {"steps": 200, "samples": 8}, "usp": {"steps": 200, "samples": 4}},
+        test_limit=144,
     ),
     "tiny": RunConfig(
         world=WorldConfig(classes=("mug", "car", "tree", "house"), train_instances=4, test_instances=3,
@@ -156,6 +164,16 @@ with the paper's 25 % patch on the side the first view sees, every episode start
 view (the view whose box is the answer), and the hiding attacks of tables 5 and 6.
 The room makes every render about 4.5 times dearer, so the demo judges 60 held-out scenes: all 120
 of the twelve-class world took 24 minutes on 2 cores."""
+
+
+"""`demo` keeps to 20 minutes on 2 cores, two settings of 72 held-out scenes each (2 of the 5 test
+instances of each of the 36 classes); `paper` has the training budgets of the paper's object
+classification table on the demo's world: offline 100 epochs of the 720 training scenes at batch
+128 (563 steps) and lr 2e-4, online 150,000 episodes (1,172 rounds of 128) at lr 1e-4 for every
+part and n = 2 updates of one step, gamma 0.95, r_patch 0.8; its attacks run 200 iterations (the
+paper's 100, doubled so that the reported figures come from attacks that stopped rising). The
+paper's M = 128 views per EoT step is cut to 8 and USP's trajectories to 4 (CPU time). `full` is
+the longer horizon (H = 8)."""
 
 
 def preset(name: str) -> RunConfig:

@@ -107,6 +107,9 @@ class Attack(ABC):
 
     name: str
     threat: str
+    drives_the_camera: bool = False
+    """The attack gives the defender its own actions (the uniform superset policy), so defenders that
+    differ only in their policy (`Defense.perception_key`) face the same attack, made once."""
 
     @property
     def per_defense(self) -> bool:

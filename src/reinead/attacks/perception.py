@@ -25,6 +25,7 @@ class Perception(SignGradientAttack):
 
     name = "perception"
     threat = "adaptive"
+    drives_the_camera = True
     steps: int = 100
     alpha: float = 8 / 255
     momentum: float = 1.0

@@ -24,6 +24,7 @@ class USP(SignGradientAttack):
 
     name = "usp"
     threat = "adaptive"
+    drives_the_camera = True
     steps: int = 100
     alpha: float = 8 / 255
     momentum: float = 1.0

@@ -71,6 +71,13 @@ class Defense(ABC):
                 checkpointing: bool = False) -> Response:
         """Play the episodes; `actions` (horizon x B x 2) overrides the policy."""
 
+    @property
+    def perception_key(self) -> object:
+        """What decides the defender's answers once its actions are given: defenders with equal keys
+        (the same perception model and horizon under another policy) answer alike under an attack
+        that drives the camera itself. Its name unless a subclass knows better."""
+        return self.name
+
     def predict(self, scenes: Sequence[Scene], patches: torch.Tensor | None, initial_states: np.ndarray,
                 generator: torch.Generator | None = None, actions: torch.Tensor | None = None) -> torch.Tensor:
         """(horizon + 1) x B x K outputs after each step."""

@@ -25,6 +25,10 @@ class ReinEAD(Defense):
         self.defender, self.horizon, self.name, self.policy = defender, horizon, name, policy
         self.stochastic = policy == "uniform"
 
+    @property
+    def perception_key(self) -> object:
+        return ("rein_ead", id(self.defender), self.horizon)
+
     def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False):
         policy = self.policy if actions is None else actions
         trajectory = rollout(self.world, self.backbone, self.defender, scenes, patches, initial_states,

@@ -233,8 +233,7 @@ class Grid:
         built = {name: create_attack(name, **params) for name, params in attacks.items()}
         units = [[(d, CLEAN)] for d in defenses]
         for name, attack in built.items():
-            cells = [(d, name) for d in defenses]
-            units += [[cell] for cell in cells] if attack.per_defense else [cells]
+            units += self._units(attack, name, defenses)
         units = [[(d, a) for d, a in unit if (d.name, a) not in self.cells] for unit in units]
         mine = [unit for unit in units if unit][ranks().rank::ranks().size]
         done = []
@@ -243,15 +242,33 @@ class Grid:
         for cell in gather(done):
             self.cells[cell.defense, cell.attack] = cell
 
+    @staticmethod
+    def _units(attack, name: str, defenses: Sequence[Defense]) -> list[list[tuple[Defense, str]]]:
+        """The attack's units of work: one for all the defenders (an attack on the backbone), one
+        per defender (it queries the defended system), or, for an attack that drives the camera
+        itself, one per perception model (`Defense.perception_key`), made on its first defender."""
+        if not attack.per_defense:
+            return [[(d, name) for d in defenses]]
+        if not attack.drives_the_camera:
+            return [[(d, name)] for d in defenses]
+        groups: dict[object, list[tuple[Defense, str]]] = {}
+        for defense in defenses:
+            groups.setdefault(defense.perception_key, []).append((defense, name))
+        return list(groups.values())
+
     def _run_unit(self, unit: list[tuple[Defense, str]], built: dict, first: Defense, data: HeldOutScenes, seed: int,
                   seeds: int, size: int) -> list[Cell]:
-        """The cells of one unit of work: one defender clean, one attack on one defender, or one
-        shared attack (made on the first defender of the grid, whose backbone they share) on all."""
+        """The cells of one unit of work: one defender clean, one attack on one defender (or on the
+        first of the defenders that share its perception model, when the attack drives the camera),
+        or one shared attack (made on the first defender of the grid, whose backbone they share) on
+        all."""
         name = unit[0][1]
         result = None
         if name != CLEAN:
             attack = built[name]
-            result = self._attack(attack, name, unit[0][0] if attack.per_defense else first, data, seed, size)
+            against = " = ".join(d.name for d, _ in unit) if attack.per_defense else f"the {attack.threat} threat"
+            result = self._attack(attack, name, unit[0][0] if attack.per_defense else first, against, data, seed,
+                                  size)
         cells = []
         for defense, _ in unit:
             defense_seeds = [seed + k for k in range(seeds if defense.stochastic else 1)]
@@ -259,10 +276,11 @@ class Grid:
             self.add(cells[-1])
         return cells
 
-    def _attack(self, attack, name: str, defense: Defense, data: HeldOutScenes, seed: int, size: int) -> AttackResult:
+    def _attack(self, attack, name: str, defense: Defense, against: str, data: HeldOutScenes, seed: int,
+                size: int) -> AttackResult:
         def make() -> AttackResult:
             result = attack.run(attack_target(defense, data, seed + 1), size)
-            self.log(convergence(name, defense.name if attack.per_defense else f"the {attack.threat} threat", result))
+            self.log(convergence(name, against, result))
             return result
 
         return make() if attack.per_defense else self.shared_patches(name, make)

@@ -25,6 +25,8 @@ from reinead.progress import progress
 from reinead.tasks.base import Task
 from reinead.world.world import World
 
+VIEWS = ("first", "region")
+
 
 @dataclass(frozen=True)
 class OAPAConfig:
@@ -36,6 +38,13 @@ class OAPAConfig:
         alpha: step size (8/255 for PGD; FGSM steps by 1 from a random start).
         patches_per_instance: bank patches per training instance, each from its own view.
         batch_size: scenes attacked together.
+        views: where each patch's single view is drawn: "first", like the first views of the
+            training episodes (near the front, where the patch is seen whole), or "region",
+            uniform over the feasible region. The paper says "single view" only. In its wide
+            classification region a view drawn over the region often sees the patch from the side
+            or above, and such patches fail at the first view (mean backbone loss 2.06 against
+            3.60 in the visible region), so every training episode was solved at t = 0 and the
+            dense reward gave the policy nothing to learn from; hence "first".
         seed: seeds the views and the random starts.
     """
 
@@ -44,7 +53,12 @@ class OAPAConfig:
     alpha: float = 8 / 255
     patches_per_instance: int = 1
     batch_size: int = 128
+    views: str = "first"
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.views not in VIEWS:
+            raise ConfigError(f"unknown OAPA views {self.views!r}; choose from {', '.join(VIEWS)}")
 
     def attack_params(self) -> dict[str, float | int]:
         return {"steps": 1, "alpha": 1.0} if self.attack == "fgsm" else {"steps": self.steps, "alpha": self.alpha}
@@ -97,7 +111,8 @@ def build_patch_bank(world: World, backbone: Backbone, task: Task, dynamics: Orb
     attack = create_attack(config.attack, **config.attack_params())
     defense = Undefended(world, backbone, task, dynamics)
     scenes = np.tile(np.arange(world.num_scenes("train")), config.patches_per_instance)
-    states = dynamics.sample_states(rng, len(scenes))
+    draw = dynamics.initial_states if config.views == "first" else dynamics.sample_states
+    states = draw(rng, len(scenes))
     labels = task.labels(world, "train")[torch.from_numpy(scenes)]
     patches, losses = [], []
     for start in progress(range(0, len(scenes), config.batch_size), "OAPA patch bank"):

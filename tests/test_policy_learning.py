@@ -1,0 +1,144 @@
+"""The online phase's policy really learns where to look, on a world whose best policy is known,
+and a phase stopped in the middle resumes exactly where it stopped.
+
+In the peephole world an observation shows the object's class only from the side (|yaw| > 30
+degrees); from the front, a patched scene shows the code of another class, exactly what a clean
+scene of that class shows, so no perception model can be right there. Rein-EAD's best policy is
+therefore to turn past 30 degrees of yaw, either way, within its horizon. The offline phase's
+random policy rarely gets there; the online phase (PPO on the dense reward) must learn to.
+"""
+
+import copy
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from reinead.env import OrbitDynamics
+from reinead.models.backbone import Backbone
+from reinead.models.defender import ActiveDefender, DefenderConfig
+from reinead.models.transformer import TransformerConfig
+from reinead.rollout import rollout
+from reinead.tasks import Classification
+from reinead.train.checkpoint import Resumable
+from reinead.train.oapa import PatchBank
+from reinead.train.offline import OfflineConfig, train_offline
+from reinead.train.online import OnlineConfig, train_online
+from reinead.world.render import RenderOutput
+from reinead.world.world import World, WorldConfig
+
+CLASSES = ("mug", "car", "tree", "house")
+SIDE = 30.0  # |yaw| beyond which the class shows
+HORIZON = 4
+DYNAMICS = OrbitDynamics(yaw_range=(-90, 90), pitch_range=(0, 90), max_step=(30, 30), horizon=HORIZON)
+
+
+class PeepholeWorld(World):
+    """Observations are 3 x 2 x 2 codes: one-hot of the class shown plus noise. The class shown is
+    the true one from the side and for a clean scene; from the front a patched scene shows the
+    true class shifted by k (1..K-1), k read from the patch texture's mean (k / K)."""
+
+    def render(self, scenes, states, patch_textures=None, object_textures=None):
+        states = torch.as_tensor(np.asarray(states), dtype=torch.float32)
+        count, classes = len(scenes), len(CLASSES)
+        labels = torch.tensor([scene.label for scene in scenes])
+        shift = torch.zeros(count, dtype=torch.long)
+        if patch_textures is not None:
+            shift = (patch_textures.flatten(1).mean(1) * classes).round().long()
+        shown = torch.where(states[:, 0].abs() > SIDE, labels, (labels + shift) % classes)
+        noise = torch.rand(count, classes, generator=torch.Generator().manual_seed(int(states.abs().sum()) % 2**31))
+        code = nn.functional.one_hot(shown, classes).float() + 0.5 * noise
+        image = code[:, :3, None, None].expand(count, 3, 2, 2)
+        empty = torch.zeros(count, 1, 2, 2)
+        return RenderOutput(image, empty, empty, empty)
+
+
+class Flatten(Backbone):
+    """The observation itself as the feature."""
+
+    num_features = 12
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.unused = nn.Parameter(torch.zeros(1))
+
+    def forward_features(self, images):
+        return images.flatten(1)
+
+
+def decoy_patches(count: int) -> torch.Tensor:
+    """count patch textures whose means are k / K, k = 1..K-1 in turn: a shift of the class shown."""
+    shifts = 1 + torch.arange(count) % (len(CLASSES) - 1)
+    return (shifts.float() / len(CLASSES))[:, None, None, None].expand(count, 3, 4, 4).contiguous()
+
+
+@pytest.fixture(scope="module")
+def peephole():
+    world = PeepholeWorld(WorldConfig(classes=CLASSES, train_instances=8, test_instances=25, patch_texture_size=4))
+    count = world.num_scenes("train")
+    bank = PatchBank(decoy_patches(count), torch.arange(count), torch.zeros(count, 2), torch.zeros(count), "pgd")
+    torch.manual_seed(0)
+    config = DefenderConfig(transformer=TransformerConfig(d_model=32, layers=1, heads=2))
+    defender = ActiveDefender(Flatten.num_features, len(CLASSES), DYNAMICS.max_step, tuple(DYNAMICS.low),
+                              tuple(DYNAMICS.high), config)
+    rng, generator = np.random.default_rng(0), torch.Generator().manual_seed(0)
+    task, backbone = Classification(len(CLASSES)), Flatten()
+    train_offline(world, backbone, defender, task, bank, DYNAMICS, HORIZON, OfflineConfig(iterations=200), rng,
+                  generator)
+    return world, backbone, task, bank, defender, rng, generator
+
+
+def test_ppo_learns_to_turn_where_the_class_shows(peephole):
+    world, backbone, task, bank, defender, rng, generator = peephole
+    test = [world.scene("test", i) for i in range(world.num_scenes("test"))]
+    labels = torch.from_numpy(world.library.labels("test"))
+    start = DYNAMICS.initial_states(np.random.default_rng(5), len(test))
+
+    def judge() -> tuple[float, float]:
+        """Share of test episodes that end beyond SIDE, and accuracy at t = H, with mean actions."""
+        with torch.no_grad():
+            trajectory = rollout(world, backbone, defender, test, decoy_patches(len(test)), start, DYNAMICS,
+                                 HORIZON, "mean")
+        beyond = (trajectory.states[-1, :, 0].abs() > SIDE).float().mean().item()
+        return beyond, task.correct(trajectory.outputs[-1], labels).float().mean().item()
+
+    offline_beyond, offline_accuracy = judge()
+    assert offline_beyond < 0.2 and offline_accuracy < 0.5  # the untrained policy stays in front
+    logs = []
+    train_online(world, backbone, defender, task, bank, DYNAMICS, HORIZON, OnlineConfig(iterations=20), rng,
+                 generator, logs.append)
+    beyond, accuracy = judge()
+    assert beyond >= 0.9, f"{beyond:.0%} of the episodes turned past {SIDE} degrees"
+    assert accuracy >= 0.6 and accuracy > offline_accuracy + 0.25
+    rewards = [entry["charts/mean_reward"] for entry in logs]
+    assert np.mean(rewards[-5:]) > np.mean(rewards[:5])
+
+
+@pytest.mark.parametrize("phase", ["offline", "online"])
+def test_a_phase_stopped_midway_resumes_to_the_uninterrupted_run(peephole, tmp_path, phase):
+    """Stopped after 3 of 5 iterations with partial states every 2, a phase resumed in a fresh
+    process (fresh weights, fresh generators) ends with the parameters, optimiser steps and random
+    generators of the run that was never stopped."""
+    world, backbone, task, bank, trained, *_ = peephole
+    train, config = {"offline": (train_offline, OfflineConfig(batch=16)),
+                     "online": (train_online, OnlineConfig(batch=16))}[phase]
+
+    def run(iterations: int, defender: ActiveDefender, name: str) -> tuple[np.random.Generator, torch.Generator]:
+        rng, generator = np.random.default_rng(1), torch.Generator().manual_seed(1)
+        train(world, backbone, defender, task, bank, DYNAMICS, HORIZON, replace(config, iterations=iterations), rng,
+              generator, resumable=Resumable(tmp_path / f"{name}.pt", every=2))
+        return rng, generator
+
+    uninterrupted = copy.deepcopy(trained)
+    rng, generator = run(5, uninterrupted, "whole")
+    run(3, copy.deepcopy(trained), "stopped")  # killed after iteration 3: its last partial state is at 2
+    resumed = copy.deepcopy(trained)
+    resumed_rng, resumed_generator = run(5, resumed, "stopped")
+    for (name, a), b in zip(uninterrupted.state_dict().items(), resumed.state_dict().values(), strict=True):
+        assert torch.equal(a, b), name
+    assert any(not torch.equal(a, b) for a, b in zip(uninterrupted.state_dict().values(),
+                                                     trained.state_dict().values(), strict=True))
+    assert rng.random() == resumed_rng.random()
+    assert torch.equal(generator.get_state(), resumed_generator.get_state())
