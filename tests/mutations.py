@@ -2,10 +2,11 @@
 
 Each mutation is applied alone to a fresh copy of the repository (its tracked and untracked files,
 without what git ignores, such as .venv), and the tests that must catch it run against that copy
-(its `src` first on the import path). The script prints one line per mutation and exits
-non-zero if any mutation survives, that is if its tests still pass:
+(its `src` first on the import path). The same tests must pass on an unmutated copy
+first (the control). The script prints one line per mutation and exits non-zero if any mutation
+survives, that is if its tests still pass:
 
-    .venv/bin/python tests/mutations.py            # the three mutations, about 2 minutes
+    .venv/bin/python tests/mutations.py            # the control and the three mutations, about 3 minutes
     .venv/bin/python tests/mutations.py --list     # what they change
 
 It is not collected by pytest (no test_ prefix): it runs the suite, it is not part of it.
@@ -72,11 +73,12 @@ def apply(mutation: Mutation, copy: Path) -> None:
     path.write_text(text)
 
 
-def survives(mutation: Mutation) -> bool:
-    """Whether the mutation's tests still pass on a mutated fresh copy."""
+def survives(mutation: Mutation, mutate: bool = True) -> bool:
+    """Whether the mutation's tests still pass on a fresh copy, mutated unless `mutate` is false."""
     with tempfile.TemporaryDirectory() as folder:
         copy = fresh_copy(Path(folder))
-        apply(mutation, copy)
+        if mutate:
+            apply(mutation, copy)
         env = {**os.environ, "PYTHONPATH": str(copy / "src")}
         result = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
                                  *mutation.tests], cwd=copy, env=env, capture_output=True, text=True)
@@ -91,6 +93,10 @@ def main() -> int:
         for mutation in MUTATIONS:
             print(f"{mutation.name}: {mutation.path}; caught by {', '.join(mutation.tests)}")
         return 0
+    for mutation in MUTATIONS:  # the control: on the unmutated copy the same tests pass
+        if not survives(mutation, mutate=False):
+            print(f"the tests of {mutation.name!r} fail on the unmutated copy: nothing is shown")
+            return 2
     survivors = 0
     for mutation in MUTATIONS:
         alive = survives(mutation)
