@@ -88,7 +88,8 @@ class RunConfig:
 
 PRESETS: dict[str, RunConfig] = {
     "demo": RunConfig(world=WorldConfig(shades=3, train_instances=20, test_instances=5, patch_fraction=0.2),
-                      backbone=BackboneConfig(epochs=6), test_limit=72, further_geometries=("visible",)),
+                      backbone=BackboneConfig(epochs=6), online=OnlineConfig(refresh_every=20), test_limit=72,
+                      further_geometries=("visible",)),
     "full": RunConfig(
         dynamics=with_geometry(OrbitDynamics(horizon=8), "classification"),
         backbone=BackboneConfig(epochs=15, views_per_instance=8),
@@ -166,14 +167,18 @@ The room makes every render about 4.5 times dearer, so the demo judges 60 held-o
 of the twelve-class world took 24 minutes on 2 cores."""
 
 
-"""`demo` keeps to 20 minutes on 2 cores, two settings of 72 held-out scenes each (2 of the 5 test
-instances of each of the 36 classes); `paper` has the training budgets of the paper's object
-classification table on the demo's world: offline 100 epochs of the 720 training scenes at batch
-128 (563 steps) and lr 2e-4, online 150,000 episodes (1,172 rounds of 128) at lr 1e-4 for every
-part and n = 2 updates of one step, gamma 0.95, r_patch 0.8; its attacks run 200 iterations (the
-paper's 100, doubled so that the reported figures come from attacks that stopped rising). The
-paper's M = 128 views per EoT step is cut to 8 and USP's trajectories to 4 (CPU time). `full` is
-the longer horizon (H = 8)."""
+"""`demo` keeps to about 20 minutes on 2 cores, two settings of 72 held-out scenes each (2 of the 5
+test instances of each of the 36 classes). Beyond the paper, its online phase re-makes 128 bank
+patches by USP against the current defender every 20 rounds (`online.refresh_every`): with the
+OAPA bank alone the perception model soon solves every training episode at its first view and the
+policy learns little (USP ASR 37.3 % against 26.5 % with the refresh, uniform random actions of the
+same perception model 29.7 %); `--set online.refresh_every=0` is the paper's recipe. `paper` has
+the training budgets of the paper's object classification table on the demo's world: offline 100
+epochs of the 720 training scenes at batch 128 (563 steps) and lr 2e-4, online 150,000 episodes
+(1,172 rounds of 128) at lr 1e-4 for every part and n = 2 updates of one step, gamma 0.95, r_patch
+0.8, no refresh; its attacks run 200 iterations (the paper's 100, doubled so that the reported
+figures come from attacks that stopped rising). The paper's M = 128 views per EoT step is cut to 8
+and USP's trajectories to 4 (CPU time). `full` is the longer horizon (H = 8)."""
 
 
 def preset(name: str) -> RunConfig:

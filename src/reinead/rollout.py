@@ -108,9 +108,11 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
     if isinstance(policy, str) and policy not in POLICIES:
         raise ValueError(f"unknown policy {policy!r}; choose from {POLICIES} or give actions")
     batch = len(scenes)
-    given = {"uniform": lambda: uniform_actions(generator, horizon, batch, dynamics),
-             "sweep": lambda: sweep_actions(horizon, batch, dynamics)}.get(policy, lambda: policy)() \
-        if isinstance(policy, str) else policy
+    given = policy
+    if isinstance(policy, str) and policy == "uniform":
+        given = uniform_actions(generator, horizon, batch, dynamics)
+    elif isinstance(policy, str) and policy == "sweep":
+        given = sweep_actions(horizon, batch, dynamics)
     states = np.asarray(initial_states, dtype=np.float64)
     previous = torch.zeros(batch, 2)
     cache = None
