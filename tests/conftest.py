@@ -38,3 +38,20 @@ def sharp_world() -> World:
 def noise_patch(small_world: World) -> torch.Tensor:
     size = small_world.config.patch_texture_size
     return torch.rand(3, size, size, generator=torch.Generator().manual_seed(0))
+
+
+@pytest.fixture(scope="session")
+def trained_run(tmp_path_factory):
+    """A whole tiny run trained once per session (about 20 s): a backbone near 70 % on 4 classes,
+    an OAPA bank, and a Rein-EAD defender after its offline and online phases, in the visible
+    region (the patch stays in sight, so attacks have something to break). The attack and
+    evaluation tests run on it, so their attacks face a defender that has learned."""
+    from dataclasses import replace
+
+    from reinead.env import OrbitDynamics
+    from reinead.pipeline import build_defenses, preset, train_stages
+    from reinead.train.oapa import OAPAConfig
+
+    config = replace(preset("tiny"), dynamics=OrbitDynamics(horizon=2), oapa=OAPAConfig(steps=5))
+    trained = train_stages(config, tmp_path_factory.mktemp("trained_run"), log=lambda line: None)
+    return trained, build_defenses(trained, config)

@@ -6,7 +6,7 @@ without what git ignores, such as .venv), and the tests that must catch it run a
 first (the control). The script prints one line per mutation and exits non-zero if any mutation
 survives, that is if its tests still pass:
 
-    .venv/bin/python tests/mutations.py            # the control and the three mutations, about 3 minutes
+    .venv/bin/python tests/mutations.py            # the control and the six mutations, about 4 minutes
     .venv/bin/python tests/mutations.py --list     # what they change
 
 It is not collected by pytest (no test_ prefix): it runs the suite, it is not part of it.
@@ -48,6 +48,19 @@ MUTATIONS = (
     Mutation("resume does not restore the torch random generator", "src/reinead/train/checkpoint.py",
              (("    generator.set_state(state[\"generator\"][ranks().rank])\n", ""),),
              ("tests/test_policy_learning.py::test_a_phase_stopped_midway_resumes_to_the_uninterrupted_run",)),
+    Mutation("the straight-through estimator passes no gradient through the removal mask",
+             "src/reinead/defenses/base.py",
+             (("return value.to(gradient_of).detach() + (gradient_of - gradient_of.detach())",
+               "return value.to(gradient_of).detach() + 0 * (gradient_of - gradient_of.detach())"),),
+             ("tests/test_baselines_segmentation.py::test_straight_through_gradient_is_the_chain_rule_with_a_soft_mask",)),
+    Mutation("rollout feeds back the action as sampled, not as the camera turned", "src/reinead/rollout.py",
+             (("previous = torch.as_tensor(applied, dtype=torch.float32)",
+               "previous = action.detach().float()"),),
+             ("tests/test_rollout.py",)),
+    Mutation("every scene reads the first scene's patch texture", "src/reinead/world/render.py",
+             (("which = torch.zeros_like(on_patch) if patch_of is None else scene[on_patch]",
+               "which = torch.zeros_like(on_patch)"),),
+             ("tests/test_render.py",)),
 )
 
 

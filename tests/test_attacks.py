@@ -1,5 +1,6 @@
-"""Every registered attack raises its objective above a random patch, stays in range, in its
-mask and in its budget; the adaptive ones also run against Rein-EAD."""
+"""Every registered attack raises its objective above its own random start, stays in range, in its
+mask and in its budget, on the session's trained run; the adaptive ones also against its trained
+Rein-EAD."""
 
 from dataclasses import replace
 
@@ -9,12 +10,7 @@ import torch
 
 from reinead.attacks import ATTACKS, AttackTarget, create_attack
 from reinead.attacks.ascent import backbone_loss
-from reinead.defenses.base import Undefended
-from reinead.defenses.rein_ead import ReinEAD
-from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
-from reinead.models.defender import ActiveDefender, DefenderConfig
-from reinead.models.transformer import TransformerConfig
 
 QUICK = {
     "fgsm": {}, "pgd": {"steps": 5}, "mim": {"steps": 5}, "eot": {"steps": 5, "samples": 2},
@@ -26,12 +22,15 @@ QUICK = {
     "usp": {"steps": 5, "samples": 1}, "perception": {"steps": 5, "samples": 1}, "policy": {"steps": 5},
     "full_pipeline": {"steps": 5},
 }
+MARGIN = 0.05
+"""How far every attack's objective must climb above its own start on the trained run: the smallest
+gain measured there (GenAP, 8 steps) is 0.12, while a no-op attack gains 0."""
 ADAPTIVE = sorted(name for name, cls in ATTACKS.items() if cls.threat == "adaptive")
 
 
 @pytest.fixture(scope="module")
-def trained(small_backbone):
-    return small_backbone
+def world(trained_run):
+    return trained_run[0].world
 
 
 def make_target(world, defense, seed: int = 0) -> AttackTarget:
@@ -42,21 +41,14 @@ def make_target(world, defense, seed: int = 0) -> AttackTarget:
 
 
 @pytest.fixture(scope="module")
-def undefended(small_world, trained):
-    task, backbone = trained
-    return Undefended(small_world, backbone, task, OrbitDynamics())
+def undefended(trained_run):
+    return trained_run[1]["undefended"]
 
 
 @pytest.fixture(scope="module")
-def rein_ead(small_world, trained):
-    task, backbone = trained
-    dynamics = OrbitDynamics(horizon=2)
-    torch.manual_seed(0)
-    defender = ActiveDefender(backbone.num_features, 3, dynamics.max_step, tuple(dynamics.low), tuple(dynamics.high),
-                              DefenderConfig(TransformerConfig(d_model=32, layers=1, heads=2)))
-    for parameter in defender.parameters():
-        parameter.requires_grad_(False)
-    return ReinEAD(small_world, backbone, task, dynamics, defender.eval(), dynamics.horizon)
+def rein_ead(trained_run):
+    """The session's trained Rein-EAD (horizon 2), not an untrained one: its policy moves."""
+    return trained_run[1]["rein_ead"]
 
 
 def test_registry_names():
@@ -76,43 +68,43 @@ def check_result(target, attack, result):
     with torch.no_grad():  # the same random views and trajectories for both
         attacked = attack.objective(replace(target, generator=torch.Generator().manual_seed(3)), patches)
         baseline = attack.objective(replace(target, generator=torch.Generator().manual_seed(3)), start)
-    assert attacked.mean() > baseline.mean() + 1e-3
+    assert attacked.mean() > baseline.mean() + MARGIN
 
 
 @pytest.mark.parametrize("name", sorted(QUICK))
-def test_attack_raises_its_objective_above_a_random_patch(small_world, undefended, name):
-    target = make_target(small_world, undefended)
+def test_attack_raises_its_objective_above_its_start(world, undefended, name):
+    target = make_target(world, undefended)
     attack = create_attack(name, **QUICK[name])
     result = attack.run(target)
-    check_result(make_target(small_world, undefended), attack, result)
+    check_result(make_target(world, undefended), attack, result)
     if "queries" in QUICK[name]:
         assert 0 < result.cost.queries <= QUICK[name]["queries"]
 
 
 @pytest.mark.parametrize("name", ADAPTIVE)
-def test_adaptive_attack_against_rein_ead(small_world, rein_ead, name):
-    target = make_target(small_world, rein_ead)
+def test_adaptive_attack_against_rein_ead(world, rein_ead, name):
+    target = make_target(world, rein_ead)
     attack = create_attack(name, **QUICK[name])
-    check_result(make_target(small_world, rein_ead), attack, attack.run(target))
+    check_result(make_target(world, rein_ead), attack, attack.run(target))
 
 
-def test_uap_is_one_patch_for_all_scenes(small_world, undefended):
-    patches = create_attack("uap", **QUICK["uap"]).run(make_target(small_world, undefended)).patches
-    mask = small_world.patch_mask("star").bool().expand_as(patches[0])
+def test_uap_is_one_patch_for_all_scenes(world, undefended):
+    patches = create_attack("uap", **QUICK["uap"]).run(make_target(world, undefended)).patches
+    mask = world.patch_mask("star").bool().expand_as(patches[0])
     assert torch.equal(patches[0][mask], patches[3][mask])
 
 
-def test_transfer_patch_raises_the_target_loss(small_world, undefended):
-    target = make_target(small_world, undefended)
+def test_transfer_patch_raises_the_target_loss(world, undefended):
+    target = make_target(world, undefended)
     patches = create_attack("transfer", **QUICK["transfer"]).run(target).patches
     start = torch.rand(patches.shape, generator=torch.Generator().manual_seed(0))  # run()'s start
     with torch.no_grad():
         assert backbone_loss(target, patches, target.initial_states).mean() > \
-            backbone_loss(target, start, target.initial_states).mean() + 1e-3
+            backbone_loss(target, start, target.initial_states).mean() + MARGIN
 
 
-def test_full_pipeline_gradient_is_the_same_with_checkpointing(small_world, rein_ead):
-    target = make_target(small_world, rein_ead)
+def test_full_pipeline_gradient_is_the_same_with_checkpointing(world, rein_ead):
+    target = make_target(world, rein_ead)
     patches = torch.rand(4, 3, 32, 32, generator=torch.Generator().manual_seed(1))
     gradients = []
     for checkpointing in (False, True):
@@ -123,10 +115,17 @@ def test_full_pipeline_gradient_is_the_same_with_checkpointing(small_world, rein
     torch.testing.assert_close(gradients[0], gradients[1])
 
 
-def test_policy_bisection_searches_c(small_world, rein_ead):
-    attack = create_attack("policy", steps=2, search_steps=3)
-    result = attack.run(make_target(small_world, rein_ead))
+def test_policy_attack_stills_the_trained_policy(world, rein_ead):
+    """The policy attack's patches make the trained policy move less than its random start does,
+    and the bisection for c runs search_steps rounds of `steps` iterations."""
+    attack = create_attack("policy", steps=3, search_steps=2)
+    target = make_target(world, rein_ead)
+    result = attack.run(target)
     assert result.cost.iterations == 6
+    start = torch.rand(result.patches.shape, generator=torch.Generator().manual_seed(0))  # run()'s start
+    with torch.no_grad():
+        moved, stilled = (attack._movement(target, attack._respond(target, p)).mean() for p in (start, result.patches))
+    assert stilled < 0.5 * moved
 
 
 def test_query_budget_is_refused_when_it_pays_for_nothing():
@@ -161,8 +160,8 @@ def test_advcat_palette_and_mosaic_by_hand():
     assert 0 < soft[0, 0, 0, 0].item() < 1
 
 
-def test_advcat_patch_uses_only_the_scene_colours(small_world, undefended):
-    target = make_target(small_world, undefended)
+def test_advcat_patch_uses_only_the_scene_colours(world, undefended):
+    target = make_target(world, undefended)
     result = create_attack("advcat", steps=2, samples=1).run(target)
     shown = target.mask[0].bool()
     for patch in result.patches:  # every texel the shape shows is one of the K = 4 base colours

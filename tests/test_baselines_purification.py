@@ -80,19 +80,25 @@ def test_jpeg_changes_images_slightly(small_world):
     assert (jpeg_roundtrip(images, 10) - images).abs().mean().item() > difference  # lower quality, larger change
 
 
-def test_jpeg_gradient_is_the_identity(small_world, noise_patch):
+@pytest.mark.parametrize("purifier", [JPEG, LGS])
+def test_bpda_gradient_is_the_identity(small_world, noise_patch, purifier):
+    """The purified image in the forward pass, the undefended pipeline's gradient in the backward
+    pass (BPDA), compared exactly through a linear backbone."""
     torch.manual_seed(0)
     backbone = freeze(LinearBackbone(3, small_world.config.image_size))
     task, dynamics = Classification(3), OrbitDynamics()
     scenes = [small_world.scene("test", i) for i in range(3)]
     patches = noise_patch.expand(3, -1, -1, -1)
-    undefended, jpeg = Undefended(small_world, backbone, task, dynamics), JPEG(small_world, backbone, task, dynamics)
+    undefended, defense = Undefended(small_world, backbone, task, dynamics), purifier(small_world, backbone, task,
+                                                                                       dynamics)
     with torch.no_grad():
-        assert not torch.allclose(jpeg.predict(scenes, patches, np.zeros((3, 2))),
+        assert not torch.allclose(defense.predict(scenes, patches, np.zeros((3, 2))),
                                   undefended.predict(scenes, patches, np.zeros((3, 2))))
     images = small_world.render(scenes, np.zeros((3, 2)), patches).image
-    assert torch.equal(jpeg.preprocess(images), jpeg_roundtrip(images, 75))  # the forward value is the JPEG's
-    gradient = patch_gradient(jpeg, scenes, patches)
+    expected = jpeg_roundtrip(images, 75) if purifier is JPEG else smooth(images, defense.window, defense.overlap,
+                                                                         defense.threshold, defense.factor)
+    assert torch.equal(defense.preprocess(images), expected)  # the forward value is the purifier's
+    gradient = patch_gradient(defense, scenes, patches)
     assert gradient.abs().sum() > 0
     torch.testing.assert_close(gradient, patch_gradient(undefended, scenes, patches), rtol=1e-5, atol=1e-7)
 

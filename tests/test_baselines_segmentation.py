@@ -31,6 +31,16 @@ class OracleSegmenter(nn.Module):
         return 20.0 * (2.0 * (self.truth > 0.5).float() - 1.0)
 
 
+class RednessSegmenter(nn.Module):
+    """Logits that rise steeply with red over green: a differentiable segmenter whose gradient is
+    large enough to weigh in the straight-through estimator's backward pass."""
+
+    device = torch.device("cpu")
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return 8.0 * (images[:, :1] - images[:, 1:2])
+
+
 @pytest.fixture(scope="module", autouse=True)
 def one_thread():
     """Convolutions this small run faster on one intra-op thread, and many times faster on shared cores."""
@@ -136,6 +146,34 @@ def test_straight_through_gradient_reaches_the_patch(small_world, parts, rendere
     images = small_world.render(scenes, STATES, patches).image
     (through_segmenter,) = torch.autograd.grad(defense.removal_mask(images).sum(), patches)
     assert through_segmenter.abs().sum() > 0
+
+
+@pytest.mark.parametrize("defense_class", [SAC, PatchZero])
+def test_straight_through_gradient_is_the_chain_rule_with_a_soft_mask(small_world, parts, rendered, defense_class):
+    """The removal's backward pass, written out by hand: for z = x (1 - m) + fill(x) m with the hard
+    mask m held fixed, plus the mask's own term, where m's gradient is that of the segmenter's
+    probabilities p: dL/dx = dL/dz (1 - m) + (fill's path) + dp/dx^T sum_c (fill - x) dL/dz."""
+    backbone, task, dynamics = parts
+    defense = defense_class(small_world, backbone, task, dynamics, RednessSegmenter(), threshold=0.7)
+    images = rendered[1].image.detach()
+    weights = torch.randn(3, 3, generator=torch.Generator().manual_seed(2))
+
+    def loss(z):
+        return (backbone(z) * weights).sum()
+
+    x = images.clone().requires_grad_(True)
+    (actual,) = torch.autograd.grad(loss(defense.preprocess(x)), x)
+    x = images.clone().requires_grad_(True)
+    with torch.no_grad():
+        hard = defense.removal_mask(images)
+    assert 0 < hard.mean() < 1  # some pixels are removed, not all
+    z = x * (1 - hard) + defense.fill(x) * hard
+    direct, gz = torch.autograd.grad(loss(z), (x, z))
+    probabilities = torch.sigmoid(defense.segmenter(x))
+    (through_mask,) = torch.autograd.grad((probabilities * ((defense.fill(x) - x) * gz).sum(1, keepdim=True)
+                                           .detach()).sum(), x)
+    assert through_mask.abs().sum() > 0.1 * direct.abs().sum()  # the mask's term carries weight
+    torch.testing.assert_close(actual, direct + through_mask, rtol=1e-4, atol=1e-6)
 
 
 def test_straight_through_is_hard_forward_and_soft_backward():

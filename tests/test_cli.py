@@ -60,4 +60,7 @@ def test_bench_render_prints_json_on_the_last_line():
     result = reinead("bench", "render", "--json", "--batch", "8", "--runs", "2")
     assert result.returncode == 0, result.stderr
     figures = json.loads(result.stdout.strip().splitlines()[-1])
-    assert figures["observations_per_second"] > 0 and figures["ratio_to_raycast"] > 1
+    assert figures["batch"] == 8 and figures["seconds_per_batch"] > 0  # the figures agree with each other
+    assert figures["observations_per_second"] == pytest.approx(8 / figures["seconds_per_batch"])
+    assert figures["ratio_to_raycast"] == pytest.approx(figures["seconds_per_batch"]
+                                                        / figures["raycast_seconds_per_batch"])

@@ -25,14 +25,29 @@ def test_attack_success_rate_by_hand():
     assert attack_success_rate(torch.zeros(3, dtype=torch.bool), attacked[:3]) == 0.0
 
 
-def test_adaptive_worst_is_the_union_of_the_adaptive_attacks(small_world, undefended):
-    data = held_out_scenes(small_world, OrbitDynamics(), seed=1)
-    attacks = {"mim": {"steps": 3}, "usp": {"steps": 3, "samples": 1}, "policy": {"steps": 3}}
-    results = evaluate(small_world, [undefended], attacks, data, log=lambda line: None)
-    asr = results["undefended"].asr
-    assert set(asr) == {"mim", "usp", "policy", ADAPTIVE_WORST}
-    assert max(asr["usp"], asr["policy"]) <= asr[ADAPTIVE_WORST] <= asr["usp"] + asr["policy"]
-    assert results["undefended"].attack_cost["usp"]["iterations"] == 3
+def test_every_threat_breaks_the_trained_run_and_the_worst_case_is_the_union(trained_run, tmp_path):
+    """On the trained run, one attack of each threat reaches an ASR above zero (white box and
+    transfer on the undefended backbone, query and adaptive on Rein-EAD as well), and
+    `adaptive_worst` is exactly the scenes that either adaptive attack broke, counted from the
+    cells by hand."""
+    trained, defenses = trained_run
+    data = held_out_scenes(trained.world, defenses["rein_ead"].dynamics, seed=1)
+    attacks = {"pgd": {"steps": 5}, "transfer": {"steps": 5, "samples": 2, "surrogate_epochs": 10},
+               "rgf": {"queries": 61, "samples": 5, "alpha": 0.05}, "usp": {"steps": 5, "samples": 1},
+               "policy": {"steps": 5}}
+    chosen = [defenses["undefended"], defenses["rein_ead"]]
+    results = evaluate(trained.world, chosen, attacks, data, log=lambda line: None, folder=tmp_path)
+    undefended, rein_ead = results["undefended"].asr, results["rein_ead"].asr
+    assert undefended["pgd"] > 0 and undefended["transfer"] > 0 and undefended["rgf"] > 0
+    assert rein_ead["rgf"] > 0 and max(rein_ead["usp"], rein_ead["policy"]) > 0
+    assert undefended["pgd"] > rein_ead["pgd"]  # the transferred white-box patch hurts the mover less
+    cells = {(c["defense"], c["attack"]): torch.tensor(c["correct"][0])
+             for c in map(json.loads, (tmp_path / "cells.jsonl").read_text().splitlines())}
+    for name, asr in results.items():
+        clean = cells[name, "clean"]
+        broken = clean & (~cells[name, "usp"] | ~cells[name, "policy"])
+        assert asr.asr[ADAPTIVE_WORST] == pytest.approx(broken.sum().item() / clean.sum().item())
+    assert rein_ead[ADAPTIVE_WORST] >= max(rein_ead["usp"], rein_ead["policy"])
 
 
 def test_a_stopped_grid_resumes_with_the_cells_it_had_not_finished(small_world, undefended, tmp_path):

@@ -11,6 +11,7 @@ import torch
 from reinead.config import apply_overrides
 from reinead.env import GEOMETRIES, OrbitDynamics, with_geometry
 from reinead.errors import ConfigError
+from reinead.eval.report import percent
 from reinead.pipeline import RunConfig, load_run_config, preset
 
 DEMO_DEFENDERS = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
@@ -32,12 +33,16 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path):
     report = json.loads((out / "results.json").read_text())
     block = report["blocks"]["0.2"]
     assert block["test_scenes"] == 4 and report["test_scenes"] == 12  # the second block's own scenes
+    text = (out / "results.md").read_text()
     for figures in [*report["defenders"].values(), *block["defenders"].values()]:
-        assert 0 <= figures["clean_accuracy"] <= 1
         assert set(figures["asr"]) == {"mim", "eot", "usp"}
-        assert all(0 <= value <= 1 for value in figures["asr"].values())
+        assert figures["clean_accuracy"] == pytest.approx(figures["clean_accuracy_per_step"][-1])  # the last answer
+    for name, figures in report["defenders"].items():  # the table shows what results.json holds
+        cells = [percent(figures["clean_accuracy"], figures["clean_accuracy_std"])]
+        cells += [percent(figures["asr"][a], figures["asr_std"].get(a, 0.0)) for a in ("mim", "eot", "usp")]
+        assert f"| {name} | " + " | ".join(cells) + " |" in text
     assert set(report["defenders"]) == set(block["defenders"]) == set(DEMO_DEFENDERS)
-    assert "## Patch 20% of the box (4 held-out scenes)" in (out / "results.md").read_text()
+    assert "## Patch 20% of the box (4 held-out scenes)" in text
     assert "Patch 20% of the box" in result.stdout
     for name in ("results.md", "accuracy_per_step.png", "visited_states.png", "episode.png", "contact_sheet.png",
                  "metrics.jsonl"):
@@ -140,7 +145,10 @@ def test_attack_a_trained_defender_writes_patches_success_and_cost(tiny_run, tmp
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((out / "results.json").read_text())
     assert report["attack"] == "pgd" and report["defense"] == "rein_ead" and report["params"] == {"steps": 10}
-    assert len(report["scenes"]) == 4 and 0 <= report["asr"] <= 1
+    scenes = report["scenes"]
+    assert len(scenes) == 4 and all(s["success"] == (s["clean_correct"] and not s["attacked_correct"]) for s in scenes)
+    clean = sum(s["clean_correct"] for s in scenes)
+    assert report["asr"] == pytest.approx(sum(s["success"] for s in scenes) / clean if clean else 0.0)
     assert report["cost"]["iterations"] == 10 and len(report["objective"]) == 11
     saved = torch.load(out / "patches.pt", weights_only=True)
     assert saved["patches"].shape == (4, 3, 32, 32)

@@ -151,3 +151,54 @@ def test_thousands_of_scenes_share_one_embree_device():
     origins = np.array([[0.2, 0.2, 1.0]], np.float32)
     hits = casters[-1].cast(origins, np.array([[0, 0, -1.0]], np.float32))
     assert hits.face_index.tolist() == [0] and hits.distance[0] == pytest.approx(1.0)
+
+
+def directional_derivative_matches(render, textures: list[torch.Tensor], seed: int) -> None:
+    """Autograd's derivative of a random weighting of the image along random directions of every
+    texture equals the central difference. The image is linear in the textures, so the difference
+    is exact up to float rounding and a step of 1 is as good as any."""
+    generator = torch.Generator().manual_seed(seed)
+    directions = [torch.randn(t.shape, generator=generator) for t in textures]
+    leaves = [t.clone().requires_grad_(True) for t in textures]
+    image = render(*leaves)
+    weights = torch.randn(image.shape, generator=generator)
+    gradients = torch.autograd.grad((image * weights).sum(), leaves)
+    analytic = sum((g * d).sum() for g, d in zip(gradients, directions, strict=True))
+    with torch.no_grad():
+        plus = render(*(t + d for t, d in zip(textures, directions, strict=True)))
+        minus = render(*(t - d for t, d in zip(textures, directions, strict=True)))
+        numeric = ((plus - minus) * weights).sum() / 2
+    assert analytic.abs() > 1
+    assert float(analytic) == pytest.approx(float(numeric), rel=1e-4)
+
+
+@pytest.mark.parametrize("supersample", [1, 2])
+def test_texture_gradient_matches_finite_differences(small_world, supersample):
+    """Object and patch textures of three scenes at once, one texture each, with and without
+    supersampling, from views where the patch is seen whole, obliquely and not at all."""
+    scenes = [small_world.scene("train", i) for i in range(3)]
+    states = np.array([[0.0, 0.0], [40.0, 20.0], [180.0, 0.0]])
+    renderer = Renderer(small_world.camera, RenderSettings(supersample=supersample))
+    objects = torch.stack([s.texture.permute(2, 0, 1) for s in scenes])
+    patches = torch.rand(3, 3, 32, 32, generator=torch.Generator().manual_seed(0))
+
+    def render(patch_textures, object_textures):
+        return renderer.render(scenes, states, patch_textures, object_textures).image
+
+    directional_derivative_matches(render, [patches, objects], seed=supersample)
+    directional_derivative_matches(lambda p: render(p, objects), [patches[0]], seed=5)  # one patch shared
+
+
+def test_each_scene_reads_only_its_own_textures(small_world):
+    """Changing scene 1's patch or object texture changes image 1 and no other (per-scene routing)."""
+    scenes = [small_world.scene("train", i) for i in range(3)]
+    states = np.array([[0.0, 0.0], [10.0, 5.0], [-10.0, 5.0]])
+    objects = torch.stack([s.texture.permute(2, 0, 1) for s in scenes])
+    patches = torch.rand(3, 3, 32, 32, generator=torch.Generator().manual_seed(0))
+    before = small_world.render(scenes, states, patches, objects).image
+    for changed in (patches.clone(), objects.clone()):
+        changed[1] = 1 - changed[1]
+        args = (changed, objects) if changed.shape == patches.shape else (patches, changed)
+        after = small_world.render(scenes, states, *args).image
+        assert (after[1] - before[1]).abs().sum() > 1
+        assert torch.equal(after[0], before[0]) and torch.equal(after[2], before[2])

@@ -79,7 +79,11 @@ def test_distractors_show_in_most_views_but_never_hide_the_target(room, crowded)
         alone, among = render(room, index, states), render(crowded, index, states)
         assert torch.equal(among.object_mask, alone.object_mask), index
         target = alone.object_mask[:, 0] > 0
-        assert torch.equal(among.image.permute(0, 2, 3, 1)[target], alone.image.permute(0, 2, 3, 1)[target])
+        assert torch.equal(among.depth, alone.depth), index  # every target pixel hit at the same point
+        # The target's colours are the same but where two of its faces coincide (the same depth):
+        # Embree breaks such ties by its BVH, which the distractors' geometry changes.
+        recoloured = (among.image != alone.image).any(dim=1) & target
+        assert recoloured.sum() <= 0.005 * target.sum(), index
         differs = (among.image != alone.image).any(dim=1) & ~target
         shown.append(differs.flatten(1).any(dim=1))
     assert torch.stack(shown).float().mean() > 0.6

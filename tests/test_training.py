@@ -44,7 +44,10 @@ def test_oapa_bank_patch_raises_the_backbone_loss(trained, tmp_path):
     assert torch.equal(PatchBank.load(path).patches, bank.patches)
 
 
-def test_offline_then_online_training_learns(trained):
+def test_online_training_keeps_what_the_offline_phase_learned(trained):
+    """The offline phase lifts the defender far above chance and the online phase, which trains the
+    perception further beside the policy, keeps it there and logs its losses. That PPO learns a
+    policy is `test_policy_learning`'s proof, on a world where the best policy is known."""
     world, task, dynamics, backbone, _ = trained
     config = preset("tiny")
     defender = build_defender(world, backbone, config, task.num_outputs)
@@ -61,11 +64,9 @@ def test_offline_then_online_training_learns(trained):
     train_offline(world, backbone, defender, task, None, dynamics, 2, OfflineConfig(iterations=40, batch=16),
                   rng, generator)
     assert test_accuracy() > 0.5  # chance 0.25
-    policy_before = [p.clone() for p in defender.policy_parameters()]
     logs = []
     train_online(world, backbone, defender, task, None, dynamics, 2, OnlineConfig(iterations=3, batch=16),
                  rng, generator, logs.append)
-    assert any(not torch.equal(a, b) for a, b in zip(policy_before, defender.policy_parameters(), strict=True))
     assert {"losses/policy", "losses/value", "charts/mean_reward"} <= set(logs[-1])
     assert test_accuracy() > 0.5
 

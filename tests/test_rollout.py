@@ -1,0 +1,77 @@
+"""`rollout` on its own: the record PPO trains on is consistent with the episode that was played."""
+
+import numpy as np
+import pytest
+import torch
+
+from reinead.rollout import replay, rollout
+
+
+@pytest.fixture(scope="module")
+def parts(trained_run):
+    trained, defenses = trained_run
+    world = trained.world
+    scenes = [world.scene("test", i) for i in range(6)]
+    patches = torch.rand(6, 3, 32, 32, generator=torch.Generator().manual_seed(0))
+    dynamics = defenses["rein_ead"].dynamics
+    start = dynamics.initial_states(np.random.default_rng(0), 6)
+    return trained, dynamics, scenes, patches, start
+
+
+def play(parts, policy, generator=None):
+    trained, dynamics, scenes, patches, start = parts
+    with torch.no_grad():
+        return rollout(trained.world, trained.backbone, trained.defender, scenes, patches, start, dynamics,
+                       dynamics.horizon, policy, generator)
+
+
+def test_the_ppo_ratio_is_one_at_the_first_update_on_fresh_data(parts):
+    """Replaying a sampled trajectory in one causal pass (what PPO's update does) gives back the
+    log-probabilities recorded step by step with the key-value cache: the ratio starts at 1."""
+    trajectory = play(parts, "sample", torch.Generator().manual_seed(1))
+    defender, horizon = parts[0].defender, parts[1].horizon
+    with torch.no_grad():
+        out = replay(defender, trajectory)
+        log_prob = defender.log_prob(out.action_mean[:, :horizon], trajectory.actions.transpose(0, 1))
+    ratio = (log_prob - trajectory.log_probs.transpose(0, 1)).exp()
+    torch.testing.assert_close(ratio, torch.ones_like(ratio), rtol=0, atol=1e-4)
+    torch.testing.assert_close(out.outputs.transpose(0, 1), trajectory.outputs, rtol=1e-4, atol=1e-4)
+    assert not torch.allclose(trajectory.actions, play(parts, "mean").actions)  # it did explore
+
+
+def test_previous_actions_and_states_follow_the_clipped_actions(parts):
+    """Step t + 1 sees the action of step t clipped to its bound, and the camera moved by it."""
+    _, dynamics, *_ = parts
+    trajectory = play(parts, "sample", torch.Generator().manual_seed(2))
+    assert torch.equal(trajectory.previous_actions[0], torch.zeros(6, 2))
+    states = trajectory.states.double().numpy()
+    for t in range(dynamics.horizon):
+        applied = dynamics.clip_actions(trajectory.actions[t].double().numpy())
+        np.testing.assert_allclose(trajectory.previous_actions[t + 1].numpy(), applied, rtol=0, atol=1e-5)
+        np.testing.assert_allclose(states[t + 1], dynamics.transition(states[t], applied), rtol=0, atol=1e-4)
+
+
+def test_given_actions_are_clipped_like_the_policys(parts):
+    """Actions three times the bound move the camera exactly as much as the bound itself; the
+    record keeps them as given (their log-probability is the policy's density of them)."""
+    _, dynamics, *_ = parts
+    bound = torch.tensor(dynamics.max_step, dtype=torch.float32)
+    signs = torch.tensor([[[1.0, -1.0]], [[-1.0, 1.0]]]).expand(dynamics.horizon, 6, 2)
+    far, edge = play(parts, 3 * bound * signs), play(parts, bound * signs)
+    assert torch.equal(far.states, edge.states) and torch.equal(far.previous_actions, edge.previous_actions)
+    assert torch.equal(far.actions, 3 * bound * signs)
+    assert (far.log_probs < edge.log_probs).all()
+
+
+def test_uniform_and_sweep_policies(parts):
+    """Uniform actions lie within the bounds and differ by seed; the sweep turns by the full yaw
+    bound every step until the region's edge, without pitch."""
+    _, dynamics, *_ = parts
+    bound = torch.tensor(dynamics.max_step, dtype=torch.float32)
+    first, second = (play(parts, "uniform", torch.Generator().manual_seed(s)) for s in (3, 4))
+    assert (first.actions.abs() <= bound).all() and not torch.equal(first.actions, second.actions)
+    sweep = play(parts, "sweep")
+    start = torch.as_tensor(parts[4], dtype=torch.float32)
+    expected = (start[:, 0] + dynamics.horizon * bound[0]).clamp(max=dynamics.high[0])
+    torch.testing.assert_close(sweep.states[-1, :, 0], expected)
+    torch.testing.assert_close(sweep.states[-1, :, 1], start[:, 1])
