@@ -14,6 +14,7 @@ from reinead.errors import ConfigError
 
 QUICK = {
     "fgsm": {}, "pgd": {"steps": 5}, "mim": {"steps": 5}, "eot": {"steps": 5, "samples": 2},
+    "eot2d": {"steps": 5, "samples": 2},
     "uap": {"steps": 5, "samples": 2}, "sib": {"steps": 5, "samples": 2},
     "genap": {"steps": 8, "samples": 2, "lr": 0.05},
     "advcat": {"steps": 8, "samples": 2, "lr_points": 0.02, "lr_seeds": 0.3},
@@ -166,3 +167,40 @@ def test_advcat_patch_uses_only_the_scene_colours(world, undefended):
     shown = target.mask[0].bool()
     for patch in result.patches:  # every texel the shape shows is one of the K = 4 base colours
         assert len(torch.unique(patch.permute(1, 2, 0)[shown], dim=0)) <= 4
+
+
+def test_eot2d_shifts_rotates_and_flips_the_rendered_image():
+    """Without shift or rotation each image comes back as itself or its mirror, both about half the
+    time; with shifts of up to a quarter of the side, a dot at the centre moves, keeps its mass,
+    and moves no farther than the bound allows."""
+    from reinead.attacks.eot2d import augment
+
+    images = torch.zeros(64, 3, 16, 16)
+    images[:, :, 8, 8] = 1.0
+    generator = torch.Generator().manual_seed(0)
+    still = augment(images, 0.0, 0.0, generator)
+    same = (still - images).abs().amax((1, 2, 3)) < 1e-5
+    mirrored = (still - images.flip(-1)).abs().amax((1, 2, 3)) < 1e-5
+    assert (same | mirrored).all() and 16 < same.sum() < 48
+    moved = augment(images, 0.25, 1e-3, generator)[:, 0]
+    assert torch.allclose(moved.sum((1, 2)), torch.ones(64), atol=1e-3)
+    grid = torch.arange(16.0)
+    centre = torch.stack([(moved.sum(2) * grid).sum(1), (moved.sum(1) * grid).sum(1)], 1)
+    offsets = (centre - 7.5).abs()
+    assert offsets.max() <= 0.25 * 16 + 0.5 + 1e-3 and (offsets > 1).any()
+
+
+def test_sign_gradient_ascent_returns_each_scenes_best_iterate():
+    """Momentum carries the climb past the top of -(p - 0.3)^2; each scene gets back the iterate
+    nearest the top (0.25 or 0.35 from 0.05 in steps of 0.1), not the last one, which overshot."""
+    from reinead.attacks.ascent import sign_gradient_ascent
+
+    def objective(patches):
+        return -(patches.mean(dim=(1, 2, 3)) - 0.3).square()
+
+    start = torch.full((2, 3, 4, 4), 0.05)
+    start[1] = 0.15
+    best, value, history = sign_gradient_ascent(objective, start, torch.ones(1, 4, 4), 6, 0.1, 1.0)
+    assert history[-1] < max(history)  # the last iterate is not the best one
+    assert torch.allclose(value, torch.full((2,), -0.0025), atol=1e-6)
+    assert torch.allclose((best.mean(dim=(1, 2, 3)) - 0.3).abs(), torch.full((2,), 0.05), atol=1e-6)

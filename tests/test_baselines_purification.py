@@ -11,12 +11,14 @@ from reinead.defenses.base import Undefended
 from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG, jpeg_roundtrip
 from reinead.defenses.lgs import LGS, smooth
+from reinead.defenses.pad import PAD, locate_patch, mutual_information
 from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone, SmallCNN, freeze
 from reinead.tasks import Classification
 from reinead.train.backbone import view_dataset
 from reinead.train.doa import GREY, DOAConfig, rectangle_masks, roa_accuracy, roa_images, train_doa
+from reinead.world.world import World, WorldConfig
 
 QUICK_ROA = DOAConfig(pgd_steps=5, batch_size=96)
 """ROA as the tests attack with: fewer PGD steps, all 96 test views in one batch."""
@@ -80,7 +82,7 @@ def test_jpeg_changes_images_slightly(small_world):
     assert (jpeg_roundtrip(images, 10) - images).abs().mean().item() > difference  # lower quality, larger change
 
 
-@pytest.mark.parametrize("purifier", [JPEG, LGS])
+@pytest.mark.parametrize("purifier", [JPEG, LGS, PAD])
 def test_bpda_gradient_is_the_identity(small_world, noise_patch, purifier):
     """The purified image in the forward pass, the undefended pipeline's gradient in the backward
     pass (BPDA), compared exactly through a linear backbone."""
@@ -95,12 +97,40 @@ def test_bpda_gradient_is_the_identity(small_world, noise_patch, purifier):
         assert not torch.allclose(defense.predict(scenes, patches, np.zeros((3, 2))),
                                   undefended.predict(scenes, patches, np.zeros((3, 2))))
     images = small_world.render(scenes, np.zeros((3, 2)), patches).image
-    expected = jpeg_roundtrip(images, 75) if purifier is JPEG else smooth(images, defense.window, defense.overlap,
-                                                                         defense.threshold, defense.factor)
+    if purifier is JPEG:
+        expected = jpeg_roundtrip(images, 75)
+    elif purifier is LGS:
+        expected = smooth(images, defense.window, defense.overlap, defense.threshold, defense.factor)
+    else:
+        expected = images * (1 - locate_patch(images))
     assert torch.equal(defense.preprocess(images), expected)  # the forward value is the purifier's
     gradient = patch_gradient(defense, scenes, patches)
     assert gradient.abs().sum() > 0
     torch.testing.assert_close(gradient, patch_gradient(undefended, scenes, patches), rtol=1e-5, atol=1e-7)
+
+
+def test_mutual_information_by_hand():
+    """Two equiprobable values: a copy shares log 2 nats, an independent pairing none."""
+    first = torch.tensor([0, 0, 1, 1])
+    assert mutual_information(first, first).item() == pytest.approx(np.log(2))
+    assert mutual_information(first, torch.tensor([0, 1, 0, 1])).item() == pytest.approx(0.0, abs=1e-7)
+
+
+def test_pad_locates_a_planted_patch_far_better_than_chance():
+    """On noise patches over 30 % of the box, PAD's mask finds most of the patch, and a pixel it
+    marks is patch several times as often as a pixel drawn at random is."""
+    world = World(WorldConfig(classes=("mug", "car", "table"), train_instances=2, test_instances=2,
+                              patch_fraction=0.3))
+    scenes = [world.scene("test", i) for i in range(6)]
+    patches = torch.rand(6, 3, 32, 32, generator=torch.Generator().manual_seed(0))
+    out = world.render(scenes, np.zeros((6, 2)), patches)
+    found, truth = locate_patch(out.image).bool(), out.patch_mask > 0.5
+    recall = (found & truth).sum() / truth.sum()
+    precision = (found & truth).sum() / found.sum()
+    chance = truth.float().mean()
+    assert recall > 0.7 and precision > 3 * chance
+    with pytest.raises(ConfigError, match="percentile"):
+        PAD(world, None, Classification(3), OrbitDynamics(), percentile=100)
 
 
 def test_lgs_leaves_a_linear_ramp_alone():
@@ -169,6 +199,7 @@ def test_every_defense_answers_and_passes_gradients(small_world, clean, doa, noi
     task, backbone = clean
     dynamics = OrbitDynamics()
     defenses = [JPEG(small_world, backbone, task, dynamics), LGS(small_world, backbone, task, dynamics),
+                PAD(small_world, backbone, task, dynamics),
                 DOA(small_world, doa[0], task, dynamics)]
     scenes = [small_world.scene("test", i) for i in range(4)]
     patches = noise_patch.expand(4, -1, -1, -1)

@@ -151,8 +151,9 @@ def test_straight_through_gradient_reaches_the_patch(small_world, parts, rendere
 @pytest.mark.parametrize("defense_class", [SAC, PatchZero])
 def test_straight_through_gradient_is_the_chain_rule_with_a_soft_mask(small_world, parts, rendered, defense_class):
     """The removal's backward pass, written out by hand: for z = x (1 - m) + fill(x) m with the hard
-    mask m held fixed, plus the mask's own term, where m's gradient is that of the segmenter's
-    probabilities p: dL/dx = dL/dz (1 - m) + (fill's path) + dp/dx^T sum_c (fill - x) dL/dz."""
+    mask m held fixed, plus BPDA's identity through the removed pixels, plus the mask's own term,
+    where m's gradient is that of the segmenter's probabilities p:
+    dL/dx = dL/dz (1 - m) + dL/dz m + (fill's path) + dp/dx^T sum_c (fill - x) dL/dz."""
     backbone, task, dynamics = parts
     defense = defense_class(small_world, backbone, task, dynamics, RednessSegmenter(), threshold=0.7)
     images = rendered[1].image.detach()
@@ -173,7 +174,9 @@ def test_straight_through_gradient_is_the_chain_rule_with_a_soft_mask(small_worl
     (through_mask,) = torch.autograd.grad((probabilities * ((defense.fill(x) - x) * gz).sum(1, keepdim=True)
                                            .detach()).sum(), x)
     assert through_mask.abs().sum() > 0.1 * direct.abs().sum()  # the mask's term carries weight
-    torch.testing.assert_close(actual, direct + through_mask, rtol=1e-4, atol=1e-6)
+    removed = gz * hard  # BPDA: the replaced pixels pass their gradient on as if kept
+    assert removed.abs().sum() > 0.05 * direct.abs().sum()
+    torch.testing.assert_close(actual, direct + removed + through_mask, rtol=1e-4, atol=1e-6)
 
 
 def test_straight_through_is_hard_forward_and_soft_backward():

@@ -8,7 +8,15 @@ import torch
 from reinead.defenses.base import Undefended
 from reinead.env import OrbitDynamics
 from reinead.eval.detection import DetectionResult
-from reinead.eval.evaluate import ADAPTIVE_WORST, DefenderResult, attack_success_rate, evaluate, held_out_scenes
+from reinead.eval.evaluate import (
+    ADAPTIVE_WORST,
+    WORST_CASE,
+    DefenderResult,
+    attack_success_rate,
+    evaluate,
+    held_out_scenes,
+)
+from reinead.eval.intervals import wilson_interval
 from reinead.eval.tasks import task_table
 
 
@@ -16,6 +24,14 @@ from reinead.eval.tasks import task_table
 def undefended(small_world, small_backbone):
     task, backbone = small_backbone
     return Undefended(small_world, backbone, task, OrbitDynamics())
+
+
+def test_wilson_interval_by_hand():
+    """z = 1.96 on 10 trials: 5 successes give 0.5 -+ 0.2634, none give [0, 0.2775] (not [0, 0])."""
+    assert wilson_interval(5, 10) == pytest.approx([0.2366, 0.7634], abs=1e-4)
+    assert wilson_interval(0, 10) == pytest.approx([0.0, 0.2775], abs=1e-4)
+    assert wilson_interval(10, 10) == pytest.approx([0.7225, 1.0], abs=1e-4)
+    assert wilson_interval(0, 0) == [0.0, 1.0]
 
 
 def test_attack_success_rate_by_hand():
@@ -29,7 +45,8 @@ def test_every_threat_breaks_the_trained_run_and_the_worst_case_is_the_union(tra
     """On the trained run, one attack of each threat reaches an ASR above zero (white box and
     transfer on the undefended backbone, query and adaptive on Rein-EAD as well), and
     `adaptive_worst` is exactly the scenes that either adaptive attack broke, counted from the
-    cells by hand."""
+    cells by hand; `worst_case` those that any attack broke, and no defender's adaptive worst case
+    is below its white-box or transfer column by more than one scene."""
     trained, defenses = trained_run
     data = held_out_scenes(trained.world, defenses["rein_ead"].dynamics, seed=1)
     attacks = {"pgd": {"steps": 5}, "transfer": {"steps": 5, "samples": 2, "surrogate_epochs": 10},
@@ -43,11 +60,21 @@ def test_every_threat_breaks_the_trained_run_and_the_worst_case_is_the_union(tra
     assert undefended["pgd"] > rein_ead["pgd"]  # the transferred white-box patch hurts the mover less
     cells = {(c["defense"], c["attack"]): torch.tensor(c["correct"][0])
              for c in map(json.loads, (tmp_path / "cells.jsonl").read_text().splitlines())}
-    for name, asr in results.items():
+    for name, result in results.items():
         clean = cells[name, "clean"]
         broken = clean & (~cells[name, "usp"] | ~cells[name, "policy"])
-        assert asr.asr[ADAPTIVE_WORST] == pytest.approx(broken.sum().item() / clean.sum().item())
+        assert result.asr[ADAPTIVE_WORST] == pytest.approx(broken.sum().item() / clean.sum().item())
+        anything = clean & ~torch.stack([cells[name, attack] for attack in attacks]).all(0)
+        assert result.asr[WORST_CASE] == pytest.approx(anything.sum().item() / clean.sum().item())
+        assert result.robust_accuracy == pytest.approx((clean & ~anything).float().mean().item())
+        assert result.scenes == len(clean)
+        low, high = result.intervals[WORST_CASE]
+        assert low <= result.asr[WORST_CASE] <= high and high - low > 0.1  # 12 scenes: wide
     assert rein_ead[ADAPTIVE_WORST] >= max(rein_ead["usp"], rein_ead["policy"])
+    for name, result in results.items():  # warm-started, the adaptive attacks beat the transferred patches
+        one_scene = 1 / cells[name, "clean"].sum().item()
+        assert result.asr[ADAPTIVE_WORST] >= max(result.asr["pgd"], result.asr["transfer"]) - one_scene - 1e-9, name
+    assert undefended[WORST_CASE] >= max(undefended[a] for a in attacks)
 
 
 def test_a_stopped_grid_resumes_with_the_cells_it_had_not_finished(small_world, undefended, tmp_path):
@@ -73,7 +100,37 @@ def test_a_stopped_grid_resumes_with_the_cells_it_had_not_finished(small_world, 
 def test_each_task_has_its_table_of_a_block():
     asr = DefenderResult(0.9, [0.9], asr={"eot": 0.25})
     assert "| undefended | 90.0 | 25.0 |" in task_table("classification", {"undefended": asr}, {})
+    counted = DefenderResult(0.5, [0.5], asr={"eot": 0.25, WORST_CASE: 0.5}, scenes=10, robust_accuracy=0.25,
+                             intervals={"clean_accuracy": wilson_interval(5, 10), "eot": [0.1, 0.4]})
+    table = task_table("classification", {"rein_ead": counted}, {})
+    assert "| rein_ead | 50.0 [24, 76] | 25.0 [10, 40] | 50.0 | 25.0 |" in table
+    assert "WORST_CASE (all)" in table and "on 10 held-out scenes" in table and "Robust acc (%)" in table
     ap = DetectionResult(0.5, ap={"eot": 0.125})
     assert "| undefended | 50.0 | 12.5 |" in task_table("detection", {"undefended": ap}, {})
     halves = {"Impersonation": "table one", "Dodging": "table two"}
     assert task_table("verification", {}, halves) == "Impersonation\n\ntable one\nDodging\n\ntable two"
+
+
+def test_warm_start_takes_each_scenes_best_candidate(trained_run):
+    """Noise or a shared attack's patch, scene by scene, whichever the adaptive attack's own
+    objective rates highest on the defender; the non-adaptive attacks start from noise."""
+    from reinead.attacks import AttackResult, create_attack
+    from reinead.attacks.base import AttackCost
+    from reinead.eval.evaluate import Grid, attack_target
+
+    trained, defenses = trained_run
+    data = held_out_scenes(trained.world, defenses["rein_ead"].dynamics, seed=1)
+    grid = Grid()
+    attack = create_attack("usp", steps=1, samples=1)
+    assert grid.warm_start(attack, attack_target(defenses["rein_ead"], data, 5), 32) is None  # nothing shared
+    shared = torch.rand(len(data.patched), 3, 32, 32, generator=torch.Generator().manual_seed(9))
+    grid.shared["mim"] = AttackResult(shared, torch.zeros(len(shared)), [], AttackCost(1, 1, 0.0, 0.0))
+    start = grid.warm_start(attack, attack_target(defenses["rein_ead"], data, 5), 32)
+    target = attack_target(defenses["rein_ead"], data, 5)  # the same draws, by hand
+    noise = torch.rand(shared.shape, generator=target.generator)
+    with torch.no_grad():  # in the order warm_start rates them: noise, then the shared patches
+        from_noise = attack.objective(target, noise)
+        use_shared = attack.objective(target, shared) > from_noise
+    assert 0 < use_shared.sum() < len(shared)  # both kinds of start are chosen somewhere
+    assert torch.equal(start, torch.where(use_shared.view(-1, 1, 1, 1), shared, noise))
+    assert grid.warm_start(create_attack("rgf"), target, 32) is None

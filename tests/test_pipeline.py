@@ -35,11 +35,14 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path):
     assert block["test_scenes"] == 4 and report["test_scenes"] == 12  # the second block's own scenes
     text = (out / "results.md").read_text()
     for figures in [*report["defenders"].values(), *block["defenders"].values()]:
-        assert set(figures["asr"]) == {"mim", "eot", "usp"}
+        assert set(figures["asr"]) == {"mim", "eot", "usp", "worst_case"}
         assert figures["clean_accuracy"] == pytest.approx(figures["clean_accuracy_per_step"][-1])  # the last answer
     for name, figures in report["defenders"].items():  # the table shows what results.json holds
-        cells = [percent(figures["clean_accuracy"], figures["clean_accuracy_std"])]
-        cells += [percent(figures["asr"][a], figures["asr_std"].get(a, 0.0)) for a in ("mim", "eot", "usp")]
+        intervals = figures["intervals"]
+        cells = [percent(figures["clean_accuracy"], figures["clean_accuracy_std"], intervals["clean_accuracy"])]
+        cells += [percent(figures["asr"][a], figures["asr_std"].get(a, 0.0), intervals[a])
+                  for a in ("mim", "eot", "usp", "worst_case")]
+        cells.append(percent(figures["robust_accuracy"], 0.0, intervals["robust_accuracy"]))
         assert f"| {name} | " + " | ".join(cells) + " |" in text
     assert set(report["defenders"]) == set(block["defenders"]) == set(DEMO_DEFENDERS)
     assert "## Patch 20% of the box (4 held-out scenes)" in text
@@ -187,11 +190,11 @@ def test_evaluate_writes_every_defender_and_resumes(tmp_path):
     result = reinead(*args, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((tmp_path / "ev" / "results.json").read_text())
-    assert list(report["defenders"]) == ["undefended", "random_movement", "jpeg", "lgs", "sac", "sac_dagger", "pz",
-                                         "pz_dagger", "doa", "rein_ead_single_view", "rein_ead_random",
+    assert list(report["defenders"]) == ["undefended", "random_movement", "jpeg", "lgs", "pad", "sac", "sac_dagger",
+                                         "pz", "pz_dagger", "doa", "rein_ead_single_view", "rein_ead_random",
                                          "rein_ead_sweep", "rein_ead"]
     for figures in report["defenders"].values():
-        assert set(figures["asr"]) == {"eot", "usp", "policy", "adaptive_worst"}
+        assert set(figures["asr"]) == {"eot", "usp", "policy", "adaptive_worst", "worst_case"}
         assert figures["asr"]["adaptive_worst"] >= max(figures["asr"]["usp"], figures["asr"]["policy"])
     assert report["defenders"]["random_movement"]["asr_std"]["eot"] >= 0
     assert set(report["overhead"]["rein_ead"]) == {"parameters", "training_seconds", "inference_ms"}
@@ -218,8 +221,8 @@ def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, task):
     assert result.returncode == 0, result.stderr[-2000:]
     folder = tmp_path / "reports" / f"evaluate-{task}"
     report = json.loads((folder / "results.json").read_text())
-    assert report["task"] == task and len(report["defenders"]) == 13
-    columns = ({f"{mode}_{a}" for mode in ("impersonation", "dodging") for a in ("eot", "usp")}
+    assert report["task"] == task and len(report["defenders"]) == 14
+    columns = ({f"{mode}_{a}" for mode in ("impersonation", "dodging") for a in ("eot", "usp", "worst_case")}
                if task == "verification" else {"eot", "usp"})
     for figures in report["defenders"].values():
         values = figures["asr"] if task == "verification" else figures["ap"]

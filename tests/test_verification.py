@@ -142,8 +142,10 @@ def test_demo_verification_runs_and_learns_above_chance(tmp_path):
                              "rein_ead_sweep", "rein_ead"}
     for entry in defenders.values():
         assert set(entry["asr"]) == {f"{mode}_{attack}" for mode in ("impersonation", "dodging")
-                                     for attack in ("mim", "eot", "usp")}
-        assert all(0.0 <= value <= 1.0 for value in entry["asr"].values())
+                                     for attack in ("mim", "eot", "usp", "worst_case")}
+        for mode in ("impersonation", "dodging"):  # a pair broken by any attack of its mode
+            asr = entry["asr"]
+            assert asr[f"{mode}_worst_case"] >= max(asr[f"{mode}_{a}"] for a in ("mim", "eot", "usp"))
     assert defenders["rein_ead"]["clean_accuracy"] > 0.55
     assert defenders["undefended"]["clean_accuracy"] > 0.55
     text = (out / "results.md").read_text()

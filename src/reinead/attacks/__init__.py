@@ -1,6 +1,7 @@
 """Patch attacks through the 3-D world, registered by name (`create_attack`).
 
-White box on the backbone: fgsm, pgd, mim, eot, uap, sib, genap, advcat. Transfer: transfer.
+White box on the backbone: fgsm, pgd, mim, eot (3-D views, MeshAdv's form), eot2d (2-D
+augmentations of the first view), uap, sib, genap, advcat. Transfer: transfer.
 Query-based: rgf, nattack. Adaptive, on the whole defender: usp, perception, policy,
 full_pipeline.
 """
@@ -8,6 +9,7 @@ full_pipeline.
 from reinead.attacks import (  # noqa: F401  (each module registers its attacks)
     advcat,
     eot,
+    eot2d,
     full_pipeline,
     genap,
     nattack,

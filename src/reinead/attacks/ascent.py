@@ -3,7 +3,9 @@
 Each step moves the patches by alpha along the sign of the (momentum-averaged, L1-normalised)
 gradient of the objective, clips them to [0, 1] and leaves the texels outside the shape's
 mask untouched (Goodfellow et al. 2015; Madry et al. 2018; Dong et al. 2018). The attacks
-that use it differ only in their objective, that is in what they query.
+that use it differ only in their objective, that is in what they query. Each scene keeps the
+best patch of its climb (`keep_best`), as AutoAttack's APGD does: the objectives that sample
+views or trajectories are noisy, and their last iterate is often not their strongest.
 """
 
 from __future__ import annotations
@@ -23,15 +25,19 @@ Objective = Callable[[torch.Tensor], torch.Tensor]
 
 def sign_gradient_ascent(objective: Objective, patches: torch.Tensor, mask: torch.Tensor, steps: int, alpha: float,
                          momentum: float) -> tuple[torch.Tensor, torch.Tensor, list[float]]:
-    """Maximise objective(patches) -> B values; returns the patches, their last objective and the
-    mean objective before every step and after the last."""
+    """Maximise objective(patches) -> B values; returns, for each scene, the best patch of the
+    climb (the iterate whose objective was highest, the start included, not merely the last:
+    with sampled views or trajectories the last step can undo a better one), its objective, and
+    the mean objective before every step and after the last."""
     patches = patches.clone()
     velocity = torch.zeros_like(patches)
+    best, best_value = patches.clone(), None
     history = []
     for _ in range(steps):
         patches.requires_grad_(True)
         value = objective(patches)
         history.append(value.mean().item())
+        best, best_value = keep_best(best, best_value, patches.detach(), value.detach())
         (gradient,) = torch.autograd.grad(value.sum(), patches)
         scale = gradient.abs().mean(dim=(1, 2, 3), keepdim=True).clamp_min(1e-12)
         velocity = momentum * velocity + gradient / scale
@@ -40,7 +46,17 @@ def sign_gradient_ascent(objective: Objective, patches: torch.Tensor, mask: torc
             patches = torch.where(mask.bool(), stepped, patches)
     with torch.no_grad():
         final = objective(patches)
-    return patches, final, [*history, final.mean().item()]
+    best, best_value = keep_best(best, best_value, patches, final)
+    return best, best_value, [*history, final.mean().item()]
+
+
+def keep_best(best: torch.Tensor, best_value: torch.Tensor | None, patches: torch.Tensor, value: torch.Tensor
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The B patches and values with each scene's better of the kept one and the new one."""
+    if best_value is None:
+        return patches.clone(), value.clone()
+    better = value > best_value
+    return torch.where(better.view(-1, 1, 1, 1), patches, best), torch.where(better, value, best_value)
 
 
 def adam_ascent(objective: Callable[[], torch.Tensor], groups: list[dict], steps: int) -> list[float]:

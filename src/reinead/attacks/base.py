@@ -124,13 +124,14 @@ class Attack(ABC):
     def optimise(self, target: AttackTarget, patches: torch.Tensor) -> Optimised:
         """Improve the patches."""
 
-    def run(self, target: AttackTarget, size: int = 32) -> AttackResult:
-        """Attack from uniform-noise patches of `size` x `size` texels."""
-        start = time.perf_counter()
-        init = torch.rand(len(target.scenes), 3, size, size, generator=target.generator)
+    def run(self, target: AttackTarget, size: int = 32, start: torch.Tensor | None = None) -> AttackResult:
+        """Attack from the B x 3 x size x size `start` patches (a warm start), or from uniform noise."""
+        began = time.perf_counter()
+        init = torch.rand(len(target.scenes), 3, size, size, generator=target.generator) if start is None \
+            else start.clone()
         with PeakMemory(target.defense.backbone.device) as memory:
             done = self.optimise(target, init)
-        cost = AttackCost(done.iterations, done.queries, time.perf_counter() - start, memory.mib)
+        cost = AttackCost(done.iterations, done.queries, time.perf_counter() - began, memory.mib)
         return AttackResult(done.patches.detach(), done.objective.detach(), done.history, cost)
 
 

@@ -10,6 +10,7 @@ QUICK: dict[str, dict] = {
     "pgd": {"steps": 10},
     "mim": {"steps": 20},
     "eot": {"steps": 20, "samples": 4},
+    "eot2d": {"steps": 20, "samples": 4},
     "uap": {"steps": 20, "samples": 4},
     "sib": {"steps": 20, "samples": 4},
     "genap": {"steps": 30, "samples": 4},

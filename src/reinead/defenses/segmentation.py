@@ -6,8 +6,12 @@ for SAC, completed to the patch's shape), and the marked pixels are replaced by 
 before the backbone sees the image. The threshold has no gradient, so adaptive attacks
 differentiate through it with a straight-through estimator (Bengio et al. 2013), as the
 paper does for SAC and PZ (appendix C.3): the forward pass uses the hard mask, the backward
-pass the segmenter's probabilities, so gradients reach the patch texture both through the
-kept pixels and through the segmenter.
+pass the segmenter's probabilities, so gradients reach the patch texture through the
+segmenter. The pixels the fill replaces would pass no gradient at all (their value no longer
+depends on the image), which masks the gradient exactly where the patch is: an attack from
+noise, detected and removed at once, would never learn what the backbone sees there. So the
+backward pass also treats the fill as the identity on the image (BPDA, Athalye et al. 2018),
+and the gradient reaches every pixel of the patch, removed or not, besides the segmenter.
 """
 
 from __future__ import annotations
@@ -71,6 +75,8 @@ class SegmentAndRemove(Undefended):
         return straight_through(region.to(probabilities.dtype), probabilities)
 
     def preprocess(self, images: torch.Tensor) -> torch.Tensor:
-        """B x 3 x H x W images with the removal mask's pixels replaced by the fill."""
+        """B x 3 x H x W images with the removal mask's pixels replaced by the fill; backward, the
+        straight-through mask plus the identity through the replaced pixels (BPDA)."""
         images = images.to(self.segmenter.device)
-        return fill_masked(images, self.removal_mask(images), self.fill(images))
+        mask = self.removal_mask(images)
+        return fill_masked(images, mask, self.fill(images)) + mask.detach() * (images - images.detach())

@@ -25,6 +25,7 @@ from reinead.defenses.base import Defense
 from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG
 from reinead.defenses.lgs import LGS
+from reinead.defenses.pad import PAD
 from reinead.defenses.patchzero import PatchZero
 from reinead.defenses.sac import SAC
 from reinead.distributed import barrier, on_main, ranks
@@ -51,7 +52,7 @@ from reinead.train.doa import DOAConfig, train_doa
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
 from reinead.world.patch import SHAPES
 
-DEFENDERS = ("undefended", "random_movement", "jpeg", "lgs", "sac", "sac_dagger", "pz", "pz_dagger", "doa",
+DEFENDERS = ("undefended", "random_movement", "jpeg", "lgs", "pad", "sac", "sac_dagger", "pz", "pz_dagger", "doa",
              "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep", "rein_ead")
 
 
@@ -167,6 +168,7 @@ def all_defenses(trained: Trained, baselines: Baselines, config: EvaluateConfig)
     defenses = {**build_defenses(trained, config.run),
                 "jpeg": JPEG(world, backbone, task, dynamics),
                 "lgs": LGS(world, backbone, task, dynamics),
+                "pad": PAD(world, backbone, task, dynamics),
                 "sac": SAC(world, backbone, task, dynamics, baselines.segmenter, "sac"),
                 "sac_dagger": SAC(world, backbone, task, dynamics, baselines.segmenter_dagger, "sac_dagger"),
                 "pz": PatchZero(world, backbone, task, dynamics, baselines.segmenter, "pz"),
@@ -316,12 +318,14 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
               "iterations": "attack iterations"}
     for key, result in swept.items():
         plot_asr_against(result["settings"], result["asr"], labels[key],
-                         f"ASR under {config.figure_attack.upper()} against {labels[key]}", figures / f"asr_{key}.png")
+                         f"ASR under {config.figure_attack.upper()} against {labels[key]}", figures / f"asr_{key}.png",
+                         {name: r.clean_accuracy * r.scenes for name, r in results.items()})
     return {"table": table, "results": results, "seconds": seconds}
 
 
 PRESETS: dict[str, EvaluateConfig] = {
     "quick": EvaluateConfig(),
+    "standard": EvaluateConfig(test_limit=None),  # quick's budgets on every held-out scene (180 of the demo world)
     "full": EvaluateConfig(
         run=RUN_PRESETS["full"],
         baselines=BaselinesConfig(segmenter=SegmenterConfig(epochs=12), doa=DOAConfig(

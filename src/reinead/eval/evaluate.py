@@ -2,11 +2,19 @@
 
 Definitions (paper section 4): clean accuracy is the share of test scenes a defender gets
 right without a patch; the attack success rate (ASR) is the share of the scenes it gets
-right clean that it gets wrong with the attack's patch. Attacks on the backbone or a
+right clean that it gets wrong with the attack's patch; robust accuracy the share of all test
+scenes it gets right clean and under every attack of the run. Attacks on the backbone or a
 surrogate (white-box and transfer: adversary-agnostic, as in the paper) make one patch per
 scene that every defender then faces; query-based and adaptive attacks are run against each
 defender in its own right. When more than one adaptive attack runs, `adaptive_worst` counts
-a scene as broken when any of them broke it: the worst case the paper asks to report.
+a scene as broken when any of them broke it: the worst case the paper asks to report. When
+more than one attack runs, `worst_case` counts it broken when any attack of the run broke it,
+whatever its threat (AutoAttack's ensemble): a defender that only an adaptive attack's masked
+gradient spares is still broken there by the patch that transferred. The adaptive attacks
+start, scene by scene, from whichever of uniform noise and the shared attacks' patches their
+own objective rates highest on the defender (`Grid.warm_start`), so they are at least as
+strong as the transferred patches by their own measure. Every proportion comes with its 95 %
+Wilson interval (`intervals.wilson_interval`).
 
 A stochastic defender (random movement) is judged with several seeds of its randomness, and
 its figures are the mean and standard deviation over them. The grid of cells can live in a
@@ -34,12 +42,14 @@ from reinead.attacks import ATTACKS, AttackResult, AttackTarget, create_attack
 from reinead.attacks.base import AttackCost
 from reinead.defenses.base import Defense
 from reinead.distributed import barrier, gather, ranks
+from reinead.eval.intervals import wilson_interval
 from reinead.io import write_atomically
 from reinead.progress import progress
 from reinead.tasks.base import Task
 from reinead.world.world import World
 
 ADAPTIVE_WORST = "adaptive_worst"
+WORST_CASE = "worst_case"
 CLEAN = "clean"
 
 
@@ -63,6 +73,13 @@ class DefenderResult:
     visited_states: dict[str, list] = field(default_factory=dict)
     """Clean and under each attack: the (H + 1) x B x 2 camera states of the first seed's
     episodes, in degrees (where the policy goes)."""
+    scenes: int = 0
+    """How many held-out scenes the figures count (0: not recorded)."""
+    robust_accuracy: float | None = None
+    """The share of the scenes right clean and under every attack of the run (None: no attack)."""
+    intervals: dict[str, list[float]] = field(default_factory=dict)
+    """95 % Wilson intervals [low, high] by figure: "clean_accuracy", "robust_accuracy" and each
+    ASR column; for a stochastic defender, of its mean rate over the seeds on the same scenes."""
 
 
 @dataclass(frozen=True)
@@ -191,6 +208,8 @@ class Grid:
     def __init__(self, folder: Path | None = None, log: Callable[[str], None] = print) -> None:
         self.folder, self.log = folder, log
         self.cells: dict[tuple[str, str], Cell] = {}
+        self.shared: dict[str, AttackResult] = {}
+        """The shared attacks' results by name: the warm starts of the adaptive attacks."""
 
     def load(self) -> None:
         """Read the finished cells back from the folder; every rank reads the same files (no rank
@@ -211,36 +230,78 @@ class Grid:
             with (self.folder / ("cells.jsonl" if rank == 0 else f"cells-rank-{rank}.jsonl")).open("a") as handle:
                 handle.write(json.dumps(asdict(cell)) + "\n")
 
+    def _patch_file(self, name: str) -> Path | None:
+        return None if self.folder is None else self.folder / "patches" / f"{name}.pt"
+
+    def _saved(self, name: str) -> AttackResult | None:
+        """The shared attack's result kept in the folder, if it is there."""
+        path = self._patch_file(name)
+        if path is None or not path.is_file():
+            return None
+        saved = torch.load(path, weights_only=True, map_location="cpu")
+        return AttackResult(saved["patches"], saved["objective"], saved["history"], AttackCost(**saved["cost"]))
+
     def shared_patches(self, name: str, make: Callable[[], AttackResult]) -> AttackResult:
         """The patches of an attack every defender faces, made once (and kept in patches/NAME.pt)."""
-        path = None if self.folder is None else self.folder / "patches" / f"{name}.pt"
-        if path is not None and path.is_file():
-            saved = torch.load(path, weights_only=True)
-            return AttackResult(saved["patches"], saved["objective"], saved["history"], AttackCost(**saved["cost"]))
-        result = make()
-        if path is not None:
-            write_atomically(path, lambda target: torch.save(
-                {"patches": result.patches, "objective": result.objective, "history": result.history,
-                 "cost": asdict(result.cost)}, target))
+        result = self._saved(name)
+        if result is None:
+            result = make()
+            path = self._patch_file(name)
+            if path is not None:
+                write_atomically(path, lambda target: torch.save(
+                    {"patches": result.patches, "objective": result.objective, "history": result.history,
+                     "cost": asdict(result.cost)}, target))
+        self.shared[name] = result
         return result
 
     def run(self, defenses: Sequence[Defense], attacks: dict[str, dict], data: HeldOutScenes, seed: int = 0,
             seeds: int = 1, size: int = 32) -> None:
         """Fill every missing cell: each defender clean, then under each attack (one patch per scene
         of `size` texels); a stochastic defender is judged with `seeds` seeds. Attacks shared by all
-        defenders run once, the others against each defender."""
+        defenders run once, first; the others then run against each defender, the adaptive ones
+        warm-started from the shared patches (`warm_start`)."""
         self.load()
         built = {name: create_attack(name, **params) for name, params in attacks.items()}
         units = [[(d, CLEAN)] for d in defenses]
         for name, attack in built.items():
             units += self._units(attack, name, defenses)
         units = [[(d, a) for d, a in unit if (d.name, a) not in self.cells] for unit in units]
-        mine = [unit for unit in units if unit][ranks().rank::ranks().size]
+        units = [unit for unit in units if unit]
+        first = [u for u in units if u[0][1] == CLEAN or not built[u[0][1]].per_defense]
+        then = [u for u in units if u not in first]
         done = []
-        for unit in progress(mine, "evaluation grid"):
-            done += self._run_unit(unit, built, defenses[0], data, seed, seeds, size)
+        for phase in (first, then):  # the shared patches exist before the adaptive attacks warm-start from them
+            if phase is then:
+                self._gather_shared(built)
+            for unit in progress(phase[ranks().rank::ranks().size], "evaluation grid"):
+                done += self._run_unit(unit, built, defenses[0], data, seed, seeds, size)
         for cell in gather(done):
             self.cells[cell.defense, cell.attack] = cell
+
+    def _gather_shared(self, built: dict) -> None:
+        """Every shared attack's result on every rank: those this rank made, those the others made
+        (gathered), and those a finished run kept in the folder."""
+        for name, result in gather(list(self.shared.items())):
+            self.shared.setdefault(name, result)
+        for name, attack in built.items():
+            saved = None if attack.per_defense or name in self.shared else self._saved(name)
+            if saved is not None:
+                self.shared[name] = saved
+
+    def warm_start(self, attack, target: AttackTarget, size: int) -> torch.Tensor | None:
+        """Each scene's strongest start for an adaptive attack on this defender: uniform noise or
+        the patch of a shared (white-box or transfer) attack of the grid, whichever the attack's own
+        objective rates highest there; None when no shared attack ran. So an adaptive attack is at
+        least as strong as the transferred patches by its own measure, and a defender that masks
+        its gradient from noise (a segmenter that spots noise at once) still meets the patch that
+        transferred."""
+        if attack.threat != "adaptive" or not self.shared:
+            return None
+        noise = torch.rand(len(target.scenes), 3, size, size, generator=target.generator)
+        candidates = torch.stack([noise, *(self.shared[name].patches for name in sorted(self.shared))])
+        with torch.no_grad():
+            values = torch.stack([attack.objective(target, candidate).cpu() for candidate in candidates])
+        return candidates[values.argmax(0), torch.arange(len(target.scenes))]
 
     @staticmethod
     def _units(attack, name: str, defenses: Sequence[Defense]) -> list[list[tuple[Defense, str]]]:
@@ -279,14 +340,16 @@ class Grid:
     def _attack(self, attack, name: str, defense: Defense, against: str, data: HeldOutScenes, seed: int,
                 size: int) -> AttackResult:
         def make() -> AttackResult:
-            result = attack.run(attack_target(defense, data, seed + 1), size)
+            target = attack_target(defense, data, seed + 1)
+            result = attack.run(target, size, self.warm_start(attack, target, size))
             self.log(convergence(name, against, result))
             return result
 
         return make() if attack.per_defense else self.shared_patches(name, make)
 
     def summary(self, defenses: Sequence[str], attacks: Sequence[str]) -> dict[str, DefenderResult]:
-        """Every defender's figures from its cells (`adaptive_worst` with more than one adaptive attack)."""
+        """Every defender's figures from its cells (`adaptive_worst` with more than one adaptive attack,
+        `worst_case` and robust accuracy with more than one attack, and their intervals)."""
         adaptive = [a for a in attacks if ATTACKS[a].threat == "adaptive"]
         results = {}
         for name in defenses:
@@ -296,23 +359,38 @@ class Grid:
                                    _std(accuracy))
             entry.mean_abs_action[CLEAN] = _mean(self.cells[name, CLEAN].mean_abs_action)
             entry.visited_states[CLEAN] = self.cells[name, CLEAN].states[:1]
-            broken = torch.zeros_like(clean)
+            entry.scenes = clean.shape[1]
+            entry.intervals[CLEAN + "_accuracy"] = wilson_interval(float(clean.sum(1).float().mean()), clean.shape[1])
+            adaptive_broken, any_broken = torch.zeros_like(clean), torch.zeros_like(clean)
             for attack in attacks:
                 cell = self.cells[name, attack]
-                attacked = torch.tensor(cell.correct)
-                rates = torch.tensor([attack_success_rate(c, a) for c, a in zip(clean, attacked, strict=True)])
-                entry.asr[attack], entry.asr_std[attack] = float(rates.mean()), _std(rates)
+                broken = clean & ~torch.tensor(cell.correct)
+                _rate(entry, attack, clean, broken)
                 entry.attacked_accuracy_per_step[attack] = _mean(cell.accuracy_per_step)
                 entry.attack_objective[attack], entry.attack_cost[attack] = cell.objective, cell.cost
                 entry.mean_abs_action[attack] = _mean(cell.mean_abs_action)
                 entry.visited_states[attack] = cell.states[:1]
+                any_broken |= broken
                 if attack in adaptive:
-                    broken |= clean & ~attacked
+                    adaptive_broken |= broken
             if len(adaptive) > 1:
-                rates = torch.tensor([attack_success_rate(c, ~b) for c, b in zip(clean, broken, strict=True)])
-                entry.asr[ADAPTIVE_WORST], entry.asr_std[ADAPTIVE_WORST] = float(rates.mean()), _std(rates)
+                _rate(entry, ADAPTIVE_WORST, clean, adaptive_broken)
+            if len(attacks) > 1:
+                _rate(entry, WORST_CASE, clean, any_broken)
+            if attacks:
+                robust = (clean & ~any_broken).sum(1).float()
+                entry.robust_accuracy = float(robust.mean()) / clean.shape[1]
+                entry.intervals["robust_accuracy"] = wilson_interval(float(robust.mean()), clean.shape[1])
             results[name] = entry
         return results
+
+
+def _rate(entry: DefenderResult, column: str, clean: torch.Tensor, broken: torch.Tensor) -> None:
+    """The column's ASR in the entry from the seeds x B clean-correct and broken scenes: the mean
+    and std over the seeds, and the Wilson interval of the mean counts."""
+    rates = torch.tensor([attack_success_rate(c, ~b) for c, b in zip(clean, broken, strict=True)])
+    entry.asr[column], entry.asr_std[column] = float(rates.mean()), _std(rates)
+    entry.intervals[column] = wilson_interval(float(broken.sum(1).float().mean()), float(clean.sum(1).float().mean()))
 
 
 def _mean(rows: list) -> list:

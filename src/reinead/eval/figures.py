@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from reinead.env import OrbitDynamics
+from reinead.eval.intervals import wilson_interval
 from reinead.io import write_atomically
 from reinead.models.backbone import Backbone
 from reinead.tasks.base import Task
@@ -53,8 +54,10 @@ def plot_landscape(yaws: np.ndarray, pitches: np.ndarray, losses: np.ndarray, tr
     return path
 
 
-def plot_asr_against(settings: Sequence, asr: dict[str, list[float]], xlabel: str, title: str, path: Path) -> Path:
-    """ASR (%) of each defender against a swept setting; categorical settings (shapes) as bars."""
+def plot_asr_against(settings: Sequence, asr: dict[str, list[float]], xlabel: str, title: str, path: Path,
+                     trials: dict[str, float] | None = None) -> Path:
+    """ASR (%) of each defender against a swept setting; categorical settings (shapes) as bars; with
+    each defender's number of clean-correct scenes (`trials`), the 95 % Wilson intervals as error bars."""
     figure, axis = plt.subplots(figsize=(7, 4))
     categorical = any(isinstance(value, str) for value in settings)
     positions = np.arange(len(settings))
@@ -62,10 +65,14 @@ def plot_asr_against(settings: Sequence, asr: dict[str, list[float]], xlabel: st
     colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(2, len(asr))))  # distinct for up to 20 defenders
     for k, (name, values) in enumerate(asr.items()):
         percent = 100 * np.asarray(values)
+        count = (trials or {}).get(name, 0.0)
+        bounds = np.array([wilson_interval(v * count, count) for v in values]).T if count else None
+        errors = None if bounds is None else np.abs(100 * bounds - percent)
         if categorical:
-            axis.bar(positions + (k - (len(asr) - 1) / 2) * width, percent, width, label=name, color=colours[k])
+            axis.bar(positions + (k - (len(asr) - 1) / 2) * width, percent, width, yerr=errors, capsize=2, label=name,
+                     color=colours[k])
         else:
-            axis.plot(settings, percent, marker="o", label=name, color=colours[k])
+            axis.errorbar(settings, percent, yerr=errors, marker="o", capsize=3, label=name, color=colours[k])
     if categorical:
         axis.set_xticks(positions, [str(value) for value in settings])
     axis.set(xlabel=xlabel, ylabel="ASR (%)", title=title, ylim=(0, 100))

@@ -15,9 +15,16 @@ from PIL import Image, ImageDraw
 
 from reinead.attacks import ATTACKS, THREATS
 from reinead.defenses.base import Defense, Response
-from reinead.eval.evaluate import CLEAN, DefenderResult, HeldOutScenes
+from reinead.eval.evaluate import ADAPTIVE_WORST, CLEAN, WORST_CASE, DefenderResult, HeldOutScenes
+from reinead.eval.intervals import wilson_interval
 from reinead.io import write_atomically, write_json
 from reinead.world.render import to_uint8
+
+NON_ATTACK_GROUPS = {ADAPTIVE_WORST: "adaptive", WORST_CASE: "all"}
+"""The threat group a column that is no single attack is headed with."""
+WORST_COLUMNS = (f"{ADAPTIVE_WORST.upper()}: broken by any adaptive attack (the paper's worst case); "
+                 f"{WORST_CASE.upper()}: broken by any attack of the run; robust accuracy: right clean and "
+                 "under every attack, over all scenes.")
 
 
 def results_json(results: dict, meta: dict) -> dict:
@@ -49,35 +56,53 @@ def ordered_attacks(names: list[str]) -> list[str]:
     return known + [n for n in names if column_attack(n) is None]
 
 
-def percent(mean: float, std: float) -> str:
-    return f"{100 * mean:.1f} ± {100 * std:.1f}" if std > 0 else f"{100 * mean:.1f}"
+def percent(mean: float, std: float, interval: list[float] | None = None) -> str:
+    """A proportion in percent, with the std over seeds when there is one and its 95 % interval
+    in brackets when it is known."""
+    text = f"{100 * mean:.1f} ± {100 * std:.1f}" if std > 0 else f"{100 * mean:.1f}"
+    return text if interval is None else f"{text} [{100 * interval[0]:.0f}, {100 * interval[1]:.0f}]"
 
 
 def markdown_table(results: dict[str, DefenderResult]) -> str:
-    """Defenders x (clean accuracy, ASR per attack), in percent, in the paper's layout; mean ± std
-    over seeds for a stochastic defender."""
+    """Defenders x (clean accuracy, ASR per attack, robust accuracy when known), in percent, in the
+    paper's layout; mean ± std over seeds for a stochastic defender, and each figure's 95 % Wilson
+    interval in brackets when its scenes are counted."""
     attacks = ordered_attacks(list(next(iter(results.values())).asr))
-    group = {name: ATTACKS[column_attack(name)].threat.replace("_", "-") if column_attack(name) else "adaptive"
-             for name in attacks}
-    lines = ["| defender | Acc (%) | " + " | ".join(f"{a.upper()} ({group[a]})" for a in attacks) + " |",
-             "| --- | ---: | " + " | ".join("---:" for _ in attacks) + " |"]
+    group = {name: ATTACKS[column_attack(name)].threat.replace("_", "-") if column_attack(name)
+             else NON_ATTACK_GROUPS.get(name, "adaptive") for name in attacks}
+    robust = any(result.robust_accuracy is not None for result in results.values())
+    lines = ["| defender | Acc (%) | " + " | ".join(f"{a.upper()} ({group[a]})" for a in attacks)
+             + (" | Robust acc (%)" if robust else "") + " |",
+             "| --- | ---: | " + " | ".join("---:" for _ in attacks) + (" | ---:" if robust else "") + " |"]
     for name, result in results.items():
-        cells = [percent(result.asr[a], result.asr_std.get(a, 0.0)) for a in attacks]
-        lines.append(f"| {name} | {percent(result.clean_accuracy, result.clean_accuracy_std)} | "
-                     + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n\nCells are ASR in %: the share of clean-correct scenes the attack turns wrong.\n"
+        cells = [percent(result.clean_accuracy, result.clean_accuracy_std, result.intervals.get("clean_accuracy"))]
+        cells += [percent(result.asr[a], result.asr_std.get(a, 0.0), result.intervals.get(a)) for a in attacks]
+        if robust:
+            cells.append("" if result.robust_accuracy is None else
+                         percent(result.robust_accuracy, 0.0, result.intervals.get("robust_accuracy")))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    scenes = max(result.scenes for result in results.values())
+    counted = (f" on {scenes} held-out scenes; in brackets the 95 % Wilson interval (about ±"
+               f"{100 * 1.96 * (0.25 / scenes) ** 0.5:.0f} points at 50 %)") if scenes else ""
+    worst = f" {WORST_COLUMNS}" if robust or set(NON_ATTACK_GROUPS) & set(attacks) else ""
+    return ("\n".join(lines) + f"\n\nCells are ASR in %: the share of clean-correct scenes the attack turns wrong"
+            f"{counted}.{worst}\n")
 
 
 def plot_accuracy_per_step(results: dict[str, DefenderResult], attack: str, path: Path) -> Path:
-    """Accuracy after each decision step, clean (dashed) and under `attack` (solid)."""
+    """Accuracy after each decision step, clean (dashed) and under `attack` (solid, with the 95 %
+    Wilson interval of each step's accuracy as error bars when the scenes are counted)."""
     figure, axis = plt.subplots(figsize=(6, 4))
     for name, result in results.items():
         steps = np.arange(len(result.clean_accuracy_per_step))
-        attacked = 100 * np.array(result.attacked_accuracy_per_step[attack])
-        (line,) = axis.plot(steps, attacked, marker="o", label=name)
+        accuracy = np.array(result.attacked_accuracy_per_step[attack])
+        bounds = np.array([wilson_interval(a * result.scenes, result.scenes) for a in accuracy]).T \
+            if result.scenes else np.stack([accuracy, accuracy])
+        errors = 100 * np.abs(bounds - accuracy)
+        (line, *_) = axis.errorbar(steps, 100 * accuracy, yerr=errors, marker="o", capsize=3, label=name)
         axis.plot(steps, 100 * np.array(result.clean_accuracy_per_step), linestyle="--", color=line.get_color())
     axis.set(xlabel="decision step t", ylabel="accuracy (%)",
-             title=f"accuracy along the steps (solid: {attack}, dashed: clean)")
+             title=f"accuracy along the steps (solid: {attack}, bars: 95 % interval; dashed: clean)")
     axis.set_xticks(range(max(len(r.clean_accuracy_per_step) for r in results.values())))
     axis.grid(alpha=0.3)
     axis.legend()

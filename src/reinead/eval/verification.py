@@ -94,6 +94,8 @@ def evaluate_verification(world: World, defenses: Sequence[Defense], attacks: di
             per_step[name].append(result.clean_accuracy_per_step)
             for field in ("asr", "asr_std", "attacked_accuracy_per_step", "attack_objective", "attack_cost"):
                 getattr(results[name], field).update({f"{mode}_{k}": v for k, v in getattr(result, field).items()})
+            results[name].intervals.update({f"{mode}_{k}": v for k, v in result.intervals.items() if k in result.asr})
+            results[name].scenes = result.scenes
     for name, rows in per_step.items():  # as many genuine as impostor pairs: the mean is over all pairs
         results[name].clean_accuracy_per_step = np.mean(rows, axis=0).tolist()
     summary = {name: {k: v for k, v in entry.items() if k not in MODES} for name, entry in calibration.items()}
@@ -108,7 +110,9 @@ def verification_sections(results: dict[str, DefenderResult]) -> dict[str, str]:
         halves = {name: replace(result, asr={k.removeprefix(prefix): v for k, v in result.asr.items()
                                              if k.startswith(prefix)},
                                 asr_std={k.removeprefix(prefix): v for k, v in result.asr_std.items()
-                                         if k.startswith(prefix)})
+                                         if k.startswith(prefix)},
+                                intervals={k.removeprefix(prefix): v for k, v in result.intervals.items()
+                                           if k.startswith(prefix)})
                   for name, result in results.items()}
         sections[f"{mode.capitalize()} (ASR %, accuracy by the LFW protocol)"] = markdown_table(halves)
     return sections
