@@ -6,7 +6,7 @@ without what git ignores, such as .venv), and the tests that must catch it run a
 first (the control). The script prints one line per mutation and exits non-zero if any mutation
 survives, that is if its tests still pass:
 
-    .venv/bin/python tests/mutations.py            # the control and the six mutations, about 4 minutes
+    .venv/bin/python tests/mutations.py            # the control and the seven mutations, about 8 minutes
     .venv/bin/python tests/mutations.py --list     # what they change
 
 It is not collected by pytest (no test_ prefix): it runs the suite, it is not part of it.
@@ -57,6 +57,10 @@ MUTATIONS = (
              (("previous = torch.as_tensor(applied, dtype=torch.float32)",
                "previous = action.detach().float()"),),
              ("tests/test_rollout.py",)),
+    Mutation("a resumed run keeps the log lines of the iterations it repeats", "src/reinead/pipeline.py",
+             (("    if not path.is_file():\n        return\n    done = {",
+               "    if True:\n        return\n    done = {"),),
+             ("tests/test_faults.py::test_a_killed_training_resumes_to_the_uninterrupted_run",)),
     Mutation("every scene reads the first scene's patch texture", "src/reinead/world/render.py",
              (("which = torch.zeros_like(on_patch) if patch_of is None else scene[on_patch]",
                "which = torch.zeros_like(on_patch)"),),

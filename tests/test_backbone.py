@@ -22,8 +22,13 @@ def test_weights_come_from_a_local_file(tmp_path):
     loaded = create_backbone("small_cnn", 3, tmp_path / "w.pt")
     assert all(torch.equal(a, b) for a, b in zip(source.state_dict().values(), loaded.state_dict().values(),
                                                  strict=True))
-    with pytest.raises(ConfigError, match="do not exist"):
+    with pytest.raises(ConfigError, match="does not exist"):
         create_backbone("small_cnn", 3, tmp_path / "missing.pt")
+    (tmp_path / "torn.pt").write_bytes((tmp_path / "w.pt").read_bytes()[:100])
+    with pytest.raises(ConfigError, match=r"torn\.pt is not a torch checkpoint"):
+        create_backbone("small_cnn", 3, tmp_path / "torn.pt")
+    with pytest.raises(ConfigError, match="does not fit this model"):  # weights of a 3-class head for 5 classes
+        create_backbone("small_cnn", 5, tmp_path / "w.pt")
 
 
 def test_unknown_backbone_is_refused():

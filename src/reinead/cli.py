@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -81,6 +82,7 @@ def command_demo(args: argparse.Namespace) -> None:
     folder = Path(args.out or (DEMO_DIR if args.task == "classification" else f"{DEMO_DIR}-{args.task}"))
     device = _device(args.device)
     config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set, args.task)
+    check_output_folder(folder)
     write_sheet(config.world, config.dynamics, folder / "contact_sheet.png", seed=config.seed)
     outcome = run_pipeline(config, folder, device=device)
     print()
@@ -89,6 +91,18 @@ def command_demo(args: argparse.Namespace) -> None:
         print(f"{title}\n\n{body}")
     files = ", ".join(sorted(path.name for path in folder.iterdir() if path.is_file() and path.suffix != ".jsonl"))
     print(f"demo: report written to {folder} ({files}) in {time.perf_counter() - start:.0f} s")
+
+
+def check_output_folder(folder: Path) -> None:
+    """Refuse, before any work, an output folder that cannot be one: an existing file, a path
+    under a file, or a place this user may not write."""
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(f"--out {folder} is a file, not a folder")
+    existing = next(parent for parent in (folder, *folder.parents) if parent.exists())
+    if not existing.is_dir():
+        raise ConfigError(f"--out {folder} lies under {existing}, which is a file")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {folder}: {existing} is not writable")
 
 
 def _device(name: str) -> str:
@@ -100,6 +114,10 @@ def _device(name: str) -> str:
         raise ConfigError(f"unknown device {name!r}: {error}") from error
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ConfigError(f"device {name!r} asked for, but this torch build sees no CUDA device")
+    if device.type == "cuda" and device.index is not None and device.index >= torch.cuda.device_count():
+        raise ConfigError(f"device {name!r} asked for, but this machine has {torch.cuda.device_count()} CUDA devices")
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"device {name!r} is not supported: give cpu, cuda or cuda:N")
     return name
 
 
@@ -117,6 +135,7 @@ def command_train(args: argparse.Namespace) -> None:
 
     folder = Path(args.out)
     config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set, args.task)
+    check_output_folder(folder)
     if (folder / "checkpoints").is_dir() and any((folder / "checkpoints").iterdir()) and not args.resume:
         raise ConfigError(f"{folder} already holds checkpoints: pass --resume to continue that run, "
                           "or choose another --out")
@@ -143,6 +162,7 @@ def command_attack(args: argparse.Namespace) -> None:
     params = {**preset_parameters(args.preset, args.attack), **dict(map(parse_assignment, args.set))}
     create_attack(args.attack, **params)  # refuses bad names and parameters before any work
     folder = Path(args.out or f"reports/attack/{args.attack}-{args.defense}")
+    check_output_folder(folder)
     trained, config = load_trained(Path(args.defender), _device(args.device))
     if config.task != "classification":
         raise ConfigError(f"reinead attack reports classification runs; {args.defender} is a {config.task} run: "
@@ -169,6 +189,7 @@ def command_evaluate(args: argparse.Namespace) -> None:
     if args.config:
         config = from_dict(EvaluateConfig, load_yaml(Path(args.config)), args.config, config)
     config = apply_overrides(EvaluateConfig, config, args.set)
+    check_output_folder(folder)
     device, log = _join(_device(args.device))
     demo = Path(args.demo or (f"{DEMO_DIR}-{args.task}" if other else DEMO_DIR))
     outcome = run_evaluation(config, folder, args.resume, device, log, demo_folder=demo)
@@ -311,6 +332,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.run(args)
     except ReineadError as error:
         print(f"reinead {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:  # the file system refused: say what and where, in one line
+        where = f": {error.filename}" if error.filename else ""
+        print(f"reinead {args.command}: error: {error.strerror or error}{where}", file=sys.stderr)
         return 2
     finally:
         leave()

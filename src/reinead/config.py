@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import types
 import typing
 from pathlib import Path
 from typing import Any
@@ -17,53 +18,83 @@ import yaml
 
 from reinead.errors import ConfigError
 
+TYPE_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "true or false", dict: "a mapping"}
+
 
 def _convert(kind: Any, value: Any, where: str) -> Any:
+    """`value` as the field's type `kind` (lists to tuples, integers to floats), or a ConfigError
+    that names the field and what it expects."""
     if dataclasses.is_dataclass(kind) and isinstance(value, dict):
         return from_dict(kind, value, where)
     origin = typing.get_origin(kind)
-    if origin is tuple and isinstance(value, list):
-        return tuple(value)
-    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+    if origin in (typing.Union, types.UnionType):
         options = [option for option in typing.get_args(kind) if option is not type(None)]
-        if value is None or len(options) != 1:
+        if value is None and len(options) < len(typing.get_args(kind)):
+            return None
+        if len(options) != 1:
             return value
         return _convert(options[0], value, where)
-    if kind is float and isinstance(value, int):
-        return float(value)
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{where} must be a list, got {value!r}")
+        args = typing.get_args(kind)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], item, f"{where}[{i}]") for i, item in enumerate(value))
+        if args and len(args) != len(value):
+            raise ConfigError(f"{where} must be a list of {len(args)} values, got {value!r}")
+        return tuple(_convert(arg, item, f"{where}[{i}]") for i, (arg, item) in enumerate(zip(args, value,
+                                                                                             strict=True)))
+    if origin is dict:
+        kind = dict
+    if kind in TYPE_NAMES:
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            return float(value)
+        if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
+            raise ConfigError(f"{where} must be {TYPE_NAMES[kind]}, got {value!r}")
     return value
 
 
 def from_dict(cls: type, data: dict, where: str = "config", base: Any = None) -> Any:
     """An instance of dataclass `cls` from a dict, on top of `base` (or the defaults)."""
     if not isinstance(data, dict):
-        raise ConfigError(f"{where} must be a mapping, got {type(data).__name__}")
+        raise ConfigError(f"{where or 'the config'} must be a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     names = {field.name for field in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
-        raise ConfigError(f"{where} has no field {', '.join(unknown)}; it has {', '.join(sorted(names))}")
+        raise ConfigError(f"{where or 'the config'} has no field {', '.join(unknown)}; "
+                          f"it has {', '.join(sorted(names))}")
     values = {}
     for name, value in data.items():
         current = getattr(base, name) if base is not None else None
+        field_name = f"{where}.{name}" if where else name
         if dataclasses.is_dataclass(hints[name]):
-            values[name] = from_dict(hints[name], value, f"{where}.{name}", current)
+            values[name] = from_dict(hints[name], value, field_name, current)
         else:
-            values[name] = _convert(hints[name], value, f"{where}.{name}")
+            values[name] = _convert(hints[name], value, field_name)
     try:
         return dataclasses.replace(base, **values) if base is not None else cls(**values)
-    except TypeError as error:
-        raise ConfigError(f"{where}: {error}") from error
+    except ConfigError:
+        raise  # the section's own checks name their field
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"{where or 'the config'}: {error}") from error
 
 
 def load_yaml(path: Path) -> dict:
     """The mapping in a YAML file, or a clear error."""
+    if path.is_dir():
+        raise ConfigError(f"config file {path} is a folder, not a file")
     if not path.is_file():
         raise ConfigError(f"config file {path} does not exist")
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as error:
-        raise ConfigError(f"config file {path} is not valid YAML: {error}") from error
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(error, "problem", None) or type(error).__name__
+        raise ConfigError(f"config file {path} is not valid YAML{where}: {problem}") from error
+    except UnicodeDecodeError as error:
+        raise ConfigError(f"config file {path} is not text (UTF-8): {error.reason}") from error
     if not isinstance(data, dict):
         raise ConfigError(f"config file {path} must hold a mapping of sections")
     return data
@@ -81,13 +112,20 @@ def parse_assignment(assignment: str) -> tuple[str, Any]:
 
 
 def apply_overrides(cls: type, base: Any, assignments: list[str]) -> Any:
-    """Apply `section.field=value` assignments (`parse_assignment`)."""
+    """Apply `section.field=value` assignments (`parse_assignment`) all together, so settings that
+    are only valid together (an attack set and the attack its figures use) may be given together."""
+    merged: dict = {}
     for assignment in assignments:
         key, value = parse_assignment(assignment)
-        for part in reversed(key.split(".")):
-            value = {part: value}
-        base = from_dict(cls, value, "override", base)
-    return base
+        parts = key.split(".")
+        node = merged
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"override {assignment!r} sets a field inside {part}, which another override sets")
+            node = child
+        node[parts[-1]] = value
+    return from_dict(cls, merged, "", base) if merged else base
 
 
 def to_dict(config: Any) -> dict:

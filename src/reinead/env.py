@@ -119,6 +119,20 @@ def with_geometry(dynamics: OrbitDynamics, name: str) -> OrbitDynamics:
     return replace(dynamics, **GEOMETRIES[name])
 
 
+def finite_pairs(values: Any, count: int, what: str) -> np.ndarray:
+    """`count` x 2 float64 pairs (camera states or actions, in degrees), or a ConfigError: a wrong
+    shape, or a NaN or an infinity, which would leave the camera nowhere for the rest of the episode."""
+    try:
+        pairs = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"{what} must be numbers, got {values!r}") from error
+    if pairs.size != 2 * count:
+        raise ConfigError(f"{what} must hold {count} x 2 values, got shape {pairs.shape}")
+    if not np.isfinite(pairs).all():
+        raise ConfigError(f"{what} must be finite, got {pairs.reshape(-1).tolist()}")
+    return pairs.reshape(count, 2)
+
+
 class OrbitEpisodes:
     """B episodes side by side: scenes, states, step counts and patch textures as arrays."""
 
@@ -154,12 +168,13 @@ class OrbitEpisodes:
             raise ConfigError(f"patch texture must be {size} x {size} x 3, got {tuple(texture.shape)}")
         self.patch_textures[i] = texture.permute(2, 0, 1)
         state = options.get("state", self.dynamics.initial_states(rng, 1)[0])
-        self.states[i] = np.clip(np.asarray(state, dtype=np.float64), self.dynamics.low, self.dynamics.high)
+        state = finite_pairs(state, 1, "reset state (yaw, pitch)")[0]
+        self.states[i] = np.clip(state, self.dynamics.low, self.dynamics.high)
         self.steps[i] = 0
 
     def move(self, actions: np.ndarray) -> np.ndarray:
         """Apply B actions; returns which episodes reached the horizon (truncation)."""
-        self.states = self.dynamics.transition(self.states, np.asarray(actions, dtype=np.float64))
+        self.states = self.dynamics.transition(self.states, finite_pairs(actions, len(self.states), "actions"))
         self.steps += 1
         return self.steps >= self.dynamics.horizon
 
@@ -239,7 +254,7 @@ class EmbodiedEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._single()
 
     def step(self, action: np.ndarray):
-        truncated = bool(self._episodes.move(np.asarray(action).reshape(1, 2))[0])
+        truncated = bool(self._episodes.move(finite_pairs(action, 1, "action (d_yaw, d_pitch)"))[0])
         observation, info = self._single()
         return observation, 0.0, False, truncated, info
 
@@ -288,7 +303,7 @@ class EmbodiedVectorEnv(gym.vector.VectorEnv):
         return self._observe()
 
     def step(self, actions: np.ndarray):
-        actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 2).copy()
+        actions = finite_pairs(actions, self.num_envs, "actions").copy()
         restarting = self._ended.copy()
         actions[restarting] = 0.0
         truncated = self._episodes.move(actions)

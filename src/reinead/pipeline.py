@@ -16,22 +16,23 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from reinead.attacks import check_attacks
 from reinead.config import apply_overrides, from_dict, load_yaml, to_dict
 from reinead.defenses.base import Defense, Undefended
 from reinead.defenses.random_movement import RandomMovement
 from reinead.defenses.rein_ead import ReinEAD
 from reinead.distributed import gather, on_main, ranks
 from reinead.env import OrbitDynamics, with_geometry
-from reinead.errors import ConfigError
+from reinead.errors import ConfigError, check_at_least, warn
 from reinead.eval.evaluate import HeldOutScenes, held_out_scenes
 from reinead.eval.report import results_json
 from reinead.eval.tasks import episode_figure, evaluate_task, task_table, write_task_report
-from reinead.io import write_atomically
+from reinead.io import load_checkpoint, load_state, write_atomically
 from reinead.models.backbone import Backbone, create_backbone, freeze
 from reinead.models.defender import ActiveDefender, DefenderConfig
 from reinead.tasks import TASKS, Task, create_task
 from reinead.train.backbone import BackboneConfig, train_backbone
-from reinead.train.checkpoint import Resumable
+from reinead.train.checkpoint import Resumable, partial_every, saved_iterations
 from reinead.train.oapa import OAPAConfig, PatchBank, build_patch_bank
 from reinead.train.offline import OfflineConfig, train_offline
 from reinead.train.online import OnlineConfig, train_online
@@ -84,6 +85,9 @@ class RunConfig:
             check_fraction(fraction)
         for name in self.further_geometries:
             with_geometry(self.dynamics, name)
+        check_attacks(self.attacks)
+        check_at_least(1, **{k: v for k, v in (("test_limit", self.test_limit), ("block_limit", self.block_limit))
+                             if v is not None})
 
 
 PRESETS: dict[str, RunConfig] = {
@@ -234,8 +238,8 @@ class Checkpoints:
         path = self.path(name)
         if not path.is_file():
             return None
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        if state.get("config") != self.stage_config(stage):
+        state = load_checkpoint(path, f"{name} checkpoint", ("config",))
+        if state["config"] != self.stage_config(stage):
             raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
         return state
 
@@ -278,6 +282,32 @@ def perception_backbone(config: RunConfig, world: World) -> Backbone:
     return pretraining.bind(create_backbone(config.backbone.name, pretraining.num_outputs), world)[1]
 
 
+def trim_metrics(path: Path, checkpoints: Checkpoints) -> None:
+    """Cut `metrics.jsonl` back to what the checkpoints hold, so that a resumed run, which repeats
+    the iterations after its last partial checkpoint, logs none of them twice, and a run in a
+    folder with a stale log starts a clean one: a finished stage keeps its lines, a phase with a
+    partial checkpoint after k iterations its first k, anything else none. A torn last line (a
+    kill mid-write) is dropped with a warning."""
+    if not path.is_file():
+        return
+    done = {stage: checkpoints.path(name).is_file() for stage, name in
+            (("backbone", "backbone"), ("offline", "defender_offline"), ("online", "defender_online"))}
+    partial = {phase: saved_iterations(checkpoints.path(f"{phase}_partial")) for phase in ("offline", "online")}
+    lines, kept = path.read_text().splitlines(), []
+    for number, line in enumerate(lines, 1):
+        try:
+            entry = json.loads(line)
+        except json.JSONDecodeError:
+            warn(f"{path} line {number} is torn (a kill mid-write?): dropped")
+            continue
+        stage = entry.get("phase") if isinstance(entry, dict) else None
+        if stage not in done or done[stage] or (stage in partial and entry.get("iteration", partial[stage])
+                                                  < partial[stage]):
+            kept.append(line)
+    if len(kept) != len(lines):
+        write_atomically(path, lambda target: target.write_text("".join(f"{line}\n" for line in kept)))
+
+
 def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = print,
                  device: str = "cpu") -> Trained:
     """Backbone, OAPA, offline and online phases; each stage reuses its checkpoint when there is one,
@@ -285,6 +315,8 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     the renderer always runs on the CPU."""
     folder.mkdir(parents=True, exist_ok=True)
     checkpoints = Checkpoints(folder / "checkpoints", config)
+    if ranks().main:
+        trim_metrics(folder / "metrics.jsonl", checkpoints)
 
     def record(entry: dict) -> None:
         if ranks().main:
@@ -330,7 +362,8 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
         stage = time.perf_counter()
         saved = checkpoints.load(f"defender_{phase}", phase)
         if saved is None:
-            partial = Resumable(checkpoints.path(f"{phase}_partial"), config=checkpoints.stage_config(phase))
+            partial = Resumable(checkpoints.path(f"{phase}_partial"), partial_every(phase_config.iterations),
+                                checkpoints.stage_config(phase))
             train(world, backbone, defender, task, bank, config.dynamics, config.dynamics.horizon, phase_config,
                   rng, generator, record, partial)
             seconds[phase] = time.perf_counter() - stage
@@ -381,7 +414,7 @@ def share_stages(source: Path, target: Path, config: RunConfig) -> None:
     for name, stage in (("backbone", "backbone"), ("patch_bank", "patch_bank"), ("defender_offline", "offline")):
         path = Checkpoints(source / "checkpoints", config).path(name)
         if path.is_file() and not mine.path(name).is_file() and \
-                torch.load(path, weights_only=True).get("config") == mine.stage_config(stage):
+                load_checkpoint(path, f"{name} checkpoint", ("config",))["config"] == mine.stage_config(stage):
             write_atomically(mine.path(name), lambda copy, path=path: copy.write_bytes(path.read_bytes()))
 
 
@@ -404,18 +437,16 @@ def load_trained(path: Path, device: str = "cpu") -> tuple[Trained, RunConfig]:
     if not file.is_file():
         raise ConfigError(f"no defender checkpoint at {path}: give a run folder (reinead train --out, "
                           "reinead demo --out) or its checkpoints/defender_online.pt")
-    saved = torch.load(file, map_location="cpu", weights_only=True)
-    if "config" not in saved or "state" not in saved:
-        raise ConfigError(f"{file} is not a defender checkpoint of reinead")
+    saved = load_checkpoint(file, "defender checkpoint", ("config", "state"))
     config = from_dict(RunConfig, saved["config"], str(file))
     backbone_file = file.parent / "backbone.pt"
     if not backbone_file.is_file():
         raise ConfigError(f"{file} needs the backbone checkpoint beside it, {backbone_file}, which is missing")
     world = World(config.world)
-    task, backbone, metrics = restore_backbone(torch.load(backbone_file, map_location="cpu", weights_only=True),
+    task, backbone, metrics = restore_backbone(load_checkpoint(backbone_file, "backbone checkpoint", ("state",)),
                                                config, world, device)
     defender = build_defender(world, backbone, config, task.num_outputs).to(device)
-    defender.load_state_dict(saved["state"])
+    load_state(defender, saved["state"], file, "defender checkpoint")
     return Trained(world, task, backbone, None, defender.eval(), metrics, {}), config
 
 

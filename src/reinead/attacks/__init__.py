@@ -22,6 +22,6 @@ from reinead.attacks import (  # noqa: F401  (each module registers its attacks)
     uap,
     usp,
 )
-from reinead.attacks.base import ATTACKS, THREATS, Attack, AttackResult, AttackTarget, create_attack
+from reinead.attacks.base import ATTACKS, THREATS, Attack, AttackResult, AttackTarget, check_attacks, create_attack
 
-__all__ = ["ATTACKS", "THREATS", "Attack", "AttackResult", "AttackTarget", "create_attack"]
+__all__ = ["ATTACKS", "THREATS", "Attack", "AttackResult", "AttackTarget", "check_attacks", "create_attack"]

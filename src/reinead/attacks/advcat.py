@@ -17,8 +17,9 @@ from dataclasses import dataclass
 import torch
 
 from reinead.attacks.ascent import adam_ascent
-from reinead.attacks.base import AttackTarget, check_positive, register
+from reinead.attacks.base import AttackTarget, register
 from reinead.attacks.eot import ParametrisedEoT
+from reinead.errors import check_positive
 
 
 def kmeans(points: torch.Tensor, clusters: int, generator: torch.Generator, iterations: int = 10) -> torch.Tensor:

@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from reinead.config import from_dict
 from reinead.defenses.base import Defense
 from reinead.errors import ConfigError
 from reinead.memory import PeakMemory
@@ -146,6 +147,17 @@ def register(cls: type[Attack]) -> type[Attack]:
     return cls
 
 
+def check_attacks(attacks: object, where: str = "attacks") -> None:
+    """Refuse, before anything runs, an attack set that could not be built: not a mapping of
+    registered names to parameter mappings, or parameters an attack refuses."""
+    if not isinstance(attacks, dict):
+        raise ConfigError(f"{where} must be a mapping of attack names to their parameters, got {attacks!r}")
+    for name, params in attacks.items():
+        if not isinstance(params, dict):
+            raise ConfigError(f"{where}.{name} must be a mapping of parameters, got {params!r}")
+        create_attack(name, **params)
+
+
 def create_attack(name: str, **params: object) -> Attack:
     """Build a registered attack; unknown names and parameters are refused clearly."""
     if name not in ATTACKS:
@@ -155,11 +167,4 @@ def create_attack(name: str, **params: object) -> Attack:
     unknown = sorted(set(params) - known)
     if unknown:
         raise ConfigError(f"attack {name} has no parameter {', '.join(unknown)}; it takes {', '.join(sorted(known))}")
-    return cls(**params)
-
-
-def check_positive(**values: float) -> None:
-    """Refuse any value that is not > 0, naming it."""
-    for key, value in values.items():
-        if not value > 0:
-            raise ConfigError(f"{key} must be positive, got {value}")
+    return from_dict(cls, dict(params), f"attack {name}")  # each value of its field's type, then its own checks

@@ -19,8 +19,8 @@ import torch
 import torch.nn.functional as F
 
 from reinead.attacks.ascent import SignGradientAttack
-from reinead.attacks.base import AttackTarget, check_positive, register
-from reinead.errors import ConfigError
+from reinead.attacks.base import AttackTarget, register
+from reinead.errors import ConfigError, check_positive
 
 
 def augment(images: torch.Tensor, shift: float, rotation: float, generator: torch.Generator) -> torch.Tensor:

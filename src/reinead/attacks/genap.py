@@ -22,8 +22,9 @@ import torch
 from torch import nn
 
 from reinead.attacks.ascent import adam_ascent
-from reinead.attacks.base import check_positive, register
+from reinead.attacks.base import register
 from reinead.attacks.eot import ParametrisedEoT
+from reinead.errors import check_positive
 
 
 class PriorGenerator(nn.Module):

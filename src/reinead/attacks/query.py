@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from reinead.attacks.base import Attack, AttackTarget, Optimised, check_positive
-from reinead.errors import ConfigError
+from reinead.attacks.base import Attack, AttackTarget, Optimised
+from reinead.errors import ConfigError, check_positive
 
 
 @dataclass

@@ -19,6 +19,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from reinead.attacks import check_attacks
 from reinead.attacks.presets import QUICK
 from reinead.config import to_dict
 from reinead.defenses.base import Defense
@@ -29,12 +30,12 @@ from reinead.defenses.pad import PAD
 from reinead.defenses.patchzero import PatchZero
 from reinead.defenses.sac import SAC
 from reinead.distributed import barrier, on_main, ranks
-from reinead.errors import ConfigError
+from reinead.errors import ConfigError, check_at_least
 from reinead.eval.ablation import run_ablation
 from reinead.eval.evaluate import HeldOutScenes, evaluate
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
 from reinead.eval.tasks import episode_figure, evaluate_task, write_task_report
-from reinead.io import write_atomically, write_json
+from reinead.io import load_checkpoint, load_state, write_atomically, write_json
 from reinead.models.backbone import freeze
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 from reinead.pipeline import PRESETS as RUN_PRESETS
@@ -98,6 +99,9 @@ class EvaluateConfig:
     iterations: tuple[int, ...] = (5, 10, 20, 40)
 
     def __post_init__(self) -> None:
+        check_attacks(self.attacks)
+        if self.test_limit is not None:
+            check_at_least(1, test_limit=self.test_limit)
         unknown = sorted(set(self.defenders) - set(DEFENDERS))
         if unknown:
             raise ConfigError(f"unknown defenders {', '.join(unknown)}; choose from {', '.join(DEFENDERS)}")
@@ -135,11 +139,11 @@ def trained_once(path: Path, config: dict, train: Callable[[], tuple[nn.Module, 
 
     if not path.is_file():
         on_main(make)
-    saved = torch.load(path, map_location="cpu", weights_only=True)
+    saved = load_checkpoint(path, "baseline checkpoint", ("config", "state", "metrics", "seconds"))
     if saved["config"] != config:
         raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
     model = build()
-    model.load_state_dict(saved["state"])
+    load_state(model, saved["state"], path, "baseline checkpoint")
     return model, saved["metrics"], saved["seconds"]
 
 
@@ -312,7 +316,7 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
         return {"table": table, "results": results, "seconds": seconds}
     swept = extra["sweeps"]
     figures = folder / "figures"
-    shared = torch.load(folder / "grid" / "patches" / f"{config.figure_attack}.pt", weights_only=True)
+    shared = load_checkpoint(folder / "grid" / "patches" / f"{config.figure_attack}.pt", "patch file", ("patches",))
     landscape_figure(defenses, data, shared["patches"], config, figures / "loss_landscape.png")
     labels = {"patch_fraction": "patch size (share of the front-view box)", "patch_shape": "patch shape",
               "iterations": "attack iterations"}

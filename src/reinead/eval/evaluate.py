@@ -42,8 +42,9 @@ from reinead.attacks import ATTACKS, AttackResult, AttackTarget, create_attack
 from reinead.attacks.base import AttackCost
 from reinead.defenses.base import Defense
 from reinead.distributed import barrier, gather, ranks
+from reinead.errors import warn
 from reinead.eval.intervals import wilson_interval
-from reinead.io import write_atomically
+from reinead.io import load_checkpoint, write_atomically
 from reinead.progress import progress
 from reinead.tasks.base import Task
 from reinead.world.world import World
@@ -216,9 +217,13 @@ class Grid:
         writes between the two barriers), so they deal out the same missing units."""
         barrier()
         for path in sorted(self.folder.glob("cells*.jsonl")) if self.folder is not None else ():
-            for line in path.read_text().splitlines():
-                if line.strip():
-                    cell = Cell(**json.loads(line))
+            for number, line in enumerate(path.read_text().splitlines(), 1):
+                try:
+                    cell = Cell(**json.loads(line)) if line.strip() else None
+                except (json.JSONDecodeError, TypeError):
+                    warn(f"{path} line {number} is torn or foreign (a kill mid-write?): that cell runs again")
+                    continue
+                if cell is not None:
                     self.cells[cell.defense, cell.attack] = cell
         barrier()
 
@@ -238,7 +243,7 @@ class Grid:
         path = self._patch_file(name)
         if path is None or not path.is_file():
             return None
-        saved = torch.load(path, weights_only=True, map_location="cpu")
+        saved = load_checkpoint(path, "patch file", ("patches", "objective", "history", "cost"))
         return AttackResult(saved["patches"], saved["objective"], saved["history"], AttackCost(**saved["cost"]))
 
     def shared_patches(self, name: str, make: Callable[[], AttackResult]) -> AttackResult:

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from reinead.errors import ConfigError
+from reinead.io import load_checkpoint, load_state
 
 
 class Backbone(nn.Module):
@@ -108,9 +109,7 @@ def create_backbone(name: str, num_outputs: int, weights: str | Path | None = No
         raise ConfigError(f"unknown backbone {name!r}; choose from {', '.join(BACKBONES)} or timm:NAME")
     if weights is not None:
         path = Path(weights)
-        if not path.is_file():
-            raise ConfigError(f"backbone weights {path} do not exist")
-        backbone.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+        load_state(backbone, load_checkpoint(path, "backbone weights"), path, "backbone weights")
     return backbone
 
 

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from reinead.env import OrbitDynamics
+from reinead.errors import check_at_least, check_positive
 from reinead.models.backbone import Backbone, create_backbone
 from reinead.progress import progress
 from reinead.tasks.base import Task
@@ -41,6 +42,12 @@ class BackboneConfig:
     lr: float = 2e-3
     weight_decay: float = 5e-4
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        check_at_least(1, **{"backbone.epochs": self.epochs, "backbone.views_per_instance": self.views_per_instance,
+                             "backbone.batch_size": self.batch_size})
+        check_positive(**{"backbone.lr": self.lr})
+        check_at_least(0, **{"backbone.weight_decay": self.weight_decay})
 
 
 def render_clean(world: World, split: str, indices: np.ndarray, states: np.ndarray,

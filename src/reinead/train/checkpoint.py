@@ -16,8 +16,10 @@ import numpy as np
 import torch
 
 from reinead.distributed import gather, ranks
-from reinead.errors import ConfigError
-from reinead.io import write_atomically
+from reinead.errors import ConfigError, warn
+from reinead.io import load_checkpoint, load_state, write_atomically
+
+PARTIAL_KEYS = ("iteration", "config", "rng", "generator", "model", "optimizer")
 
 
 @dataclass(frozen=True)
@@ -29,21 +31,40 @@ class Resumable:
     config: dict = field(default_factory=dict)
 
 
+def partial_every(iterations: int, most: int = 25) -> int:
+    """How often a phase of `iterations` writes its partial state: five times over the phase, at
+    most every `most` iterations, at least every iteration, so a short phase (the tiny preset's)
+    can resume mid-way too."""
+    return max(1, min(most, iterations // 5))
+
+
 def resume_state(resumable: Resumable | None, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
                  rng: np.random.Generator, generator: torch.Generator) -> int:
     """Load a partial state if there is one; returns the iteration to start at."""
     if resumable is None or not resumable.path.is_file():
         return 0
-    state = torch.load(resumable.path, map_location="cpu", weights_only=True)
-    if state.get("config") != resumable.config:
+    try:
+        state = load_checkpoint(resumable.path, "partial checkpoint", PARTIAL_KEYS)
+    except ConfigError as error:  # a kill mid-write cannot cause this (writes are atomic); a damaged disk can
+        warn(f"{error}; the phase starts again from its first iteration")
+        return 0
+    if state["config"] != resumable.config:
         raise ConfigError(f"{resumable.path} was made with another config: use another output folder or delete it")
     if len(state["rng"]) != ranks().size:
         raise ConfigError(f"{resumable.path} was written by {len(state['rng'])} processes; resume it with as many")
-    model.load_state_dict(state["model"])
-    optimizer.load_state_dict(state["optimizer"])
+    load_state(model, state["model"], resumable.path, "partial checkpoint")
+    load_state(optimizer, state["optimizer"], resumable.path, "partial checkpoint")
     rng.bit_generator.state = state["rng"][ranks().rank]
     generator.set_state(state["generator"][ranks().rank])
     return int(state["iteration"])
+
+
+def saved_iterations(path: Path) -> int:
+    """How many iterations the partial checkpoint at `path` holds (0 when it is missing or unreadable)."""
+    try:
+        return int(load_checkpoint(path, "partial checkpoint", PARTIAL_KEYS)["iteration"]) if path.is_file() else 0
+    except ConfigError:
+        return 0
 
 
 def snapshot(resumable: Resumable | None, iteration: int, model: torch.nn.Module, optimizer: torch.optim.Optimizer,

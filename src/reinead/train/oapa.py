@@ -9,7 +9,7 @@ adversarial patterns without generating any during training.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +18,8 @@ import torch
 from reinead.attacks import AttackTarget, create_attack
 from reinead.defenses.base import Defense, Undefended
 from reinead.env import OrbitDynamics
-from reinead.errors import ConfigError
-from reinead.io import write_atomically
+from reinead.errors import ConfigError, check_at_least, check_positive, check_within
+from reinead.io import load_checkpoint, write_atomically
 from reinead.models.backbone import Backbone
 from reinead.progress import progress
 from reinead.tasks.base import Task
@@ -59,6 +59,12 @@ class OAPAConfig:
     def __post_init__(self) -> None:
         if self.views not in VIEWS:
             raise ConfigError(f"unknown OAPA views {self.views!r}; choose from {', '.join(VIEWS)}")
+        if self.attack not in ("pgd", "fgsm"):
+            raise ConfigError(f"unknown oapa.attack {self.attack!r}; choose from pgd, fgsm")
+        check_at_least(1, **{"oapa.steps": self.steps, "oapa.patches_per_instance": self.patches_per_instance,
+                             "oapa.batch_size": self.batch_size})
+        check_within(0, 1, **{"oapa.alpha": self.alpha})
+        check_positive(**{"oapa.alpha": self.alpha})
 
     def attack_params(self) -> dict[str, float | int]:
         return {"steps": 1, "alpha": 1.0} if self.attack == "fgsm" else {"steps": self.steps, "alpha": self.alpha}
@@ -91,9 +97,7 @@ class PatchBank:
 
     @classmethod
     def load(cls, path: Path) -> PatchBank:
-        if not path.is_file():
-            raise ConfigError(f"patch bank {path} does not exist")
-        return cls(**torch.load(path, map_location="cpu", weights_only=True))
+        return cls(**load_checkpoint(path, "patch bank", tuple(field.name for field in fields(cls))))
 
     def patch_for(self, scene: int, rng: np.random.Generator) -> torch.Tensor:
         """One of the scene's bank patches, chosen at random."""

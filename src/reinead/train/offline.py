@@ -16,6 +16,7 @@ import torch
 
 from reinead.distributed import average_gradients, share
 from reinead.env import OrbitDynamics
+from reinead.errors import check_at_least, check_positive, check_within
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
 from reinead.progress import progress
@@ -45,6 +46,13 @@ class OfflineConfig:
     lr: float = 1e-3
     entropy_weight: float = 0.1
     r_patch: float = 0.8
+
+    def __post_init__(self) -> None:
+        check_at_least(0, **{"offline.iterations": self.iterations})
+        check_at_least(1, **{"offline.batch": self.batch})
+        check_positive(**{"offline.lr": self.lr})
+        check_at_least(0, **{"offline.entropy_weight": self.entropy_weight})
+        check_within(0, 1, **{"offline.r_patch": self.r_patch})
 
 
 def train_offline(world: World, backbone: Backbone, defender: ActiveDefender, task: Task, bank: PatchBank | None,

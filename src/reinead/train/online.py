@@ -18,6 +18,7 @@ import torch
 from reinead.defenses.rein_ead import ReinEAD
 from reinead.distributed import average_gradients, share
 from reinead.env import OrbitDynamics
+from reinead.errors import ConfigError, check_at_least, check_positive, check_within
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
 from reinead.progress import progress
@@ -29,7 +30,7 @@ from reinead.train.gae import generalized_advantage_estimate
 from reinead.train.oapa import PatchBank, refresh_patch_bank
 from reinead.train.perception import perception_objective
 from reinead.train.ppo import normalize_advantages, policy_loss, value_loss
-from reinead.train.rewards import compute_rewards
+from reinead.train.rewards import REWARDS, compute_rewards
 from reinead.world.world import World
 
 
@@ -79,6 +80,20 @@ class OnlineConfig:
     refresh_every: int = 0
     refresh_count: int = 128
     refresh_steps: int = 10
+
+    def __post_init__(self) -> None:
+        named = {f"online.{key}": value for key, value in vars(self).items()}
+        check_at_least(0, **{k: named[k] for k in ("online.iterations", "online.refresh_every",
+                                                   "online.entropy_weight", "online.value_weight")})
+        check_at_least(1, **{k: named[k] for k in ("online.batch", "online.updates", "online.minibatches",
+                                                   "online.refresh_count", "online.refresh_steps")})
+        check_positive(**{k: named[k] for k in ("online.lr", "online.policy_lr", "online.clip")})
+        check_within(0, 1, **{k: named[k] for k in ("online.gamma", "online.gae_lambda", "online.r_patch",
+                                                    "online.kappa")})
+        if self.reward not in REWARDS:
+            raise ConfigError(f"unknown online.reward {self.reward!r}; choose from {', '.join(REWARDS)}")
+        if self.minibatches > self.batch:
+            raise ConfigError(f"online.minibatches ({self.minibatches}) cannot exceed online.batch ({self.batch})")
 
 
 def episode_rewards(task: Task, trajectory: Trajectory, labels: torch.Tensor, config: OnlineConfig) -> torch.Tensor:

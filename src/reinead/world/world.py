@@ -87,6 +87,19 @@ def open_library(config: WorldConfig) -> AssetLibrary:
     return MeshFolderLibrary(Path(config.source), config.test_fraction, config.seed, config.texture_size)
 
 
+def check_texture_values(textures: torch.Tensor, name: str) -> None:
+    """Refuse textures that are not a float tensor of finite values in [0, 1]."""
+    if not isinstance(textures, torch.Tensor) or not textures.is_floating_point():
+        raise ConfigError(f"{name} must be a float tensor, got {type(textures).__name__}"
+                          + (f" of {textures.dtype}" if isinstance(textures, torch.Tensor) else ""))
+    with torch.no_grad():
+        if not torch.isfinite(textures).all():
+            raise ConfigError(f"{name} hold NaN or infinite values")
+        low, high = float(textures.min()), float(textures.max())
+    if low < 0 or high > 1:
+        raise ConfigError(f"{name} must lie in [0, 1], got values in [{low:.3g}, {high:.3g}]")
+
+
 class World:
     """Scenes of a library, rendered from camera states."""
 
@@ -168,7 +181,16 @@ class World:
         patch_textures: torch.Tensor | None = None,
         object_textures: torch.Tensor | None = None,
     ) -> RenderOutput:
-        """Render B scenes from B states (yaw, pitch in degrees); see `Renderer.render`."""
+        """Render B scenes from B states (yaw, pitch in degrees); see `Renderer.render`. Textures
+        must be finite and in [0, 1] (refused otherwise: a render would not be an image), states
+        finite."""
+        if len(scenes) == 0:
+            raise ConfigError("nothing to render: give at least one scene")
+        for name, textures in (("patch textures", patch_textures), ("object textures", object_textures)):
+            if textures is not None:
+                check_texture_values(textures, name)
+        if not torch.isfinite(torch.as_tensor(states, dtype=torch.float64)).all():
+            raise ConfigError("camera states must be finite (yaw, pitch in degrees)")
         return self.renderer.render(scenes, states, patch_textures, object_textures)
 
     def front_patch_pixels(self, scene: Scene) -> float:

@@ -1,0 +1,88 @@
+"""Faults: a training and an evaluation killed (SIGKILL) at several points, then resumed, end exactly
+where an uninterrupted run ends, with no log line twice."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+TRAIN = ("train", "--preset", "tiny", "--set", "world.image_size=32", "--set", "online.iterations=10")
+"""Partial checkpoints every 4 offline (of 20) and every 2 online (of 10) iterations."""
+EVALUATE = ("evaluate", "--preset", "tiny", "--set", "run.world.image_size=32", "--set", "seeds=1",
+            "--set", "attacks={\"mim\": {\"steps\": 2}, \"usp\": {\"steps\": 1, \"samples\": 1}}",
+            "--set", "figure_attack=mim", "--set", "iterations=[1]", "--set", "patch_fractions=[0.3]",
+            "--set", "patch_shapes=[\"star\"]")
+
+
+def command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "reinead", *args]
+
+
+def run(*args: str, cwd: Path) -> None:
+    result = subprocess.run(command(*args), capture_output=True, text=True, cwd=cwd, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+
+
+def kill_when(args: tuple[str, ...], cwd: Path, ready) -> None:
+    """Start the command and SIGKILL it as soon as `ready()` holds (it must hold before the end)."""
+    process = subprocess.Popen(command(*args), cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        while not ready():
+            assert process.poll() is None, "the run ended before the kill point"
+            time.sleep(0.02)
+        process.send_signal(signal.SIGKILL)
+    finally:
+        process.wait()
+
+
+def states(folder: Path) -> dict[str, torch.Tensor]:
+    return torch.load(folder / "checkpoints" / "defender_online.pt", weights_only=True)["state"]
+
+
+def metrics(folder: Path) -> list[dict]:
+    return [json.loads(line) for line in (folder / "metrics.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("phase", "iteration"), [("offline", 5), ("online", 3)])
+def test_a_killed_training_resumes_to_the_uninterrupted_run(tmp_path, phase, iteration):
+    """Killed once the phase has logged an iteration beyond its last partial checkpoint (so the
+    resumed run repeats it), the run resumes to the uninterrupted run's defender and log."""
+    run(*TRAIN, "--out", "whole", cwd=tmp_path)
+    log = tmp_path / "killed" / "metrics.jsonl"
+
+    def past_the_checkpoint() -> bool:
+        return log.is_file() and any(line.get("phase") == phase and line.get("iteration") == iteration
+                                     for line in map(json.loads, log.read_text().splitlines()[:-1]))
+
+    kill_when((*TRAIN, "--out", "killed"), tmp_path, past_the_checkpoint)
+    assert not (tmp_path / "killed" / "checkpoints" / "defender_online.pt").exists()  # killed mid-way
+    run(*TRAIN, "--out", "killed", "--resume", cwd=tmp_path)
+    whole, resumed = states(tmp_path / "whole"), states(tmp_path / "killed")
+    assert all(torch.equal(whole[name], resumed[name]) for name in whole)  # bit-identical on the CPU
+    assert metrics(tmp_path / "killed") == metrics(tmp_path / "whole")  # every line once, the same lines
+
+
+@pytest.mark.slow
+def test_a_killed_evaluation_resumes_to_the_uninterrupted_one(tmp_path):
+    run(*EVALUATE, "--out", "whole", cwd=tmp_path)
+    cells = tmp_path / "killed" / "grid" / "cells.jsonl"
+
+    def some_cells() -> bool:
+        return cells.is_file() and len(cells.read_text().splitlines()) >= 8
+
+    kill_when((*EVALUATE, "--out", "killed"), tmp_path, some_cells)
+    run(*EVALUATE, "--out", "killed", "--resume", cwd=tmp_path)
+    whole, resumed = (json.loads((tmp_path / name / "results.json").read_text())["defenders"]
+                      for name in ("whole", "killed"))
+    for name, figures in whole.items():
+        assert resumed[name]["asr"] == figures["asr"] and resumed[name]["clean_accuracy"] == figures["clean_accuracy"]
+    lines = cells.read_text().splitlines()
+    assert len({(json.loads(line)["defense"], json.loads(line)["attack"]) for line in lines}) == len(lines)
