@@ -211,3 +211,23 @@ def test_metrics_are_cut_back_to_the_checkpoints(tmp_path, capsys):
     kept = [json.loads(line) for line in metrics.read_text().splitlines()]
     assert kept == lines[:4]  # the backbone's line, offline iterations 0, 1 and 2
     assert "line 8 is torn" in capsys.readouterr().err
+
+
+def test_a_nan_stops_the_phase_in_one_line_before_the_step(trained_run):
+    """A NaN in the defender's parameters makes the loss NaN: the offline phase stops at that
+    iteration, naming it, and the optimiser never steps on it."""
+    import copy
+
+    from reinead.errors import TrainingError
+    from reinead.train.offline import OfflineConfig, train_offline
+
+    trained, defenses = trained_run
+    defender = copy.deepcopy(trained.defender)
+    poisoned = defender.perception_parameters()[0]
+    with torch.no_grad():
+        poisoned.view(-1)[0] = float("nan")
+    others = [p.clone() for p in defender.perception_parameters()[1:]]
+    with pytest.raises(TrainingError, match=r"the offline phase met a NaN or an infinity .* at iteration 0"):
+        train_offline(trained.world, trained.backbone, defender, trained.task, None, defenses["rein_ead"].dynamics, 2,
+                      OfflineConfig(iterations=3, batch=4), np.random.default_rng(0), torch.Generator())
+    assert all(torch.equal(a, b) for a, b in zip(others, defender.perception_parameters()[1:], strict=True))

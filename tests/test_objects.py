@@ -103,3 +103,28 @@ def test_one_shade_is_the_plain_world():
         ProceduralLibrary(shades=5)
     with pytest.raises(ConfigError, match="shades split the embedded classes"):
         WorldConfig(source="/data/meshes", shades=2)
+
+
+def test_the_world_keeps_a_bounded_number_of_built_objects():
+    """Walking through 12 scenes with room for 4, the caches never hold more than 4; a forgotten
+    scene is built again identical, down to its render."""
+    import torch
+
+    from reinead.world.cache import BoundedCache
+    from reinead.world.world import World
+
+    world = World(WorldConfig(classes=("mug", "car", "tree"), train_instances=4, test_instances=1, image_size=32),
+                  cache_capacity=4)
+    texture = torch.rand(3, 8, 8, generator=torch.Generator().manual_seed(0))
+    first = world.render([world.scene("train", 0)], np.zeros((1, 2)), texture).image
+    for index in range(12):
+        world.scene("train", index)
+        assert len(world._scenes) <= 4 and len(world.library._assets) <= 4
+    again = world.render([world.scene("train", 0)], np.zeros((1, 2)), texture).image
+    assert torch.equal(first, again)
+    cache = BoundedCache(2)
+    for key in ("a", "b", "a", "c"):  # "b" is the least recently used when "c" arrives
+        cache.get(key, lambda key=key: key.upper())
+    assert list(cache._values) == ["a", "c"]
+    with pytest.raises(ConfigError, match="cache_capacity must be at least 1"):
+        BoundedCache(0)

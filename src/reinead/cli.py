@@ -200,7 +200,7 @@ def command_evaluate(args: argparse.Namespace) -> None:
 
 
 def command_bench(args: argparse.Namespace) -> None:
-    from reinead.bench import bench_attacks, bench_defender, bench_render, bench_scale
+    from reinead.bench import bench_attacks, bench_defender, bench_memory, bench_render, bench_scale
 
     if args.what == "defender":
         figures = bench_defender(runs=args.runs)
@@ -237,8 +237,18 @@ def command_bench(args: argparse.Namespace) -> None:
         if args.json:
             print(json.dumps(asdict(figures)))
         return
+    if args.what == "memory":
+        figures = bench_memory()
+        print(f"memory benchmark: {figures.scenes} distinct scenes of the demo's world rendered once each; "
+              f"resident MiB after each block (caches of {figures.capacity} entries against room for all)")
+        for count, bounded, unbounded in zip(figures.checkpoints, figures.bounded_mib, figures.unbounded_mib,
+                                             strict=True):
+            print(f"  {count:5d} scenes: bounded {bounded:7.0f}  unbounded {unbounded:7.0f}")
+        if args.json:
+            print(json.dumps(asdict(figures)))
+        return
     if args.what != "render":
-        raise ConfigError(f"unknown benchmark {args.what!r}; choose from: render, defender, attacks, scale")
+        raise ConfigError(f"unknown benchmark {args.what!r}; choose from: render, defender, attacks, scale, memory")
     result = bench_render(batch=args.batch, image_size=args.size, runs=args.runs)
     print(f"render benchmark: batch {result.batch}, {result.image_size} x {result.image_size}, "
           f"median of {result.runs} runs, {result.threads} worker threads")
@@ -315,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     attack.set_defaults(run=command_attack)
 
     bench = commands.add_parser("bench", help="benchmarks that print figures")
-    bench.add_argument("what", help="what to measure: render, defender, attacks or scale")
+    bench.add_argument("what", help="what to measure: render, defender, attacks, scale or memory")
     bench.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
     bench.add_argument("--batch", type=int, default=64)
     bench.add_argument("--size", type=int, default=64)

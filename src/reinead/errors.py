@@ -12,6 +12,11 @@ class ConfigError(ReineadError, ValueError):
     """A setting is out of range or unknown (a patch fraction, a class name, a shape)."""
 
 
+class TrainingError(ReineadError, RuntimeError):
+    """Training cannot go on (a NaN or an infinity in a loss or a gradient); the last good
+    checkpoint is kept."""
+
+
 class AssetError(ReineadError, ValueError):
     """A mesh folder or mesh file cannot be used (missing, empty, no faces, unreadable)."""
 

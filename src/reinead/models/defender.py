@@ -152,7 +152,7 @@ class ActiveDefender(nn.Module):
         Sampled actions may exceed the bound; the environment clips them.
         """
         std = (self.config.action_std * self.max_step).expand_as(action_mean)
-        return Normal(action_mean, std)
+        return Normal(action_mean, std, validate_args=False)  # a NaN flows on to the loss, which stops the phase
 
     def log_prob(self, action_mean: Tensor, actions: Tensor) -> Tensor:
         """Log-density of actions ... x 2 under `action_distribution(action_mean)`, summed over the 2 dims -> ..."""

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from reinead.distributed import gather, ranks
-from reinead.errors import ConfigError, warn
+from reinead.errors import ConfigError, TrainingError, warn
 from reinead.io import load_checkpoint, load_state, write_atomically
 
 PARTIAL_KEYS = ("iteration", "config", "rng", "generator", "model", "optimizer")
@@ -65,6 +65,18 @@ def saved_iterations(path: Path) -> int:
         return int(load_checkpoint(path, "partial checkpoint", PARTIAL_KEYS)["iteration"]) if path.is_file() else 0
     except ConfigError:
         return 0
+
+
+def check_finite(phase: str, iteration: int, loss: torch.Tensor, parameters: list[torch.nn.Parameter]) -> None:
+    """Stop the phase when its loss or its (averaged) gradient is not finite, before the optimiser
+    step spreads it into the parameters; every rank stops together, and the last partial
+    checkpoint, written from finite parameters, stays the one to resume from."""
+    gradients = [p.grad.detach().abs().max() for p in parameters if p.grad is not None]
+    values = torch.stack([loss.detach().float().reshape(()), *(g.float().cpu() for g in gradients)]).cpu()
+    if any(gather([not bool(torch.isfinite(values).all())])):
+        raise TrainingError(f"the {phase} phase met a NaN or an infinity in its loss or gradient at iteration "
+                            f"{iteration} (loss {loss.item():.4g}): stopped; lower the learning rate, and "
+                            "--resume continues from the last partial checkpoint")
 
 
 def snapshot(resumable: Resumable | None, iteration: int, model: torch.nn.Module, optimizer: torch.optim.Optimizer,

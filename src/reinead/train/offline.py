@@ -22,7 +22,7 @@ from reinead.models.defender import ActiveDefender
 from reinead.progress import progress
 from reinead.rollout import replay, rollout
 from reinead.tasks.base import Task
-from reinead.train.checkpoint import Resumable, resume_state, snapshot
+from reinead.train.checkpoint import Resumable, check_finite, resume_state, snapshot
 from reinead.train.episodes import sample_episodes
 from reinead.train.oapa import PatchBank
 from reinead.train.perception import perception_objective
@@ -73,6 +73,7 @@ def train_offline(world: World, backbone: Backbone, defender: ActiveDefender, ta
         optimizer.zero_grad()
         loss.backward()
         average_gradients(defender.perception_parameters())
+        check_finite("offline", iteration, loss, defender.perception_parameters())
         optimizer.step()
         defender.eval()
         snapshot(resumable, iteration + 1, defender, optimizer, rng, generator)

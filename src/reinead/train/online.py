@@ -24,7 +24,7 @@ from reinead.models.defender import ActiveDefender
 from reinead.progress import progress
 from reinead.rollout import Trajectory, replay, rollout
 from reinead.tasks.base import Task
-from reinead.train.checkpoint import Resumable, resume_state, snapshot
+from reinead.train.checkpoint import Resumable, check_finite, resume_state, snapshot
 from reinead.train.episodes import sample_episodes
 from reinead.train.gae import generalized_advantage_estimate
 from reinead.train.oapa import PatchBank, refresh_patch_bank
@@ -157,6 +157,8 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
                 _apply(perception, percep)
                 _apply(policy, ppo + config.value_weight * critic)
                 average_gradients(defender.parameters())
+                check_finite("online", iteration, percep + ppo + config.value_weight * critic,
+                             list(defender.parameters()))
                 optimizer.step()
         defender.eval()
         snapshot(resumable, iteration + 1, defender, optimizer, rng, generator)

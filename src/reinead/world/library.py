@@ -12,6 +12,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from reinead.errors import ConfigError
+from reinead.world.cache import CAPACITY, BoundedCache
 from reinead.world.objects import CLASSES, SHADES, build_object, shade_names
 from reinead.world.scene import ObjectAsset
 
@@ -30,8 +31,8 @@ class AssetLibrary(ABC):
 
     class_names: tuple[str, ...]
 
-    def __init__(self) -> None:
-        self._assets: dict[tuple[str, int], ObjectAsset] = {}
+    def __init__(self, cache_capacity: int = CAPACITY) -> None:
+        self._assets: BoundedCache[ObjectAsset] = BoundedCache(cache_capacity)
 
     @abstractmethod
     def count(self, split: str) -> int:
@@ -50,10 +51,7 @@ class AssetLibrary(ABC):
         count = self.count(split)
         if not 0 <= index < count:
             raise ConfigError(f"scene index {index} is out of range: the {split} split has {count}")
-        key = (split, index)
-        if key not in self._assets:
-            self._assets[key] = self._load(split, index)
-        return self._assets[key]
+        return self._assets.get((split, index), lambda: self._load(split, index))
 
 
 class ProceduralLibrary(AssetLibrary):
@@ -73,6 +71,7 @@ class ProceduralLibrary(AssetLibrary):
         seed: int = 0,
         texture_size: int = 128,
         shades: int = 1,
+        cache_capacity: int = CAPACITY,
     ) -> None:
         names = tuple(CLASSES) if classes is None else tuple(classes)
         unknown = [name for name in names if name not in CLASSES]
@@ -83,7 +82,7 @@ class ProceduralLibrary(AssetLibrary):
             raise ConfigError("each split needs at least one instance per class")
         if shades not in SHADES:
             raise ConfigError(f"shades must be one of {', '.join(map(str, SHADES))}, not {shades}")
-        super().__init__()
+        super().__init__(cache_capacity)
         self._shapes = names
         self._shades = shades
         self.class_names = names if shades == 1 else tuple(

@@ -18,6 +18,7 @@ import trimesh
 from PIL import Image
 
 from reinead.errors import AssetError, ConfigError
+from reinead.world.cache import CAPACITY
 from reinead.world.library import AssetLibrary, check_split
 from reinead.world.mesh import TexturedMesh, box_projection_uvs, normalized
 from reinead.world.scene import ObjectAsset
@@ -95,8 +96,8 @@ class MeshFolderLibrary(AssetLibrary):
     """The meshes of a folder, split by instance within each class."""
 
     def __init__(self, root: str | Path, test_fraction: float = 0.2, seed: int = 0,
-                 texture_size: int = 128) -> None:
-        super().__init__()
+                 texture_size: int = 128, cache_capacity: int = CAPACITY) -> None:
+        super().__init__(cache_capacity)
         if not 0.0 < test_fraction < 1.0:
             raise ConfigError(f"test fraction must lie in (0, 1), got {test_fraction}")
         meshes = find_meshes(Path(root))

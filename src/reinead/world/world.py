@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from reinead.errors import ConfigError
+from reinead.world.cache import CAPACITY, BoundedCache
 from reinead.world.camera import Camera
 from reinead.world.library import AssetLibrary, ProceduralLibrary, check_split
 from reinead.world.meshfolder import MeshFolderLibrary
@@ -79,12 +80,13 @@ class WorldConfig:
         Camera(self.image_size)  # refuses small images
 
 
-def open_library(config: WorldConfig) -> AssetLibrary:
-    """The asset library the config names."""
+def open_library(config: WorldConfig, cache_capacity: int = CAPACITY) -> AssetLibrary:
+    """The asset library the config names, keeping at most `cache_capacity` built assets."""
     if config.source == EMBEDDED:
         return ProceduralLibrary(config.classes, config.train_instances, config.test_instances,
-                                 config.seed, config.texture_size, config.shades)
-    return MeshFolderLibrary(Path(config.source), config.test_fraction, config.seed, config.texture_size)
+                                 config.seed, config.texture_size, config.shades, cache_capacity)
+    return MeshFolderLibrary(Path(config.source), config.test_fraction, config.seed, config.texture_size,
+                             cache_capacity)
 
 
 def check_texture_values(textures: torch.Tensor, name: str) -> None:
@@ -103,16 +105,18 @@ def check_texture_values(textures: torch.Tensor, name: str) -> None:
 class World:
     """Scenes of a library, rendered from camera states."""
 
-    def __init__(self, config: WorldConfig | None = None) -> None:
+    def __init__(self, config: WorldConfig | None = None, cache_capacity: int = CAPACITY) -> None:
+        """`cache_capacity` bounds each cache of built assets, scenes and surroundings (`cache`):
+        memory stays flat however many scenes a run walks through."""
         self.config = config or WorldConfig()
-        self.library = open_library(self.config)
+        self.library = open_library(self.config, cache_capacity)
         if self.config.distractors and len(self.library.class_names) < 2:
             raise ConfigError("distractors need assets of another class than the target's: "
                               "the world has a single class")
         self.camera = Camera(self.config.image_size)
         self.renderer = Renderer(self.camera, self.config.render)
-        self._scenes: dict[tuple, Scene] = {}
-        self._surroundings: dict[tuple[str, int], Surroundings] = {}
+        self._scenes: BoundedCache[Scene] = BoundedCache(cache_capacity)
+        self._surroundings: BoundedCache[Surroundings] = BoundedCache(cache_capacity)
         self._front_pixels: WeakKeyDictionary[Scene, float] = WeakKeyDictionary()
 
     @property
@@ -130,19 +134,18 @@ class World:
         show: a detector's negative."""
         check_split(split)
         if not present:
-            key = (split, index, "absent")
-            if key not in self._scenes:
-                self._scenes[key] = Scene(absent_asset(self.library.asset(split, index)), None,
-                                          self.surroundings(split, index))
-            return self._scenes[key]
+            return self._scenes.get((split, index, "absent"), lambda: Scene(
+                absent_asset(self.library.asset(split, index)), None, self.surroundings(split, index)))
         shape = self.config.patch_shape if shape is None else shape
         fraction = self.config.patch_fraction if fraction is None else check_fraction(fraction)
         key = (split, index, shape, fraction) if patched else (split, index)
-        if key not in self._scenes:
+
+        def build() -> Scene:
             asset = self.library.asset(split, index)
             patch = place_patch(asset.mesh, self.camera, fraction, shape) if patched else None
-            self._scenes[key] = Scene(asset, patch, self.surroundings(split, index))
-        return self._scenes[key]
+            return Scene(asset, patch, self.surroundings(split, index))
+
+        return self._scenes.get(key, build)
 
     def _surroundings_seed(self, split: str, index: int) -> np.random.SeedSequence:
         return np.random.SeedSequence([SURROUNDINGS_STREAM, self.config.seed, check_split(split), index])
@@ -160,13 +163,12 @@ class World:
         neither), fixed by (seed, split, index) and built once."""
         if not self.config.ground and self.config.distractors == 0:
             return None
-        key = (split, index)
-        if key not in self._surroundings:
+        def build() -> Surroundings:
             meshes = [self.library.asset(split, int(other)).mesh for other in self.distractors(split, index)]
-            build = self._surroundings_seed(split, index).spawn(2)[1]
-            self._surroundings[key] = build_surroundings(self.library.asset(split, index).mesh, meshes,
-                                                         self.camera, build, self.config.ground)
-        return self._surroundings[key]
+            return build_surroundings(self.library.asset(split, index).mesh, meshes, self.camera,
+                                      self._surroundings_seed(split, index).spawn(2)[1], self.config.ground)
+
+        return self._surroundings.get((split, index), build)
 
     def patch_mask(self, shape: str | None = None) -> torch.Tensor:
         """1 x h x w float mask of the patch texture's texels that the shape shows."""
