@@ -17,10 +17,10 @@ def small_world() -> World:
 @pytest.fixture(scope="session")
 def small_backbone(small_world):
     """The task of the small world and a small CNN trained on it, frozen (shared: never train it)."""
-    from reinead.env import OrbitDynamics
     from reinead.models.backbone import freeze
     from reinead.tasks import Classification
     from reinead.train.backbone import BackboneConfig, train_backbone
+    from reinead.world.dynamics import OrbitDynamics
 
     task = Classification(3)
     backbone, _ = train_backbone(small_world, task, OrbitDynamics(), BackboneConfig(epochs=8, views_per_instance=32))
@@ -48,9 +48,9 @@ def trained_run(tmp_path_factory):
     evaluation tests run on it, so their attacks face a defender that has learned."""
     from dataclasses import replace
 
-    from reinead.env import OrbitDynamics
     from reinead.pipeline import build_defenses, preset, train_stages
     from reinead.train.oapa import OAPAConfig
+    from reinead.world.dynamics import OrbitDynamics
 
     config = replace(preset("tiny"), dynamics=OrbitDynamics(horizon=2), oapa=OAPAConfig(steps=5))
     trained = train_stages(config, tmp_path_factory.mktemp("trained_run"), log=lambda line: None)

@@ -12,12 +12,12 @@ from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG, jpeg_roundtrip
 from reinead.defenses.lgs import LGS, smooth
 from reinead.defenses.pad import PAD, locate_patch, mutual_information
-from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone, SmallCNN, freeze
 from reinead.tasks import Classification
 from reinead.train.backbone import view_dataset
 from reinead.train.doa import GREY, DOAConfig, rectangle_masks, roa_accuracy, roa_images, train_doa
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World, WorldConfig
 
 QUICK_ROA = DOAConfig(pgd_steps=5, batch_size=96)

@@ -9,12 +9,12 @@ from torch import nn
 from reinead.defenses.base import straight_through
 from reinead.defenses.patchzero import PatchZero
 from reinead.defenses.sac import SAC, complete_to_boxes
-from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.models.backbone import create_backbone, freeze
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 from reinead.tasks import Classification
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
+from reinead.world.dynamics import OrbitDynamics
 
 STATES = np.array([[0.0, 0.0], [20.0, 10.0], [-30.0, 25.0]])
 

@@ -125,8 +125,8 @@ def test_absent_scenes_show_the_surroundings_without_the_target(room_world):
 
 
 def test_training_episodes_leave_a_share_of_targets_out(room_world):
-    from reinead.env import OrbitDynamics
     from reinead.train.episodes import sample_episodes
+    from reinead.world.dynamics import OrbitDynamics
 
     task = create_task("detection", room_world)
     episodes = sample_episodes(room_world, task, None, 64, 0.0, OrbitDynamics(initial_spread=(0.0, 0.0)),

@@ -7,8 +7,9 @@ import torch
 from gymnasium.utils.env_checker import check_env
 
 import reinead
-from reinead.env import EmbodiedEnv, EmbodiedVectorEnv, OrbitDynamics
+from reinead.env import EmbodiedEnv, EmbodiedVectorEnv
 from reinead.errors import ConfigError
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World, WorldConfig
 
 

@@ -6,7 +6,6 @@ import pytest
 import torch
 
 from reinead.defenses.base import Undefended
-from reinead.env import OrbitDynamics
 from reinead.eval.detection import DetectionResult
 from reinead.eval.evaluate import (
     ADAPTIVE_WORST,
@@ -18,6 +17,7 @@ from reinead.eval.evaluate import (
 )
 from reinead.eval.intervals import wilson_interval
 from reinead.eval.tasks import task_table
+from reinead.world.dynamics import OrbitDynamics
 
 
 @pytest.fixture(scope="module")

@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from reinead.config import apply_overrides
-from reinead.env import GEOMETRIES, OrbitDynamics, with_geometry
 from reinead.errors import ConfigError
 from reinead.eval.report import percent
 from reinead.pipeline import RunConfig, load_run_config, preset
+from reinead.world.dynamics import GEOMETRIES, OrbitDynamics, with_geometry
 
 DEMO_DEFENDERS = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
                   "rein_ead")

@@ -16,7 +16,6 @@ import pytest
 import torch
 from torch import nn
 
-from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender, DefenderConfig
 from reinead.models.transformer import TransformerConfig
@@ -26,6 +25,7 @@ from reinead.train.checkpoint import Resumable
 from reinead.train.oapa import PatchBank
 from reinead.train.offline import OfflineConfig, train_offline
 from reinead.train.online import OnlineConfig, train_online
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.render import RenderOutput
 from reinead.world.world import World, WorldConfig
 

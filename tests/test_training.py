@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 import torch
 
-from reinead.env import OrbitDynamics
 from reinead.models.backbone import freeze
 from reinead.pipeline import build_defender, preset
 from reinead.rollout import rollout
@@ -13,6 +12,7 @@ from reinead.train.backbone import BackboneConfig, accuracy, train_backbone, vie
 from reinead.train.oapa import OAPAConfig, PatchBank, build_patch_bank
 from reinead.train.offline import OfflineConfig, train_offline
 from reinead.train.online import OnlineConfig, train_online
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World, WorldConfig
 
 

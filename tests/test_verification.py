@@ -117,7 +117,7 @@ def test_lfw_accuracy_chooses_each_folds_threshold_on_the_others():
 
 
 def test_impostors_are_other_identities_of_the_same_class(small_world):
-    from reinead.env import OrbitDynamics
+    from reinead.world.dynamics import OrbitDynamics
 
     data = held_out_scenes(small_world, OrbitDynamics(), 0)
     partners = impostors(data)

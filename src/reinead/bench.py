@@ -138,10 +138,10 @@ def _bench_target(batch: int, horizon: int):
     scenes of a small world of all classes, and its attack target."""
     from reinead.attacks import AttackTarget
     from reinead.defenses.rein_ead import ReinEAD
-    from reinead.env import OrbitDynamics
     from reinead.models.backbone import SmallCNN, freeze
     from reinead.models.defender import ActiveDefender
     from reinead.tasks import Classification
+    from reinead.world.dynamics import OrbitDynamics
 
     torch.manual_seed(0)
     world = World(WorldConfig(train_instances=4, test_instances=max(1, -(-batch // 12))))
@@ -218,11 +218,11 @@ def _scale_worker(rank: int, size: int, port: int, iterations: int, batch: int, 
 
     import torch.distributed as dist
 
-    from reinead.env import OrbitDynamics
     from reinead.models.backbone import SmallCNN, freeze
     from reinead.models.defender import ActiveDefender
     from reinead.tasks import Classification
     from reinead.train.offline import OfflineConfig, train_offline
+    from reinead.world.dynamics import OrbitDynamics
 
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), LOCAL_WORLD_SIZE=str(size))
     torch.set_num_threads(max(1, (os.cpu_count() or 1) // size))  # as torchrun does: the cores shared out

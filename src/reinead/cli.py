@@ -68,7 +68,7 @@ def _task_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def command_render(args: argparse.Namespace) -> None:
-    from reinead.env import OrbitDynamics
+    from reinead.world.dynamics import OrbitDynamics
 
     dynamics = OrbitDynamics(yaw_range=tuple(args.yaw_range), pitch_range=tuple(args.pitch_range))
     path = write_sheet(_world_config(args), dynamics, Path(args.out), args.split, args.instance, args.seed)

@@ -22,7 +22,6 @@ from reinead.defenses.base import Defense, Undefended
 from reinead.defenses.random_movement import RandomMovement
 from reinead.defenses.rein_ead import ReinEAD
 from reinead.distributed import gather, on_main, ranks
-from reinead.env import OrbitDynamics, with_geometry
 from reinead.errors import ConfigError, check_at_least, warn
 from reinead.eval.evaluate import HeldOutScenes, held_out_scenes
 from reinead.eval.report import results_json
@@ -36,6 +35,7 @@ from reinead.train.checkpoint import Resumable, partial_every, saved_iterations
 from reinead.train.oapa import OAPAConfig, PatchBank, build_patch_bank
 from reinead.train.offline import OfflineConfig, train_offline
 from reinead.train.online import OnlineConfig, train_online
+from reinead.world.dynamics import OrbitDynamics, with_geometry
 from reinead.world.patch import check_fraction
 from reinead.world.world import World, WorldConfig
 
@@ -56,7 +56,7 @@ class RunConfig:
         block_limit: held-out scenes of each further block, spread over the classes (None:
             test_limit's). Blocks are the demo's report; `reinead evaluate` has its patch-size
             sweep instead.
-        further_geometries: names of `env.GEOMETRIES` that the demo also trains and evaluates in
+        further_geometries: names of `world.dynamics.GEOMETRIES` that the demo also trains and evaluates in
             (each a whole run of its own, in the sub-folder of its name, with its own table).
         seed: seeds everything not seeded by a stage's own config.
         task: classification, verification or detection (`reinead.tasks.TASKS`).
@@ -128,7 +128,7 @@ class TaskSettings:
     """What a task changes in a preset, applied before the user's settings.
 
     Attributes:
-        geometry: the task's feasible region and per-step bound (`env.GEOMETRIES`).
+        geometry: the task's feasible region and per-step bound (`world.dynamics.GEOMETRIES`).
         overrides: `section.field=value` settings of the run.
         attacks: the attacks of the task's tables (None: the preset's); one the preset does not
             budget gets the preset's EoT budget.
@@ -160,7 +160,7 @@ TASK_SETTINGS: dict[str, TaskSettings] = {
                                             "test_limit=60"),
                               ("eot", "uap", "sib", "advcat", "usp")),
 }
-"""Each task in the paper's region of its hyper-parameter table (`env.GEOMETRIES`). Verification
+"""Each task in the paper's region of its hyper-parameter table (`world.dynamics.GEOMETRIES`). Verification
 and detection have one setting, and verification judges 120 held-out identities, so their demos
 keep to their time; verification keeps the demo's horizon of 4 where the paper's Rein-EAD takes 16
 steps (a budget cut: `--set dynamics.horizon=16` is the paper's). Both train on the paper's r_patch

@@ -18,9 +18,9 @@ import numpy as np
 import torch
 from torch.utils.checkpoint import checkpoint
 
-from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender, DefenderOutput
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.scene import Scene
 from reinead.world.world import World
 

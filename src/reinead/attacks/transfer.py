@@ -16,11 +16,11 @@ import torch
 
 from reinead.attacks.ascent import SignGradientAttack, backbone_loss, over_views
 from reinead.attacks.base import AttackTarget, register
-from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone, freeze
 from reinead.tasks.base import Task
 from reinead.train.backbone import BackboneConfig, train_backbone
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
 METHODS = ("mim", "eot")

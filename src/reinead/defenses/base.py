@@ -17,9 +17,9 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
 from reinead.tasks.base import Task
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.scene import Scene
 from reinead.world.world import World
 

@@ -13,10 +13,10 @@ from __future__ import annotations
 import torch
 
 from reinead.defenses.segmentation import SegmentAndRemove
-from reinead.env import OrbitDynamics
 from reinead.models.backbone import Backbone
 from reinead.models.segmenter import PatchSegmenter
 from reinead.tasks.base import Task
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
 

@@ -18,11 +18,11 @@ import torch
 import torch.nn.functional as F
 
 from reinead.defenses.segmentation import SegmentAndRemove
-from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone
 from reinead.models.segmenter import PatchSegmenter
 from reinead.tasks.base import Task
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
 

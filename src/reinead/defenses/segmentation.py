@@ -21,11 +21,11 @@ from abc import abstractmethod
 import torch
 
 from reinead.defenses.base import Undefended, straight_through
-from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone
 from reinead.models.segmenter import PatchSegmenter
 from reinead.tasks.base import Task
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
 

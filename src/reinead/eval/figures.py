@@ -14,11 +14,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from reinead.env import OrbitDynamics
 from reinead.eval.intervals import wilson_interval
 from reinead.io import write_atomically
 from reinead.models.backbone import Backbone
 from reinead.tasks.base import Task
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.scene import Scene
 from reinead.world.world import World
 

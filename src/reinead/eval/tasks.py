@@ -10,11 +10,11 @@ from pathlib import Path
 import torch
 
 from reinead.defenses.base import Defense
-from reinead.env import OrbitDynamics
 from reinead.eval.detection import boxes_episode, detection_table, evaluate_detection, write_detection_report
 from reinead.eval.evaluate import HeldOutScenes, evaluate
 from reinead.eval.report import episode_picture, markdown_table, noise_episode, write_report
 from reinead.eval.verification import evaluate_verification, verification_sections
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
 

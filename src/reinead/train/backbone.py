@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from reinead.env import OrbitDynamics
 from reinead.errors import check_at_least, check_positive
 from reinead.models.backbone import Backbone, create_backbone
 from reinead.progress import progress
 from reinead.tasks.base import Task
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
 

@@ -27,12 +27,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone, freeze
 from reinead.progress import progress
 from reinead.tasks.base import Task
 from reinead.train.backbone import accuracy, minibatch_epoch, view_dataset
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
 GREY = 0.5

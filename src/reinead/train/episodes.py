@@ -7,10 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from reinead.env import OrbitDynamics
 from reinead.tasks.base import Task
 from reinead.train.backbone import absent_draws
 from reinead.train.oapa import PatchBank
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.scene import Scene
 from reinead.world.world import World
 

@@ -17,12 +17,12 @@ import torch
 
 from reinead.attacks import AttackTarget, create_attack
 from reinead.defenses.base import Defense, Undefended
-from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError, check_at_least, check_positive, check_within
 from reinead.io import load_checkpoint, write_atomically
 from reinead.models.backbone import Backbone
 from reinead.progress import progress
 from reinead.tasks.base import Task
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
 VIEWS = ("first", "region")

@@ -15,7 +15,6 @@ import numpy as np
 import torch
 
 from reinead.distributed import average_gradients, share
-from reinead.env import OrbitDynamics
 from reinead.errors import check_at_least, check_positive, check_within
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
@@ -26,6 +25,7 @@ from reinead.train.checkpoint import Resumable, check_finite, resume_state, snap
 from reinead.train.episodes import sample_episodes
 from reinead.train.oapa import PatchBank
 from reinead.train.perception import perception_objective
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
 

@@ -17,7 +17,6 @@ import torch
 
 from reinead.defenses.rein_ead import ReinEAD
 from reinead.distributed import average_gradients, share
-from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError, check_at_least, check_positive, check_within
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
@@ -31,6 +30,7 @@ from reinead.train.oapa import PatchBank, refresh_patch_bank
 from reinead.train.perception import perception_objective
 from reinead.train.ppo import normalize_advantages, policy_loss, value_loss
 from reinead.train.rewards import REWARDS, compute_rewards
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
 

@@ -23,13 +23,13 @@ import torch.nn.functional as F
 
 from reinead.attacks import AttackTarget, create_attack
 from reinead.defenses.base import Undefended
-from reinead.env import OrbitDynamics
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 from reinead.progress import progress
 from reinead.tasks.base import Task
 from reinead.train.backbone import minibatch_epoch
+from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
 PATCH_KINDS = ("gaussian", "eot")
