@@ -48,8 +48,10 @@ def trained_run(tmp_path_factory):
     evaluation tests run on it, so their attacks face a defender that has learned."""
     from dataclasses import replace
 
-    from reinead.pipeline import build_defenses, preset, train_stages
+    from reinead.eval.demo import build_defenses
     from reinead.train.oapa import OAPAConfig
+    from reinead.train.run_config import preset
+    from reinead.train.stages import train_stages
     from reinead.world.dynamics import OrbitDynamics
 
     config = replace(preset("tiny"), dynamics=OrbitDynamics(horizon=2), oapa=OAPAConfig(steps=5))

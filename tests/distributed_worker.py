@@ -9,8 +9,10 @@ import torch
 
 from reinead.config import apply_overrides
 from reinead.distributed import init_from_environment, leave
+from reinead.eval.demo import build_defenses
 from reinead.eval.evaluate import evaluate, held_out_scenes
-from reinead.pipeline import PRESETS, RunConfig, build_defenses, train_stages
+from reinead.train.run_config import PRESETS, RunConfig
+from reinead.train.stages import train_stages
 
 
 def main(out: Path) -> None:

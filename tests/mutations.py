@@ -57,7 +57,7 @@ MUTATIONS = (
              (("previous = torch.as_tensor(applied, dtype=torch.float32)",
                "previous = action.detach().float()"),),
              ("tests/test_rollout.py",)),
-    Mutation("a resumed run keeps the log lines of the iterations it repeats", "src/reinead/pipeline.py",
+    Mutation("a resumed run keeps the log lines of the iterations it repeats", "src/reinead/train/stages.py",
              (("    if not path.is_file():\n        return\n    done = {",
                "    if True:\n        return\n    done = {"),),
              ("tests/test_faults.py::test_a_killed_training_resumes_to_the_uninterrupted_run",)),

@@ -196,8 +196,9 @@ def test_a_damaged_partial_checkpoint_restarts_its_phase_with_a_warning(tmp_path
 def test_metrics_are_cut_back_to_the_checkpoints(tmp_path, capsys):
     """A finished stage keeps its lines, a phase with a partial checkpoint after 3 iterations its
     first 3, a phase with nothing saved none, and a torn last line goes with a warning."""
-    from reinead.pipeline import Checkpoints, RunConfig, trim_metrics
     from reinead.train.checkpoint import PARTIAL_KEYS
+    from reinead.train.run_config import RunConfig
+    from reinead.train.stages import Checkpoints, trim_metrics
 
     checkpoints = Checkpoints(tmp_path / "checkpoints", RunConfig())
     checkpoints.folder.mkdir()

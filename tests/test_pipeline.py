@@ -11,7 +11,7 @@ import torch
 from reinead.config import apply_overrides
 from reinead.errors import ConfigError
 from reinead.eval.report import percent
-from reinead.pipeline import RunConfig, load_run_config, preset
+from reinead.train.run_config import RunConfig, load_run_config, preset
 from reinead.world.dynamics import GEOMETRIES, OrbitDynamics, with_geometry
 
 DEMO_DEFENDERS = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
@@ -235,7 +235,7 @@ def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, task):
 @pytest.mark.slow
 def test_ablation_trains_every_variant_once_and_shares_the_backbone(tmp_path):
     from reinead.eval.ablation import VARIANTS, run_ablation
-    from reinead.pipeline import PRESETS
+    from reinead.train.run_config import PRESETS
 
     table = run_ablation(PRESETS["tiny"], tmp_path, {"eot": {"steps": 1, "samples": 1}}, 6, 2, log=lambda line: None)
     report = json.loads((tmp_path / "results.json").read_text())

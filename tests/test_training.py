@@ -5,13 +5,14 @@ import pytest
 import torch
 
 from reinead.models.backbone import freeze
-from reinead.pipeline import build_defender, preset
 from reinead.rollout import rollout
 from reinead.tasks import Classification
 from reinead.train.backbone import BackboneConfig, accuracy, train_backbone, view_dataset
 from reinead.train.oapa import OAPAConfig, PatchBank, build_patch_bank
 from reinead.train.offline import OfflineConfig, train_offline
 from reinead.train.online import OnlineConfig, train_online
+from reinead.train.run_config import preset
+from reinead.train.stages import build_defender
 from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World, WorldConfig
 

@@ -154,7 +154,7 @@ def test_demo_verification_runs_and_learns_above_chance(tmp_path):
 
 
 def test_task_names_are_checked():
-    from reinead.pipeline import RunConfig
+    from reinead.train.run_config import RunConfig
 
     with pytest.raises(ConfigError, match="unknown task"):
         RunConfig(task="segmentation")

@@ -76,7 +76,8 @@ def command_render(args: argparse.Namespace) -> None:
 
 
 def command_demo(args: argparse.Namespace) -> None:
-    from reinead.pipeline import load_run_config, run_pipeline
+    from reinead.eval.demo import run_demo
+    from reinead.train.run_config import load_run_config
 
     start = time.perf_counter()
     folder = Path(args.out or (DEMO_DIR if args.task == "classification" else f"{DEMO_DIR}-{args.task}"))
@@ -84,7 +85,7 @@ def command_demo(args: argparse.Namespace) -> None:
     config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set, args.task)
     check_output_folder(folder)
     write_sheet(config.world, config.dynamics, folder / "contact_sheet.png", seed=config.seed)
-    outcome = run_pipeline(config, folder, device=device)
+    outcome = run_demo(config, folder, device=device)
     print()
     print(outcome["table"])
     for title, body in outcome["sections"].items():
@@ -131,7 +132,8 @@ def _join(device: str) -> tuple[str, Callable[[str], None]]:
 
 
 def command_train(args: argparse.Namespace) -> None:
-    from reinead.pipeline import load_run_config, train_stages
+    from reinead.train.run_config import load_run_config
+    from reinead.train.stages import train_stages
 
     folder = Path(args.out)
     config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set, args.task)
@@ -152,7 +154,8 @@ def command_attack(args: argparse.Namespace) -> None:
     from reinead.attacks.presets import preset_parameters
     from reinead.config import parse_assignment
     from reinead.eval.attack_report import attack_defense, write_attack_report
-    from reinead.pipeline import build_defenses, evaluation_scenes, load_trained
+    from reinead.eval.demo import build_defenses, evaluation_scenes
+    from reinead.train.stages import load_trained
 
     if args.list:
         print("\n".join(sorted(ATTACKS)))

@@ -24,9 +24,11 @@ from reinead.defenses.base import Defense, Undefended
 from reinead.defenses.random_movement import RandomMovement
 from reinead.defenses.rein_ead import ReinEAD
 from reinead.distributed import on_main, ranks
+from reinead.eval.demo import evaluation_scenes
 from reinead.eval.evaluate import evaluate
 from reinead.eval.report import write_report
-from reinead.pipeline import RunConfig, evaluation_scenes, share_stages, train_stages
+from reinead.train.run_config import RunConfig
+from reinead.train.stages import share_stages, train_stages
 
 NO_OAPA = ["offline.r_patch=0", "online.r_patch=0"]
 

@@ -32,25 +32,18 @@ from reinead.defenses.sac import SAC
 from reinead.distributed import barrier, on_main, ranks
 from reinead.errors import ConfigError, check_at_least
 from reinead.eval.ablation import run_ablation
+from reinead.eval.demo import build_defenses, evaluation_scenes
 from reinead.eval.evaluate import HeldOutScenes, evaluate
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
 from reinead.eval.tasks import episode_figure, evaluate_task, write_task_report
 from reinead.io import load_checkpoint, load_state, write_atomically, write_json
 from reinead.models.backbone import freeze
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
-from reinead.pipeline import PRESETS as RUN_PRESETS
-from reinead.pipeline import (
-    TASK_SETTINGS,
-    RunConfig,
-    Trained,
-    build_defenses,
-    evaluation_scenes,
-    perception_backbone,
-    reusable,
-    train_stages,
-)
 from reinead.train.doa import DOAConfig, train_doa
+from reinead.train.run_config import PRESETS as RUN_PRESETS
+from reinead.train.run_config import TASK_SETTINGS, RunConfig
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
+from reinead.train.stages import Trained, perception_backbone, reusable, train_stages
 from reinead.world.patch import SHAPES
 
 DEFENDERS = ("undefended", "random_movement", "jpeg", "lgs", "pad", "sac", "sac_dagger", "pz", "pz_dagger", "doa",

@@ -1,0 +1,99 @@
+"""`reinead demo`: train a run (`train.stages`), then evaluate its defenders on the held-out scenes.
+
+The demo's defenders are the undefended backbone, random movement and Rein-EAD with the controls
+of its policy; its report has the table of the run's geometry, the further blocks of other patch
+sizes and the tables of the further geometries, each trained on its own.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+from reinead.config import to_dict
+from reinead.defenses.base import Defense, Undefended
+from reinead.defenses.random_movement import RandomMovement
+from reinead.defenses.rein_ead import ReinEAD
+from reinead.eval.evaluate import HeldOutScenes, held_out_scenes
+from reinead.eval.report import results_json
+from reinead.eval.tasks import episode_figure, evaluate_task, task_table, write_task_report
+from reinead.tasks import Task
+from reinead.train.run_config import RunConfig
+from reinead.train.stages import Trained, train_stages
+from reinead.world.dynamics import with_geometry
+from reinead.world.world import World
+
+
+def build_defenses(trained: Trained, config: RunConfig) -> dict[str, Defense]:
+    """The demo's defenders by name, all on the same frozen backbone: undefended, random movement,
+    and Rein-EAD with the controls of its policy: the same perception model standing still
+    (single view), moving at random (uniform actions) and sweeping to the region's edge."""
+    world, task, backbone, dynamics = trained.world, trained.task, trained.backbone, config.dynamics
+    defenses = [Undefended(world, backbone, task, dynamics),
+                RandomMovement(world, backbone, task, dynamics, dynamics.horizon),
+                ReinEAD(world, backbone, task, dynamics, trained.defender, 0, "rein_ead_single_view"),
+                ReinEAD(world, backbone, task, dynamics, trained.defender, dynamics.horizon, "rein_ead_random",
+                        "uniform"),
+                ReinEAD(world, backbone, task, dynamics, trained.defender, dynamics.horizon, "rein_ead_sweep",
+                        "sweep"),
+                ReinEAD(world, backbone, task, dynamics, trained.defender, dynamics.horizon)]
+    return {defense.name: defense for defense in defenses}
+
+
+def evaluation_scenes(world: World, config: RunConfig, limit: int | None = None, shape: str | None = None,
+                      fraction: float | None = None, task: Task | None = None) -> HeldOutScenes:
+    """The run's held-out test scenes and their first views, the same for every evaluation of it,
+    with the task's targets when it is given."""
+    return held_out_scenes(world, config.dynamics, config.seed + 7, limit, shape, fraction, task)
+
+
+
+def evaluate_blocks(config: RunConfig, world: World, defenses: list[Defense], task: Task,
+                    log: Callable[[str], None]) -> tuple[dict[str, str], dict[str, dict]]:
+    """The further blocks of the report (`RunConfig.block_fractions`): each block's table as a
+    report section, and its results (in results.json's shape) by patch fraction."""
+    sections, blocks = {}, {}
+    for fraction in config.block_fractions:
+        log(f"further block: a patch of {fraction:.0%} of the box")
+        data = evaluation_scenes(world, config, config.block_limit or config.test_limit, fraction=fraction,
+                                 task=task)
+        results, _, block_sections = evaluate_task(config.task, world, defenses, config.attacks, data,
+                                                   config.seed, log)
+        title = f"Patch {fraction:.0%} of the box ({len(data.labels)} held-out scenes)"
+        sections[title] = task_table(config.task, results, block_sections)
+        blocks[str(fraction)] = results_json(results, {"test_scenes": len(data.labels)})
+    return sections, blocks
+
+
+def run_demo(config: RunConfig, folder: Path, log: Callable[[str], None] = print, device: str = "cpu") -> dict:
+    """Train what is missing in `folder/checkpoints`, evaluate, write the report into `folder`;
+    each of `config.further_geometries` is a run of its own in `folder/NAME`, its table a section
+    of this report."""
+    start = time.perf_counter()
+    trained = train_stages(config, folder, log, device)
+    world = trained.world
+    stage = time.perf_counter()
+    named = build_defenses(trained, config)
+    data = evaluation_scenes(world, config, config.test_limit, task=trained.task)
+    defenses = list(named.values())
+    results, extra, sections = evaluate_task(config.task, world, defenses, config.attacks, data, config.seed, log)
+    block_sections, blocks = evaluate_blocks(config, world, defenses, trained.task, log)
+    sections = {**sections, **block_sections}
+    seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage}
+    for name in config.further_geometries:
+        log(f"further geometry: {name} ({folder / name})")
+        further = replace(config, dynamics=with_geometry(config.dynamics, name), further_geometries=())
+        outcome = run_demo(further, folder / name, log, device)
+        dynamics = further.dynamics
+        sections[f"Geometry {name}: yaw {list(dynamics.yaw_range)}, pitch {list(dynamics.pitch_range)}, "
+                 f"step {list(dynamics.max_step)} (own training, {folder / name})"] = outcome["table"]
+        seconds[f"geometry_{name}"] = outcome["seconds"]["total"]
+    seconds["total"] = time.perf_counter() - start
+    meta = {"task": config.task, "backbone": trained.backbone_metrics, "patch_fraction": config.world.patch_fraction,
+            "horizon": config.dynamics.horizon, "test_scenes": len(data.labels), **extra,
+            **({"blocks": blocks} if blocks else {}), "seconds": seconds, "config": to_dict(config)}
+    table = write_task_report(config.task, folder, results, meta, sections, dynamics=config.dynamics)
+    episode_figure(named["rein_ead"], data, config.seed, folder / "episode.png")
+    return {"table": table, "sections": sections, "results": results, "seconds": seconds}

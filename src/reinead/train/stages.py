@@ -1,0 +1,270 @@
+"""The training stages of a run: backbone, OAPA, offline phase, online phase (algorithm 1).
+
+`train_stages` is what `reinead train` does and what every evaluation starts from; each stage
+writes its artefact atomically into the run's checkpoint folder with the config it depends on, and
+a later run reuses what is there, so a stopped run continues at the first stage it had not
+finished. `load_trained` reads a finished run back without training.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from reinead.config import from_dict, to_dict
+from reinead.distributed import gather, on_main, ranks
+from reinead.errors import ConfigError, warn
+from reinead.io import load_checkpoint, load_state, write_atomically
+from reinead.models.backbone import Backbone, create_backbone, freeze
+from reinead.models.defender import ActiveDefender
+from reinead.tasks import Task, create_task
+from reinead.train.backbone import train_backbone
+from reinead.train.checkpoint import Resumable, partial_every, saved_iterations
+from reinead.train.oapa import PatchBank, build_patch_bank
+from reinead.train.offline import train_offline
+from reinead.train.online import train_online
+from reinead.train.run_config import RunConfig
+from reinead.world.world import World
+
+
+@dataclass
+class Trained:
+    """The artefacts of the training stages and the seconds each stage took to train (also when
+    it was loaded from its checkpoint); the bank is None when a run is loaded for evaluation only."""
+
+    world: World
+    task: Task
+    backbone: Backbone
+    bank: PatchBank | None
+    defender: ActiveDefender
+    backbone_metrics: dict
+    seconds: dict[str, float]
+
+
+def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) -> ActiveDefender:
+    dynamics = config.dynamics
+    return ActiveDefender(backbone.num_features, num_outputs, dynamics.max_step, tuple(dynamics.low),
+                          tuple(dynamics.high), config.defender)
+
+
+STAGE_SECTIONS = {
+    "backbone": ("task", "seed", "world", "dynamics", "backbone"),
+    "patch_bank": ("task", "seed", "world", "dynamics", "backbone", "oapa"),
+    "offline": ("task", "seed", "world", "dynamics", "backbone", "oapa", "defender", "offline"),
+    "online": ("task", "seed", "world", "dynamics", "backbone", "oapa", "defender", "offline", "online"),
+}
+
+
+class Checkpoints:
+    """The run's checkpoint folder: each stage's artefact, saved atomically with the config it
+    depends on inside, so a run with other settings for later stages reuses the earlier ones."""
+
+    def __init__(self, folder: Path, config: RunConfig) -> None:
+        self.folder, self.config = folder, to_dict(config)
+
+    def path(self, name: str) -> Path:
+        return self.folder / f"{name}.pt"
+
+    def stage_config(self, stage: str) -> dict:
+        """The parts of the config that the stage's result depends on."""
+        return {section: self.config[section] for section in STAGE_SECTIONS[stage]}
+
+    def load(self, name: str, stage: str) -> dict | None:
+        """The stage's saved state, or None; refuses one made with other settings."""
+        path = self.path(name)
+        if not path.is_file():
+            return None
+        state = load_checkpoint(path, f"{name} checkpoint", ("config",))
+        if state["config"] != self.stage_config(stage):
+            raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
+        return state
+
+    def save(self, name: str, stage: str, state: dict, seconds: float) -> None:
+        """Save a stage's state with its config and the seconds it took to make."""
+        data = {**state, "config": self.stage_config(stage), "seconds": seconds}
+        write_atomically(self.path(name), lambda target: torch.save(data, target))
+
+
+RANK_SEED_STRIDE = 1000
+"""Rank r of a distributed run draws its episodes from seed + r * RANK_SEED_STRIDE (rank 0: the seed)."""
+
+
+def _own(saved: object) -> object:
+    """This rank's entry of a per-rank list of random-generator states (older checkpoints hold one).
+    A finished stage may be read by another number of processes (a single-process evaluation of
+    a distributed run): ranks beyond the writers' wrap around."""
+    return saved[ranks().rank % len(saved)] if isinstance(saved, list) else saved
+
+
+def saved_seconds(saved: dict) -> float:
+    """How long a checkpointed stage took to train (NaN for checkpoints older than that record)."""
+    return float(saved.get("seconds", float("nan")))
+
+
+def restore_backbone(saved: dict, config: RunConfig, world: World, device: str) -> tuple[Task, Backbone, dict]:
+    """The task, the frozen backbone as the defenders use it (`Task.bind`) and the backbone's
+    metrics, from the backbone checkpoint's state."""
+    pretraining = create_task(config.task, world)
+    backbone = create_backbone(config.backbone.name, pretraining.num_outputs).to(device)
+    backbone.load_state_dict(saved["state"])
+    task, backbone = pretraining.bind(freeze(backbone), world)
+    return task, backbone, saved["metrics"]
+
+
+def perception_backbone(config: RunConfig, world: World) -> Backbone:
+    """An untrained backbone of the run's architecture in the form the defenders use (`Task.bind`),
+    to load a fine-tuned copy's weights into (DOA)."""
+    pretraining = create_task(config.task, world)
+    return pretraining.bind(create_backbone(config.backbone.name, pretraining.num_outputs), world)[1]
+
+
+def trim_metrics(path: Path, checkpoints: Checkpoints) -> None:
+    """Cut `metrics.jsonl` back to what the checkpoints hold, so that a resumed run, which repeats
+    the iterations after its last partial checkpoint, logs none of them twice, and a run in a
+    folder with a stale log starts a clean one: a finished stage keeps its lines, a phase with a
+    partial checkpoint after k iterations its first k, anything else none. A torn last line (a
+    kill mid-write) is dropped with a warning."""
+    if not path.is_file():
+        return
+    done = {stage: checkpoints.path(name).is_file() for stage, name in
+            (("backbone", "backbone"), ("offline", "defender_offline"), ("online", "defender_online"))}
+    partial = {phase: saved_iterations(checkpoints.path(f"{phase}_partial")) for phase in ("offline", "online")}
+    lines, kept = path.read_text().splitlines(), []
+    for number, line in enumerate(lines, 1):
+        try:
+            entry = json.loads(line)
+        except json.JSONDecodeError:
+            warn(f"{path} line {number} is torn (a kill mid-write?): dropped")
+            continue
+        stage = entry.get("phase") if isinstance(entry, dict) else None
+        if stage not in done or done[stage] or (stage in partial and entry.get("iteration", partial[stage])
+                                                  < partial[stage]):
+            kept.append(line)
+    if len(kept) != len(lines):
+        write_atomically(path, lambda target: target.write_text("".join(f"{line}\n" for line in kept)))
+
+
+def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = print,
+                 device: str = "cpu") -> Trained:
+    """Backbone, OAPA, offline and online phases; each stage reuses its checkpoint when there is one,
+    and a killed phase resumes from its last partial checkpoint. The networks run on `device`;
+    the renderer always runs on the CPU."""
+    folder.mkdir(parents=True, exist_ok=True)
+    checkpoints = Checkpoints(folder / "checkpoints", config)
+    if ranks().main:
+        trim_metrics(folder / "metrics.jsonl", checkpoints)
+
+    def record(entry: dict) -> None:
+        if ranks().main:
+            with (folder / "metrics.jsonl").open("a") as handle:
+                handle.write(json.dumps(entry) + "\n")
+
+    torch.manual_seed(config.seed)
+    world = World(config.world)
+    pretraining = create_task(config.task, world)
+    seconds: dict[str, float] = {}
+
+    def made_once(name: str, stage: str, make: Callable[[], dict]) -> dict:
+        """The stage's saved state; rank 0 makes and saves it first when it is missing."""
+        if checkpoints.load(name, stage) is None:
+            start = time.perf_counter()
+            on_main(lambda: checkpoints.save(name, stage, make(), time.perf_counter() - start))
+        return checkpoints.load(name, stage)
+
+    def make_backbone() -> dict:
+        made, metrics = train_backbone(world, pretraining, config.dynamics, config.backbone, record, device)
+        return {"state": made.state_dict(), "metrics": metrics}
+
+    saved = made_once("backbone", "backbone", make_backbone)
+    seconds["backbone"] = saved_seconds(saved)
+    task, backbone, backbone_metrics = restore_backbone(saved, config, world, device)
+    log(f"backbone: clean single-view {pretraining.held_out_split} accuracy "
+        f"{100 * backbone_metrics['clean_test_accuracy']:.1f} % "
+        f"({seconds['backbone']:.0f} s)")
+    saved = made_once("patch_bank", "patch_bank", lambda: {"bank": build_patch_bank(
+        world, backbone, task, config.dynamics, config.oapa).state()})
+    bank = PatchBank(**saved["bank"])
+    seconds["oapa"] = saved_seconds(saved)
+    log(f"OAPA: {len(bank.patches)} {bank.attack} patches, mean backbone loss {bank.losses.mean():.2f} "
+        f"({seconds['oapa']:.0f} s)")
+
+    rank = ranks().rank
+    rng = np.random.default_rng(config.seed + RANK_SEED_STRIDE * rank)  # each rank its own episodes
+    generator = torch.Generator().manual_seed(config.seed + RANK_SEED_STRIDE * rank)
+    torch.manual_seed(config.seed)  # the same initial defender on every rank, trained or resumed
+    defender = build_defender(world, backbone, config, task.num_outputs).to(device)
+    for phase, train, phase_config in (("offline", train_offline, config.offline),
+                                       ("online", train_online, config.online)):
+        stage = time.perf_counter()
+        saved = checkpoints.load(f"defender_{phase}", phase)
+        if saved is None:
+            partial = Resumable(checkpoints.path(f"{phase}_partial"), partial_every(phase_config.iterations),
+                                checkpoints.stage_config(phase))
+            train(world, backbone, defender, task, bank, config.dynamics, config.dynamics.horizon, phase_config,
+                  rng, generator, record, partial)
+            seconds[phase] = time.perf_counter() - stage
+            state = {"state": defender.state_dict(), "rng": gather([rng.bit_generator.state]),
+                     "generator": gather([generator.get_state()])}
+            on_main(lambda state=state, phase=phase, partial=partial: (
+                checkpoints.save(f"defender_{phase}", phase, state, seconds[phase]),
+                partial.path.unlink(missing_ok=True)))
+        else:
+            defender.load_state_dict(saved["state"])
+            rng.bit_generator.state = _own(saved["rng"])
+            generator.set_state(_own(saved["generator"]))
+            seconds[phase] = saved_seconds(saved)
+        log(f"{phase} phase done ({seconds[phase]:.0f} s)")
+    defender.eval()
+    return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds)
+
+
+
+def share_stages(source: Path, target: Path, config: RunConfig) -> None:
+    """Copy the backbone, patch-bank and offline-phase checkpoints of the run in `source` into the
+    run in `target` when they were made with the settings `config` gives those stages, so runs
+    that differ only in later stages (the ablation's variants) train them once. A copied offline
+    stage carries its random generators, so the online phase continues exactly as after training."""
+    mine = Checkpoints(target / "checkpoints", config)
+    for name, stage in (("backbone", "backbone"), ("patch_bank", "patch_bank"), ("defender_offline", "offline")):
+        path = Checkpoints(source / "checkpoints", config).path(name)
+        if path.is_file() and not mine.path(name).is_file() and \
+                load_checkpoint(path, f"{name} checkpoint", ("config",))["config"] == mine.stage_config(stage):
+            write_atomically(mine.path(name), lambda copy, path=path: copy.write_bytes(path.read_bytes()))
+
+
+def reusable(folder: Path, config: RunConfig) -> bool:
+    """Whether `folder` holds every training stage's checkpoint, made with this config's settings."""
+    checkpoints = Checkpoints(folder / "checkpoints", config)
+    stages = (("backbone", "backbone"), ("patch_bank", "patch_bank"), ("defender_offline", "offline"),
+              ("defender_online", "online"))
+    try:
+        return all(checkpoints.load(name, stage) is not None for name, stage in stages)
+    except ConfigError:
+        return False
+
+
+def load_trained(path: Path, device: str = "cpu") -> tuple[Trained, RunConfig]:
+    """A trained run from its folder, its checkpoints folder or its defender checkpoint file,
+    with the config it was trained with; nothing is trained, a missing stage is an error."""
+    folder = path / "checkpoints" if (path / "checkpoints").is_dir() else path
+    file = folder / "defender_online.pt" if folder.is_dir() else folder
+    if not file.is_file():
+        raise ConfigError(f"no defender checkpoint at {path}: give a run folder (reinead train --out, "
+                          "reinead demo --out) or its checkpoints/defender_online.pt")
+    saved = load_checkpoint(file, "defender checkpoint", ("config", "state"))
+    config = from_dict(RunConfig, saved["config"], str(file))
+    backbone_file = file.parent / "backbone.pt"
+    if not backbone_file.is_file():
+        raise ConfigError(f"{file} needs the backbone checkpoint beside it, {backbone_file}, which is missing")
+    world = World(config.world)
+    task, backbone, metrics = restore_backbone(load_checkpoint(backbone_file, "backbone checkpoint", ("state",)),
+                                               config, world, device)
+    defender = build_defender(world, backbone, config, task.num_outputs).to(device)
+    load_state(defender, saved["state"], file, "defender checkpoint")
+    return Trained(world, task, backbone, None, defender.eval(), metrics, {}), config
