@@ -11,6 +11,7 @@ import torch
 from reinead.attacks import ATTACKS, AttackTarget, create_attack
 from reinead.attacks.ascent import backbone_loss
 from reinead.errors import ConfigError
+from reinead.train.surrogate import hand_surrogate
 
 QUICK = {
     "fgsm": {}, "pgd": {"steps": 5}, "mim": {"steps": 5}, "eot": {"steps": 5, "samples": 2},
@@ -75,7 +76,7 @@ def check_result(target, attack, result):
 @pytest.mark.parametrize("name", sorted(QUICK))
 def test_attack_raises_its_objective_above_its_start(world, undefended, name):
     target = make_target(world, undefended)
-    attack = create_attack(name, **QUICK[name])
+    attack = hand_surrogate(create_attack(name, **QUICK[name]), undefended)
     result = attack.run(target)
     check_result(make_target(world, undefended), attack, result)
     if "queries" in QUICK[name]:
@@ -97,7 +98,7 @@ def test_uap_is_one_patch_for_all_scenes(world, undefended):
 
 def test_transfer_patch_raises_the_target_loss(world, undefended):
     target = make_target(world, undefended)
-    patches = create_attack("transfer", **QUICK["transfer"]).run(target).patches
+    patches = hand_surrogate(create_attack("transfer", **QUICK["transfer"]), undefended).run(target).patches
     start = torch.rand(patches.shape, generator=torch.Generator().manual_seed(0))  # run()'s start
     with torch.no_grad():
         assert backbone_loss(target, patches, target.initial_states).mean() > \
@@ -143,6 +144,18 @@ def test_unknown_attack_and_parameters_are_refused():
         create_attack("mim", alpha=2.0)
     with pytest.raises(ConfigError, match="method"):
         create_attack("transfer", method="fgsm")
+    with pytest.raises(ConfigError, match="no parameter surrogate_model"):  # handed, never set
+        create_attack("transfer", surrogate_model=None)
+
+
+def test_transfer_attacks_only_the_surrogate_it_is_handed(world, undefended):
+    attack = create_attack("transfer", steps=1, samples=1, surrogate_epochs=1)
+    with pytest.raises(ConfigError, match="no surrogate backbone"):
+        attack.run(make_target(world, undefended))
+    surrogate = hand_surrogate(attack, undefended).surrogate_model
+    assert surrogate is not None and surrogate is not undefended.backbone
+    assert hand_surrogate(create_attack("transfer", steps=1, samples=1, surrogate_epochs=1),
+                          undefended).surrogate_model is surrogate  # trained once per world and setting
 
 
 def test_advcat_palette_and_mosaic_by_hand():

@@ -182,6 +182,7 @@ def bench_attacks(batch: int = 16, horizon: int = 8, iterations: int = 2) -> Att
 
     from reinead.attacks import ATTACKS, create_attack
     from reinead.attacks.presets import preset_parameters
+    from reinead.train.surrogate import hand_surrogate
 
     with multiprocessing.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
         plain, checkpointed = (pool.apply(pipeline_iteration, (batch, horizon, flag)) for flag in (False, True))
@@ -193,9 +194,7 @@ def bench_attacks(batch: int = 16, horizon: int = 8, iterations: int = 2) -> Att
             params["queries"] = iterations * (params["samples"] + 1) + 1
         elif name != "fgsm":
             params["steps"] = iterations
-        attack = create_attack(name, **params)
-        if name == "transfer":
-            attack.surrogate_for(target)  # trains the surrogate outside the timing
+        attack = hand_surrogate(create_attack(name, **params), target.defense)  # training outside the timing
         result = attack.run(target)
         seconds[name] = result.cost.seconds / max(1, result.cost.iterations)
     return AttackBenchmark(batch, horizon, plain[0], checkpointed[0], plain[1], checkpointed[1], seconds)

@@ -163,7 +163,7 @@ def create_attack(name: str, **params: object) -> Attack:
     if name not in ATTACKS:
         raise ConfigError(f"unknown attack {name!r}; choose from {', '.join(sorted(ATTACKS))}")
     cls = ATTACKS[name]
-    known = {field.name for field in fields(cls)}
+    known = {field.name for field in fields(cls) if field.init}
     unknown = sorted(set(params) - known)
     if unknown:
         raise ConfigError(f"attack {name} has no parameter {', '.join(unknown)}; it takes {', '.join(sorted(known))}")

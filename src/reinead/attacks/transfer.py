@@ -1,43 +1,29 @@
 """Transfer attacks: patches made against a surrogate backbone, then faced by the target.
 
 Threat model: the attacker has no access to the target at all, only to training data like
-its own: it trains a surrogate backbone of another seed or architecture here, on the same
-training instances, and attacks it with MIM (first view) or EoT (random feasible views)
-(paper: a fine-tuned Swin-Tiny surrogate and MeshAdv with the white-box settings). The
-surrogate is trained once per world and setting and kept for the process.
+its own: a surrogate backbone of another seed or architecture, trained on the same training
+instances, is attacked with MIM (first view) or EoT (random feasible views) (paper: a fine-tuned
+Swin-Tiny surrogate and MeshAdv with the white-box settings). The attack is handed its surrogate
+(`train.surrogate.hand_surrogate` trains the one its settings describe).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import cache
-
-import torch
+from dataclasses import dataclass, field
 
 from reinead.attacks.ascent import SignGradientAttack, backbone_loss, over_views
-from reinead.attacks.base import AttackTarget, register
+from reinead.attacks.base import register
 from reinead.errors import ConfigError
-from reinead.models.backbone import Backbone, freeze
-from reinead.tasks.base import Task
-from reinead.train.backbone import BackboneConfig, train_backbone
-from reinead.world.dynamics import OrbitDynamics
-from reinead.world.world import World
+from reinead.models.backbone import Backbone
 
 METHODS = ("mim", "eot")
-
-
-@cache
-def surrogate_backbone(world: World, task: Task, dynamics: OrbitDynamics, config: BackboneConfig,
-                       device: torch.device) -> Backbone:
-    """A frozen backbone trained on the world's training split with the given config."""
-    backbone, _ = train_backbone(world, task, dynamics, config, device=device)
-    return freeze(backbone)
 
 
 @register
 @dataclass
 class Transfer(SignGradientAttack):
-    """MIM or EoT against a surrogate backbone trained here with another seed or architecture."""
+    """MIM or EoT against a surrogate backbone of another seed or architecture: `surrogate`,
+    `surrogate_seed` and `surrogate_epochs` describe it, `surrogate_model` is the trained one."""
 
     name = "transfer"
     threat = "transfer"
@@ -49,6 +35,7 @@ class Transfer(SignGradientAttack):
     surrogate: str = "small_cnn"
     surrogate_seed: int = 1
     surrogate_epochs: int = 6
+    surrogate_model: Backbone | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -57,13 +44,11 @@ class Transfer(SignGradientAttack):
         if self.surrogate_epochs < 1:
             raise ConfigError(f"surrogate_epochs must be at least 1, got {self.surrogate_epochs}")
 
-    def surrogate_for(self, target: AttackTarget) -> Backbone:
-        defense = target.defense
-        config = BackboneConfig(name=self.surrogate, epochs=self.surrogate_epochs, seed=self.surrogate_seed)
-        return surrogate_backbone(defense.world, defense.task, defense.dynamics, config, defense.backbone.device)
-
     def objective(self, target, patches):
-        surrogate = self.surrogate_for(target)
+        surrogate = self.surrogate_model
+        if surrogate is None:
+            raise ConfigError("the transfer attack has no surrogate backbone: hand it one "
+                              "(train.surrogate.hand_surrogate trains the one its settings describe)")
         if self.method == "mim":
             return backbone_loss(target, patches, target.initial_states, surrogate)
         return over_views(target, self.samples, lambda states: backbone_loss(target, patches, states, surrogate))

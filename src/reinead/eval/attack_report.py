@@ -16,6 +16,7 @@ from reinead.attacks import AttackResult, create_attack
 from reinead.errors import ConfigError
 from reinead.eval.evaluate import HeldOutScenes, attack_success_rate, attack_target, correct_per_step
 from reinead.io import write_atomically, write_json
+from reinead.train.surrogate import hand_surrogate
 from reinead.world.render import to_uint8
 
 
@@ -44,7 +45,7 @@ class AttackReport:
 
 def attack_defense(defense, data: HeldOutScenes, attack: str, params: dict, seed: int) -> AttackReport:
     """Run the attack against the defense on the scenes and judge the defense's answers."""
-    built = create_attack(attack, **params)
+    built = hand_surrogate(create_attack(attack, **params), defense)
     result = built.run(attack_target(defense, data, seed + 1), int(data.mask.shape[-1]))
     clean = correct_per_step(defense, data.clean, None, data, seed).correct[-1]
     attacked = correct_per_step(defense, data.patched, result.patches, data, seed).correct[-1]

@@ -47,6 +47,7 @@ from reinead.eval.intervals import wilson_interval
 from reinead.io import load_checkpoint, write_atomically
 from reinead.progress import progress
 from reinead.tasks.base import Task
+from reinead.train.surrogate import hand_surrogate
 from reinead.world.world import World
 
 ADAPTIVE_WORST = "adaptive_worst"
@@ -346,7 +347,7 @@ class Grid:
                 size: int) -> AttackResult:
         def make() -> AttackResult:
             target = attack_target(defense, data, seed + 1)
-            result = attack.run(target, size, self.warm_start(attack, target, size))
+            result = hand_surrogate(attack, defense).run(target, size, self.warm_start(attack, target, size))
             self.log(convergence(name, against, result))
             return result
 
