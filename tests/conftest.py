@@ -57,3 +57,37 @@ def trained_run(tmp_path_factory):
     config = replace(preset("tiny"), dynamics=OrbitDynamics(horizon=2), oapa=OAPAConfig(steps=5))
     trained = train_stages(config, tmp_path_factory.mktemp("trained_run"), log=lambda line: None)
     return trained, build_defenses(trained, config)
+
+
+SMALL_RUN = ("world.image_size=32",)
+"""The tiny run at 32 x 32 pixels, a quarter of the renders' cost, for the tests of what comes after
+training (the attack and evaluate commands)."""
+DETECTION_RUN = ("world.image_size=32", "backbone.epochs=20", "offline.iterations=100")
+"""The tiny detection run's settings in the tests that need its boxes to beat a guess (at 32 x 32
+its AP was 45 % against 31 % for a box in the middle of every image)."""
+
+
+@pytest.fixture(scope="session")
+def seed_stages(tmp_path_factory):
+    """`seed(folder, task, overrides)`: the backbone, OAPA bank and offline phase of the tiny run
+    with these settings, trained once per session (`train_stages`), copied into `folder` by
+    `share_stages`, so that a command run there trains only what comes after them. For the
+    tests whose subject is not the training; the demo test and the fault tests train their own."""
+    from reinead.train.run_config import load_run_config
+    from reinead.train.stages import share_stages, train_stages
+
+    library = tmp_path_factory.mktemp("stages")
+    trained: dict[tuple, object] = {}
+
+    def seed(folder, task: str = "classification", overrides: tuple[str, ...] = ()):
+        config = load_run_config("tiny", None, list(overrides), task)
+        source = library / f"{task}-{len(trained)}"
+        key = (task, overrides)
+        if key not in trained:
+            train_stages(config, source, log=lambda line: None)
+            trained[key] = source
+        share_stages(trained[key], folder, config)
+        assert (folder / "checkpoints" / "backbone.pt").is_file()  # the config matched: nothing trains twice
+        return folder
+
+    return seed

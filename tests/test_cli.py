@@ -34,12 +34,16 @@ def test_render_writes_a_contact_sheet(tmp_path):
     (["--source", "/no/such/folder"], "does not exist"),
     (["--shades", "5"], "shades must be one of 1, 2, 3, 4, 6, not 5"),
 ])
-def test_bad_input_is_one_line_and_writes_nothing(tmp_path, args, message):
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, args, message):
+    """In-process through `cli.main`, as the user's command runs it (tests/test_bad_input.py also
+    runs a share of its cases as real subprocesses)."""
+    from reinead.cli import main
+
     out = tmp_path / "sheet.png"
-    result = reinead("render", "--out", str(out), *args)
-    assert result.returncode == 2
-    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
-    assert "Traceback" not in result.stderr
+    assert main(["render", "--out", str(out), *args]) == 2
+    error = capsys.readouterr().err
+    assert message in error and len(error.strip().splitlines()) == 1
+    assert "Traceback" not in error
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 

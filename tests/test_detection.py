@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import DETECTION_RUN
 from reinead.config import from_dict
 from reinead.tasks import Detection, create_task
 from reinead.tasks.detection import average_precision, box_iou, decode
@@ -80,12 +81,13 @@ def test_targets_are_the_boxes_of_the_object_mask(room_world):
 
 
 @pytest.mark.slow
-def test_demo_detection_runs_and_beats_a_box_in_the_middle(tmp_path):
+def test_demo_detection_runs_and_beats_a_box_in_the_middle(tmp_path, seed_stages):
     from reinead.cli import main
 
-    out = tmp_path / "detection"
-    assert main(["demo", "--task", "detection", "--preset", "tiny", "--out", str(out), "--set", "backbone.epochs=20",
-                 "--set", "offline.iterations=100", "--set", "online.iterations=2"]) == 0
+    out = seed_stages(tmp_path / "detection", "detection", DETECTION_RUN)  # shared with the evaluate test
+    settings = [arg for setting in DETECTION_RUN for arg in ("--set", setting)]
+    assert main(["demo", "--task", "detection", "--preset", "tiny", "--out", str(out), *settings,
+                 "--set", "online.iterations=2"]) == 0
     results = json.loads((out / "results.json").read_text())
     defenders = results["defenders"]
     assert set(defenders) == {"undefended", "random_movement", "rein_ead_single_view", "rein_ead_random",

@@ -4,6 +4,7 @@ where an uninterrupted run ends, with no log line twice."""
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -50,29 +51,53 @@ def metrics(folder: Path) -> list[dict]:
     return [json.loads(line) for line in (folder / "metrics.jsonl").read_text().splitlines()]
 
 
+def copy(source: Path, target: Path, names: tuple[str, ...]) -> None:
+    """The files `names` (paths under the folders) of one run's folder into another's."""
+    for name in names:
+        (target / name).parent.mkdir(parents=True, exist_ok=True)
+        if (source / name).is_dir():
+            shutil.copytree(source / name, target / name)
+        else:
+            shutil.copy2(source / name, target / name)
+
+
+@pytest.fixture(scope="module")
+def whole_training(tmp_path_factory) -> Path:
+    """The uninterrupted training, once for both kill points."""
+    folder = tmp_path_factory.mktemp("faults")
+    run(*TRAIN, "--out", "whole", cwd=folder)
+    return folder / "whole"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("phase", "iteration"), [("offline", 5), ("online", 3)])
-def test_a_killed_training_resumes_to_the_uninterrupted_run(tmp_path, phase, iteration):
+def test_a_killed_training_resumes_to_the_uninterrupted_run(tmp_path, whole_training, phase, iteration):
     """Killed once the phase has logged an iteration beyond its last partial checkpoint (so the
-    resumed run repeats it), the run resumes to the uninterrupted run's defender and log."""
-    run(*TRAIN, "--out", "whole", cwd=tmp_path)
+    resumed run repeats it), the run resumes to the uninterrupted run's defender and log. It
+    starts from the uninterrupted run's backbone and bank and its whole log, which the killed run
+    cuts back to those two stages (`trim_metrics`) before it trains the phases."""
+    copy(whole_training, tmp_path / "killed", ("checkpoints/backbone.pt", "checkpoints/patch_bank.pt",
+                                              "metrics.jsonl"))
     log = tmp_path / "killed" / "metrics.jsonl"
 
     def past_the_checkpoint() -> bool:
         return log.is_file() and any(line.get("phase") == phase and line.get("iteration") == iteration
                                      for line in map(json.loads, log.read_text().splitlines()[:-1]))
 
-    kill_when((*TRAIN, "--out", "killed"), tmp_path, past_the_checkpoint)
+    kill_when((*TRAIN, "--out", "killed", "--resume"), tmp_path, past_the_checkpoint)
     assert not (tmp_path / "killed" / "checkpoints" / "defender_online.pt").exists()  # killed mid-way
     run(*TRAIN, "--out", "killed", "--resume", cwd=tmp_path)
-    whole, resumed = states(tmp_path / "whole"), states(tmp_path / "killed")
+    whole, resumed = states(whole_training), states(tmp_path / "killed")
     assert all(torch.equal(whole[name], resumed[name]) for name in whole)  # bit-identical on the CPU
-    assert metrics(tmp_path / "killed") == metrics(tmp_path / "whole")  # every line once, the same lines
+    assert metrics(tmp_path / "killed") == metrics(whole_training)  # every line once, the same lines
 
 
 @pytest.mark.slow
 def test_a_killed_evaluation_resumes_to_the_uninterrupted_one(tmp_path):
+    """Killed mid-grid, after the uninterrupted evaluation's trained defenders were copied in
+    (the kill point lies after the training), the evaluation resumes to the same figures."""
     run(*EVALUATE, "--out", "whole", cwd=tmp_path)
+    copy(tmp_path / "whole", tmp_path / "killed", ("rein_ead/checkpoints", "checkpoints"))
     cells = tmp_path / "killed" / "grid" / "cells.jsonl"
 
     def some_cells() -> bool:

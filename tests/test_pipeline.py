@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import DETECTION_RUN, SMALL_RUN
 from reinead.config import apply_overrides
 from reinead.errors import ConfigError
 from reinead.eval.report import percent
 from reinead.train.run_config import RunConfig, load_run_config, preset
 from reinead.world.dynamics import GEOMETRIES, OrbitDynamics, with_geometry
 
+SMALL = tuple(arg for setting in SMALL_RUN for arg in ("--set", setting))
 DEMO_DEFENDERS = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
                   "rein_ead")
 
@@ -70,14 +72,15 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path):
 @pytest.mark.slow
 def test_train_refuses_to_overwrite_and_resumes(tmp_path):
     out = tmp_path / "run"
-    first = reinead("train", "--preset", "tiny", "--out", str(out), "--set", "online.iterations=2")
+    first = reinead("train", "--preset", "tiny", *SMALL, "--out", str(out), "--set", "online.iterations=2")
     assert first.returncode == 0, first.stderr[-2000:]
     assert (out / "checkpoints" / "defender_online.pt").is_file()
-    again = reinead("train", "--preset", "tiny", "--out", str(out))
+    again = reinead("train", "--preset", "tiny", *SMALL, "--out", str(out))
     assert again.returncode == 2 and "--resume" in again.stderr
-    other = reinead("train", "--preset", "tiny", "--out", str(out), "--resume")  # another config
+    other = reinead("train", "--preset", "tiny", *SMALL, "--out", str(out), "--resume")  # another config
     assert other.returncode == 2 and "another config" in other.stderr
-    resumed = reinead("train", "--preset", "tiny", "--out", str(out), "--resume", "--set", "online.iterations=2")
+    resumed = reinead("train", "--preset", "tiny", *SMALL, "--out", str(out), "--resume",
+                      "--set", "online.iterations=2")
     assert resumed.returncode == 0, resumed.stderr[-2000:]
 
 
@@ -126,9 +129,10 @@ def test_a_device_this_machine_lacks_is_refused_before_anything_is_written(tmp_p
 
 
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("tiny") / "run"
-    result = reinead("train", "--preset", "tiny", "--out", str(out), "--set", "online.iterations=2")
+def tiny_run(tmp_path_factory, seed_stages):
+    out = seed_stages(tmp_path_factory.mktemp("tiny") / "run", overrides=SMALL_RUN)
+    result = reinead("train", "--preset", "tiny", *SMALL, "--out", str(out), "--set", "online.iterations=2",
+                     "--resume")
     assert result.returncode == 0, result.stderr[-2000:]
     return out
 
@@ -175,17 +179,22 @@ def test_attack_a_trained_defender_writes_patches_success_and_cost(tiny_run, tmp
     (["--attack", "mim", "--set", "alpha=2"], "alpha must lie in (0, 1]"),
     (["--attack", "mim", "--shape", "blob"], "unknown patch shape 'blob'"),
 ])
-def test_attack_refuses_bad_input_and_writes_nothing(tiny_run, tmp_path, args, message):
+def test_attack_refuses_bad_input_and_writes_nothing(tiny_run, tmp_path, capsys, args, message):
+    from reinead.cli import main  # in-process: the real command's refusals are tests/test_bad_input.py's
+
     out = tmp_path / "out"
-    result = reinead("attack", "--defender", str(tiny_run), "--out", str(out), *args)
-    assert result.returncode == 2 and message in result.stderr, result.stderr[-2000:]
+    assert main(["attack", "--defender", str(tiny_run), "--out", str(out), *args]) == 2
+    error = capsys.readouterr().err
+    assert message in error, error[-2000:]
     assert not out.exists()
 
 
 @pytest.mark.slow
-def test_evaluate_writes_every_defender_and_resumes(tmp_path):
+def test_evaluate_writes_every_defender_and_resumes(tmp_path, seed_stages):
+    seed_stages(tmp_path / "ev" / "rein_ead", overrides=SMALL_RUN)
     attacks = json.dumps({"eot": {"steps": 2, "samples": 1}, "usp": {"steps": 1, "samples": 1}, "policy": {"steps": 1}})
     args = ("evaluate", "--preset", "tiny", "--out", "ev", "--set", f"attacks={attacks}", "--set", "iterations=[1]",
+            *(arg for setting in SMALL_RUN for arg in ("--set", f"run.{setting}")),
             "--set", "patch_fractions=[0.3]", "--set", "patch_shapes=[\"star\"]")
     result = reinead(*args, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
@@ -214,12 +223,15 @@ def test_evaluate_writes_every_defender_and_resumes(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("task", ["verification", "detection"])
-def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, task):
-    attacks = json.dumps({"eot": {"steps": 1, "samples": 1}, "usp": {"steps": 1, "samples": 1}})
-    result = reinead("evaluate", "--task", task, "--preset", "tiny", "--set", f"attacks={attacks}", "--set", "seeds=1",
-                     "--set", "test_limit=12", cwd=tmp_path)
-    assert result.returncode == 0, result.stderr[-2000:]
+def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, seed_stages, task):
     folder = tmp_path / "reports" / f"evaluate-{task}"
+    run = DETECTION_RUN if task == "detection" else ()  # the detection demo test's run, trained once
+    seed_stages(folder / "rein_ead", task, run)
+    attacks = json.dumps({"eot": {"steps": 1, "samples": 1}, "usp": {"steps": 1, "samples": 1}})
+    settings = [arg for setting in run for arg in ("--set", f"run.{setting}")]
+    result = reinead("evaluate", "--task", task, "--preset", "tiny", "--set", f"attacks={attacks}", "--set", "seeds=1",
+                     "--set", "test_limit=12", *settings, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((folder / "results.json").read_text())
     assert report["task"] == task and len(report["defenders"]) == 14
     columns = ({f"{mode}_{a}" for mode in ("impersonation", "dodging") for a in ("eot", "usp", "worst_case")}
@@ -237,7 +249,8 @@ def test_ablation_trains_every_variant_once_and_shares_the_backbone(tmp_path):
     from reinead.eval.ablation import VARIANTS, run_ablation
     from reinead.train.run_config import PRESETS
 
-    table = run_ablation(PRESETS["tiny"], tmp_path, {"eot": {"steps": 1, "samples": 1}}, 6, 2, log=lambda line: None)
+    small = apply_overrides(RunConfig, PRESETS["tiny"], list(SMALL_RUN))
+    table = run_ablation(small, tmp_path, {"eot": {"steps": 1, "samples": 1}}, 6, 2, log=lambda line: None)
     report = json.loads((tmp_path / "results.json").read_text())
     assert list(report["defenders"]) == ["undefended", "random_movement", *VARIANTS]
     assert all(f"| {name} |" in table for name in VARIANTS)

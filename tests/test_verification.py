@@ -127,12 +127,12 @@ def test_impostors_are_other_identities_of_the_same_class(small_world):
 
 
 @pytest.mark.slow
-def test_demo_verification_runs_and_learns_above_chance(tmp_path):
+def test_demo_verification_runs_and_learns_above_chance(tmp_path, seed_stages):
     """The tiny preset through the CLI: results in the promised shape, and an LFW accuracy
     of the trained Rein-EAD above the 50 % of guessing."""
     from reinead.cli import main
 
-    out = tmp_path / "verification"
+    out = seed_stages(tmp_path / "verification", "verification")  # shared with the evaluate test
     assert main(["demo", "--task", "verification", "--preset", "tiny", "--out", str(out),
                  "--set", "online.iterations=2"]) == 0
     results = json.loads((out / "results.json").read_text())
