@@ -48,7 +48,7 @@ def trained_run(tmp_path_factory):
     evaluation tests run on it, so their attacks face a defender that has learned."""
     from dataclasses import replace
 
-    from reinead.eval.demo import build_defenses
+    from reinead.eval.demo import demo_defenses
     from reinead.train.oapa import OAPAConfig
     from reinead.train.run_config import preset
     from reinead.train.stages import train_stages
@@ -56,7 +56,7 @@ def trained_run(tmp_path_factory):
 
     config = replace(preset("tiny"), dynamics=OrbitDynamics(horizon=2), oapa=OAPAConfig(steps=5))
     trained = train_stages(config, tmp_path_factory.mktemp("trained_run"), log=lambda line: None)
-    return trained, build_defenses(trained, config)
+    return trained, demo_defenses(trained, config)
 
 
 SMALL_RUN = ("world.image_size=32",)

@@ -9,7 +9,7 @@ import torch
 
 from reinead.config import apply_overrides
 from reinead.distributed import init_from_environment, leave
-from reinead.eval.demo import build_defenses
+from reinead.eval.demo import demo_defenses
 from reinead.eval.evaluate import evaluate, held_out_scenes
 from reinead.train.run_config import PRESETS, RunConfig
 from reinead.train.stages import train_stages
@@ -22,7 +22,7 @@ def main(out: Path) -> None:
     trained = train_stages(config, out / "run", log=lambda line: None)
     flat = torch.cat([p.detach().reshape(-1) for p in trained.defender.parameters()])
     torch.save(flat, out / f"parameters-rank-{me.rank}.pt")
-    defenses = list(build_defenses(trained, config).values())
+    defenses = list(demo_defenses(trained, config).values())
     data = held_out_scenes(trained.world, config.dynamics, seed=3, limit=6)
     attacks = {"fgsm": {}, "usp": {"steps": 1, "samples": 1}}
     results = evaluate(trained.world, defenses, attacks, data, log=lambda line: None, seeds=2, folder=out / "grid")

@@ -10,14 +10,13 @@ import torch
 
 from conftest import DETECTION_RUN, SMALL_RUN
 from reinead.config import apply_overrides
+from reinead.defenses.registry import DEMO_DEFENSES
 from reinead.errors import ConfigError
 from reinead.eval.report import percent
 from reinead.train.run_config import RunConfig, load_run_config, preset
 from reinead.world.dynamics import GEOMETRIES, OrbitDynamics, with_geometry
 
 SMALL = tuple(arg for setting in SMALL_RUN for arg in ("--set", setting))
-DEMO_DEFENDERS = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
-                  "rein_ead")
 
 
 def reinead(*args, cwd=None):
@@ -46,7 +45,7 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path):
                   for a in ("mim", "eot", "usp", "worst_case")]
         cells.append(percent(figures["robust_accuracy"], 0.0, intervals["robust_accuracy"]))
         assert f"| {name} | " + " | ".join(cells) + " |" in text
-    assert set(report["defenders"]) == set(block["defenders"]) == set(DEMO_DEFENDERS)
+    assert set(report["defenders"]) == set(block["defenders"]) == set(DEMO_DEFENSES)
     assert "## Patch 20% of the box (4 held-out scenes)" in text
     assert "Patch 20% of the box" in result.stdout
     for name in ("results.md", "accuracy_per_step.png", "visited_states.png", "episode.png", "contact_sheet.png",

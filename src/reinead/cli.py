@@ -153,8 +153,9 @@ def command_attack(args: argparse.Namespace) -> None:
     from reinead.attacks import ATTACKS, create_attack
     from reinead.attacks.presets import preset_parameters
     from reinead.config import parse_assignment
+    from reinead.defenses.registry import DEMO_DEFENSES
     from reinead.eval.attack_report import attack_defense, write_attack_report
-    from reinead.eval.demo import build_defenses, evaluation_scenes
+    from reinead.eval.demo import demo_defenses, evaluation_scenes
     from reinead.train.stages import load_trained
 
     if args.list:
@@ -164,17 +165,17 @@ def command_attack(args: argparse.Namespace) -> None:
         raise ConfigError("give --attack NAME and --defender CHECKPOINT (or --list to see the attacks)")
     params = {**preset_parameters(args.preset, args.attack), **dict(map(parse_assignment, args.set))}
     create_attack(args.attack, **params)  # refuses bad names and parameters before any work
+    if args.defense not in DEMO_DEFENSES:
+        raise ConfigError(f"unknown defense {args.defense!r}; choose from {', '.join(DEMO_DEFENSES)}")
     folder = Path(args.out or f"reports/attack/{args.attack}-{args.defense}")
     check_output_folder(folder)
     trained, config = load_trained(Path(args.defender), _device(args.device))
     if config.task != "classification":
         raise ConfigError(f"reinead attack reports classification runs; {args.defender} is a {config.task} run: "
                           f"use reinead evaluate --task {config.task}")
-    defenses = build_defenses(trained, config)
-    if args.defense not in defenses:
-        raise ConfigError(f"unknown defense {args.defense!r}; choose from {', '.join(defenses)}")
+    defense = demo_defenses(trained, config)[args.defense]
     data = evaluation_scenes(trained.world, config, args.limit, args.shape, args.fraction)
-    report = attack_defense(defenses[args.defense], data, args.attack, params, config.seed)
+    report = attack_defense(defense, data, args.attack, params, config.seed)
     meta = {"checkpoint": args.defender, "preset": args.preset, "patch_shape": args.shape or config.world.patch_shape,
             "patch_fraction": args.fraction or config.world.patch_fraction}
     table = write_attack_report(folder, report, [scene.asset.name for scene in data.patched], meta)
@@ -315,8 +316,8 @@ def build_parser() -> argparse.ArgumentParser:
     attack.add_argument("--attack", help="registry name (see --list)")
     attack.add_argument("--defender", help="run folder or checkpoints/defender_online.pt of a trained run")
     attack.add_argument("--defense", default="rein_ead",
-                        help="undefended, random_movement, rein_ead_single_view, rein_ead_random, rein_ead_sweep "
-                             "or rein_ead")
+                        help="the defender of the run to attack, one of defenses.registry.DEMO_DEFENSES "
+                             "(an unknown name lists them)")
     attack.add_argument("--preset", default="paper", help="paper (the paper's settings) or quick")
     attack.add_argument("--set", action="append", default=[], metavar="PARAMETER=VALUE",
                         help="override an attack parameter, e.g. --set steps=50")

@@ -20,15 +20,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from reinead.config import apply_overrides, to_dict
-from reinead.defenses.base import Defense, Undefended
-from reinead.defenses.random_movement import RandomMovement
+from reinead.defenses.base import Defense
+from reinead.defenses.registry import build_defenses
 from reinead.defenses.rein_ead import ReinEAD
 from reinead.distributed import on_main, ranks
 from reinead.eval.demo import evaluation_scenes
 from reinead.eval.evaluate import evaluate
 from reinead.eval.report import write_report
 from reinead.train.run_config import RunConfig
-from reinead.train.stages import share_stages, train_stages
+from reinead.train.stages import defense_parts, share_stages, train_stages
 
 NO_OAPA = ["offline.r_patch=0", "online.r_patch=0"]
 
@@ -70,9 +70,7 @@ def run_ablation(base: RunConfig, folder: Path, attacks: dict[str, dict], test_l
         log(f"ablation variant {name}: {', '.join(variant.overrides) or 'the demo run'}")
         trained = train_stages(config, folder / name, log, device)
         if not defenses:
-            defenses = [Undefended(trained.world, trained.backbone, trained.task, base.dynamics),
-                        RandomMovement(trained.world, trained.backbone, trained.task, base.dynamics,
-                                       base.dynamics.horizon)]
+            defenses = list(build_defenses(("undefended", "random_movement"), defense_parts(trained, base)).values())
         defenses.append(ReinEAD(trained.world, trained.backbone, trained.task, config.dynamics, trained.defender,
                                 config.dynamics.horizon, name, variant.policy))
     data = evaluation_scenes(defenses[0].world, base, test_limit)

@@ -23,16 +23,11 @@ from reinead.attacks import check_attacks
 from reinead.attacks.presets import QUICK
 from reinead.config import to_dict
 from reinead.defenses.base import Defense
-from reinead.defenses.doa import DOA
-from reinead.defenses.jpeg import JPEG
-from reinead.defenses.lgs import LGS
-from reinead.defenses.pad import PAD
-from reinead.defenses.patchzero import PatchZero
-from reinead.defenses.sac import SAC
+from reinead.defenses.registry import DEFENSES, build_defenses, check_defenses
 from reinead.distributed import barrier, on_main, ranks
 from reinead.errors import ConfigError, check_at_least
 from reinead.eval.ablation import run_ablation
-from reinead.eval.demo import build_defenses, evaluation_scenes
+from reinead.eval.demo import evaluation_scenes
 from reinead.eval.evaluate import HeldOutScenes, evaluate
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
 from reinead.eval.tasks import episode_figure, evaluate_task, write_task_report
@@ -43,11 +38,8 @@ from reinead.train.doa import DOAConfig, train_doa
 from reinead.train.run_config import PRESETS as RUN_PRESETS
 from reinead.train.run_config import TASK_SETTINGS, RunConfig
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
-from reinead.train.stages import Trained, perception_backbone, reusable, train_stages
+from reinead.train.stages import Trained, defense_parts, perception_backbone, reusable, train_stages
 from reinead.world.patch import SHAPES
-
-DEFENDERS = ("undefended", "random_movement", "jpeg", "lgs", "pad", "sac", "sac_dagger", "pz", "pz_dagger", "doa",
-             "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep", "rein_ead")
 
 
 @dataclass(frozen=True)
@@ -67,7 +59,7 @@ class EvaluateConfig:
     Attributes:
         run: the Rein-EAD run (world, training stages); the quick preset is the demo's.
         baselines: the passive baselines' training.
-        defenders: which of `DEFENDERS` to evaluate, in the table's order.
+        defenders: which of `defenses.registry.DEFENSES` to evaluate, in the table's order.
         attacks: registry name -> parameters (the class defaults are the paper's settings).
         test_limit: held-out scenes evaluated, spread over the classes (None: all).
         seeds: seeds of the randomness of stochastic defenders (random movement).
@@ -81,7 +73,7 @@ class EvaluateConfig:
 
     run: RunConfig = field(default_factory=lambda: RUN_PRESETS["demo"])
     baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
-    defenders: tuple[str, ...] = DEFENDERS
+    defenders: tuple[str, ...] = tuple(DEFENSES)
     attacks: dict = field(default_factory=lambda: {name: dict(params) for name, params in QUICK.items()})
     test_limit: int | None = 36
     seeds: int = 3
@@ -95,9 +87,7 @@ class EvaluateConfig:
         check_attacks(self.attacks)
         if self.test_limit is not None:
             check_at_least(1, test_limit=self.test_limit)
-        unknown = sorted(set(self.defenders) - set(DEFENDERS))
-        if unknown:
-            raise ConfigError(f"unknown defenders {', '.join(unknown)}; choose from {', '.join(DEFENDERS)}")
+        check_defenses(self.defenders)
         if self.figure_attack not in self.attacks:
             raise ConfigError(f"figure_attack {self.figure_attack!r} must be one of the attacks run")
         if self.kind not in ("benchmark", "ablation"):
@@ -161,17 +151,9 @@ def train_baselines(trained: Trained, config: EvaluateConfig, folder: Path, devi
 
 def all_defenses(trained: Trained, baselines: Baselines, config: EvaluateConfig) -> dict[str, Defense]:
     """Every defender of the benchmark by name, in `config.defenders`' order."""
-    world, task, backbone, dynamics = trained.world, trained.task, trained.backbone, config.run.dynamics
-    defenses = {**build_defenses(trained, config.run),
-                "jpeg": JPEG(world, backbone, task, dynamics),
-                "lgs": LGS(world, backbone, task, dynamics),
-                "pad": PAD(world, backbone, task, dynamics),
-                "sac": SAC(world, backbone, task, dynamics, baselines.segmenter, "sac"),
-                "sac_dagger": SAC(world, backbone, task, dynamics, baselines.segmenter_dagger, "sac_dagger"),
-                "pz": PatchZero(world, backbone, task, dynamics, baselines.segmenter, "pz"),
-                "pz_dagger": PatchZero(world, backbone, task, dynamics, baselines.segmenter_dagger, "pz_dagger"),
-                "doa": DOA(world, baselines.doa_backbone, task, dynamics)}
-    return {name: defenses[name] for name in config.defenders}
+    parts = defense_parts(trained, config.run, segmenter=baselines.segmenter,
+                          segmenter_dagger=baselines.segmenter_dagger, doa_backbone=baselines.doa_backbone)
+    return build_defenses(config.defenders, parts)
 
 
 def parameter_count(defense: Defense) -> int:
@@ -194,12 +176,8 @@ def inference_ms(defense: Defense, data: HeldOutScenes, runs: int = 3) -> float:
 
 def training_seconds(name: str, trained: Trained, baselines: Baselines) -> float:
     """What the defender took to train: the shared backbone plus its own stages."""
-    own = {"sac": ("segmenter",), "pz": ("segmenter",), "sac_dagger": ("segmenter_dagger",),
-           "pz_dagger": ("segmenter_dagger",), "doa": ("doa",)}
-    seconds = trained.seconds["backbone"]
-    if name.startswith("rein_ead"):
-        return seconds + sum(trained.seconds[stage] for stage in ("oapa", "offline", "online"))
-    return seconds + sum(baselines.seconds[stage] for stage in own.get(name, ()))
+    seconds = {**trained.seconds, **baselines.seconds}
+    return seconds["backbone"] + sum(seconds[stage] for stage in DEFENSES[name].stages)
 
 
 def overhead_table(rows: dict[str, dict[str, float]]) -> str:

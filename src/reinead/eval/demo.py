@@ -13,33 +13,22 @@ from dataclasses import replace
 from pathlib import Path
 
 from reinead.config import to_dict
-from reinead.defenses.base import Defense, Undefended
-from reinead.defenses.random_movement import RandomMovement
-from reinead.defenses.rein_ead import ReinEAD
+from reinead.defenses.base import Defense
+from reinead.defenses.registry import DEMO_DEFENSES, build_defenses
 from reinead.eval.evaluate import HeldOutScenes, held_out_scenes
 from reinead.eval.report import results_json
 from reinead.eval.tasks import episode_figure, evaluate_task, task_table, write_task_report
 from reinead.tasks import Task
 from reinead.train.run_config import RunConfig
-from reinead.train.stages import Trained, train_stages
+from reinead.train.stages import Trained, defense_parts, train_stages
 from reinead.world.dynamics import with_geometry
 from reinead.world.world import World
 
 
-def build_defenses(trained: Trained, config: RunConfig) -> dict[str, Defense]:
-    """The demo's defenders by name, all on the same frozen backbone: undefended, random movement,
-    and Rein-EAD with the controls of its policy: the same perception model standing still
-    (single view), moving at random (uniform actions) and sweeping to the region's edge."""
-    world, task, backbone, dynamics = trained.world, trained.task, trained.backbone, config.dynamics
-    defenses = [Undefended(world, backbone, task, dynamics),
-                RandomMovement(world, backbone, task, dynamics, dynamics.horizon),
-                ReinEAD(world, backbone, task, dynamics, trained.defender, 0, "rein_ead_single_view"),
-                ReinEAD(world, backbone, task, dynamics, trained.defender, dynamics.horizon, "rein_ead_random",
-                        "uniform"),
-                ReinEAD(world, backbone, task, dynamics, trained.defender, dynamics.horizon, "rein_ead_sweep",
-                        "sweep"),
-                ReinEAD(world, backbone, task, dynamics, trained.defender, dynamics.horizon)]
-    return {defense.name: defense for defense in defenses}
+def demo_defenses(trained: Trained, config: RunConfig) -> dict[str, Defense]:
+    """The demo's defenders by name (`DEMO_DEFENSES`): undefended, random movement, and Rein-EAD
+    with the controls of its policy, all on the run's frozen backbone."""
+    return build_defenses(DEMO_DEFENSES, defense_parts(trained, config))
 
 
 def evaluation_scenes(world: World, config: RunConfig, limit: int | None = None, shape: str | None = None,
@@ -75,7 +64,7 @@ def run_demo(config: RunConfig, folder: Path, log: Callable[[str], None] = print
     trained = train_stages(config, folder, log, device)
     world = trained.world
     stage = time.perf_counter()
-    named = build_defenses(trained, config)
+    named = demo_defenses(trained, config)
     data = evaluation_scenes(world, config, config.test_limit, task=trained.task)
     defenses = list(named.values())
     results, extra, sections = evaluate_task(config.task, world, defenses, config.attacks, data, config.seed, log)

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from reinead.config import from_dict, to_dict
+from reinead.defenses.registry import DefenseParts
 from reinead.distributed import gather, on_main, ranks
 from reinead.errors import ConfigError, warn
 from reinead.io import load_checkpoint, load_state, write_atomically
@@ -45,6 +46,12 @@ class Trained:
     defender: ActiveDefender
     backbone_metrics: dict
     seconds: dict[str, float]
+
+
+def defense_parts(trained: Trained, config: RunConfig, **baselines: object) -> DefenseParts:
+    """What the defenders of a trained run are made of (`defenses.registry`), with the passive
+    baselines' models when they were trained (segmenter, segmenter_dagger, doa_backbone)."""
+    return DefenseParts(trained.world, trained.backbone, trained.task, config.dynamics, trained.defender, **baselines)
 
 
 def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) -> ActiveDefender:
