@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from reinead.errors import ConfigError
-from reinead.eval.evaluate import held_out_scenes
+from reinead.eval.scenes import held_out_scenes
 from reinead.eval.verification import impostors
 from reinead.models.backbone import SmallCNN, freeze
 from reinead.tasks import Identities, Verification, create_task

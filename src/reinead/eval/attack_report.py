@@ -14,7 +14,8 @@ from PIL import Image
 
 from reinead.attacks import AttackResult, create_attack
 from reinead.errors import ConfigError
-from reinead.eval.evaluate import HeldOutScenes, attack_success_rate, attack_target, correct_per_step
+from reinead.eval.evaluate import attack_success_rate, attack_target, correct_per_step
+from reinead.eval.scenes import HeldOutScenes
 from reinead.io import write_atomically, write_json
 from reinead.train.surrogate import hand_surrogate
 from reinead.world.render import to_uint8

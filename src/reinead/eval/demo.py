@@ -15,8 +15,8 @@ from pathlib import Path
 from reinead.config import to_dict
 from reinead.defenses.base import Defense
 from reinead.defenses.registry import DEMO_DEFENSES, build_defenses
-from reinead.eval.evaluate import HeldOutScenes, held_out_scenes
 from reinead.eval.report import results_json
+from reinead.eval.scenes import HeldOutScenes, held_out_scenes
 from reinead.eval.tasks import episode_figure, evaluate_task, task_table, write_task_report
 from reinead.tasks import Task
 from reinead.train.run_config import RunConfig

@@ -19,8 +19,9 @@ import torch
 from PIL import Image, ImageDraw
 
 from reinead.defenses.base import Defense
-from reinead.eval.evaluate import CLEAN, Grid, HeldOutScenes
+from reinead.eval.evaluate import CLEAN, Grid
 from reinead.eval.report import noise_episode, ordered_attacks, percent, write_results
+from reinead.eval.scenes import HeldOutScenes
 from reinead.io import write_atomically
 from reinead.tasks.detection import Detection, average_precision, box_iou, decode
 from reinead.world.render import to_uint8

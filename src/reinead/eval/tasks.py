@@ -11,8 +11,9 @@ import torch
 
 from reinead.defenses.base import Defense
 from reinead.eval.detection import boxes_episode, detection_table, evaluate_detection, write_detection_report
-from reinead.eval.evaluate import HeldOutScenes, evaluate
+from reinead.eval.evaluate import evaluate
 from reinead.eval.report import episode_picture, markdown_table, noise_episode, write_report
+from reinead.eval.scenes import HeldOutScenes
 from reinead.eval.verification import evaluate_verification, verification_sections
 from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World

@@ -28,8 +28,9 @@ import torch
 import torch.nn.functional as F
 
 from reinead.defenses.base import Defense
-from reinead.eval.evaluate import DefenderResult, HeldOutScenes, evaluate
+from reinead.eval.evaluate import DefenderResult, evaluate
 from reinead.eval.report import markdown_table
+from reinead.eval.scenes import HeldOutScenes
 from reinead.tasks.verification import best_threshold, lfw_accuracy, pair_targets
 from reinead.world.world import World
 
