@@ -13,9 +13,9 @@ from reinead.eval.evaluate import (
     DefenderResult,
     attack_success_rate,
     evaluate,
-    held_out_scenes,
 )
 from reinead.eval.intervals import wilson_interval
+from reinead.eval.scenes import held_out_scenes
 from reinead.eval.tasks import task_table
 from reinead.world.dynamics import OrbitDynamics
 
