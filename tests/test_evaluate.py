@@ -16,7 +16,7 @@ from reinead.eval.evaluate import (
 )
 from reinead.eval.intervals import wilson_interval
 from reinead.eval.scenes import held_out_scenes
-from reinead.eval.tasks import task_table
+from reinead.eval.tasks import task_evaluation
 from reinead.world.dynamics import OrbitDynamics
 
 
@@ -99,16 +99,16 @@ def test_a_stopped_grid_resumes_with_the_cells_it_had_not_finished(small_world, 
 
 def test_each_task_has_its_table_of_a_block():
     asr = DefenderResult(0.9, [0.9], asr={"eot": 0.25})
-    assert "| undefended | 90.0 | 25.0 |" in task_table("classification", {"undefended": asr}, {})
+    assert "| undefended | 90.0 | 25.0 |" in task_evaluation("classification").table({"undefended": asr}, {})
     counted = DefenderResult(0.5, [0.5], asr={"eot": 0.25, WORST_CASE: 0.5}, scenes=10, robust_accuracy=0.25,
                              intervals={"clean_accuracy": wilson_interval(5, 10), "eot": [0.1, 0.4]})
-    table = task_table("classification", {"rein_ead": counted}, {})
+    table = task_evaluation("classification").table({"rein_ead": counted}, {})
     assert "| rein_ead | 50.0 [24, 76] | 25.0 [10, 40] | 50.0 | 25.0 |" in table
     assert "WORST_CASE (all)" in table and "on 10 held-out scenes" in table and "Robust acc (%)" in table
     ap = DetectionResult(0.5, ap={"eot": 0.125})
-    assert "| undefended | 50.0 | 12.5 |" in task_table("detection", {"undefended": ap}, {})
+    assert "| undefended | 50.0 | 12.5 |" in task_evaluation("detection").table({"undefended": ap}, {})
     halves = {"Impersonation": "table one", "Dodging": "table two"}
-    assert task_table("verification", {}, halves) == "Impersonation\n\ntable one\nDodging\n\ntable two"
+    assert task_evaluation("verification").table({}, halves) == "Impersonation\n\ntable one\nDodging\n\ntable two"
 
 
 def test_warm_start_takes_each_scenes_best_candidate(trained_run):

@@ -31,7 +31,7 @@ from reinead.eval.demo import evaluation_scenes
 from reinead.eval.evaluate import evaluate
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
 from reinead.eval.scenes import HeldOutScenes
-from reinead.eval.tasks import episode_figure, evaluate_task, write_task_report
+from reinead.eval.tasks import task_evaluation
 from reinead.io import load_checkpoint, load_state, write_atomically, write_json
 from reinead.models.backbone import freeze
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
@@ -265,10 +265,10 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     baselines = train_baselines(trained, config, folder / "checkpoints", device)
     defenses = all_defenses(trained, baselines, config)
     data = evaluation_scenes(trained.world, config.run, config.test_limit, task=trained.task)
-    task = config.run.task
-    results, extra, sections = evaluate_task(task, trained.world, list(defenses.values()), config.attacks, data,
-                                             config.run.seed, log, config.seeds, folder / "grid")
-    if task == "classification":  # the sweeps and the landscape are classification's figures
+    evaluation = task_evaluation(config.run.task)
+    results, extra, sections = evaluation.grid(trained.world, list(defenses.values()), config.attacks, data,
+                                               config.run.seed, log, config.seeds, folder / "grid")
+    if evaluation.sweeps:
         extra["sweeps"] = sweeps(list(defenses.values()), data, config, folder / "sweeps", log)
     if not ranks().main:  # rank 0 writes the report
         return {"table": "", "results": results, "seconds": {"total": time.perf_counter() - start}}
@@ -280,11 +280,10 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
             "horizon": config.run.dynamics.horizon, "config": to_dict(config)}
     sections["Computational overhead"] = overhead_table(overhead)
     per_step = [name for name in ("undefended", "random_movement", "rein_ead") if name in results]
-    table = write_task_report(task, folder, results, meta, sections, per_step, config.figure_attack,
-                              config.run.dynamics)
-    if task == "detection":
-        episode_figure(defenses["rein_ead"], data, config.run.seed, folder / "episode.png")
-    if task != "classification":
+    table = evaluation.write(folder, results, meta, sections, per_step, config.figure_attack, config.run.dynamics)
+    if evaluation.benchmark_episode:
+        evaluation.episode(defenses["rein_ead"], data, config.run.seed, folder / "episode.png")
+    if not evaluation.sweeps:
         return {"table": table, "results": results, "seconds": seconds}
     swept = extra["sweeps"]
     figures = folder / "figures"

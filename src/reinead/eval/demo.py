@@ -17,7 +17,7 @@ from reinead.defenses.base import Defense
 from reinead.defenses.registry import DEMO_DEFENSES, build_defenses
 from reinead.eval.report import results_json
 from reinead.eval.scenes import HeldOutScenes, held_out_scenes
-from reinead.eval.tasks import episode_figure, evaluate_task, task_table, write_task_report
+from reinead.eval.tasks import task_evaluation
 from reinead.tasks import Task
 from reinead.train.run_config import RunConfig
 from reinead.train.stages import Trained, defense_parts, train_stages
@@ -48,10 +48,10 @@ def evaluate_blocks(config: RunConfig, world: World, defenses: list[Defense], ta
         log(f"further block: a patch of {fraction:.0%} of the box")
         data = evaluation_scenes(world, config, config.block_limit or config.test_limit, fraction=fraction,
                                  task=task)
-        results, _, block_sections = evaluate_task(config.task, world, defenses, config.attacks, data,
-                                                   config.seed, log)
+        results, _, block_sections = task_evaluation(config.task).grid(world, defenses, config.attacks, data,
+                                                                       config.seed, log)
         title = f"Patch {fraction:.0%} of the box ({len(data.labels)} held-out scenes)"
-        sections[title] = task_table(config.task, results, block_sections)
+        sections[title] = task_evaluation(config.task).table(results, block_sections)
         blocks[str(fraction)] = results_json(results, {"test_scenes": len(data.labels)})
     return sections, blocks
 
@@ -67,7 +67,8 @@ def run_demo(config: RunConfig, folder: Path, log: Callable[[str], None] = print
     named = demo_defenses(trained, config)
     data = evaluation_scenes(world, config, config.test_limit, task=trained.task)
     defenses = list(named.values())
-    results, extra, sections = evaluate_task(config.task, world, defenses, config.attacks, data, config.seed, log)
+    evaluation = task_evaluation(config.task)
+    results, extra, sections = evaluation.grid(world, defenses, config.attacks, data, config.seed, log)
     block_sections, blocks = evaluate_blocks(config, world, defenses, trained.task, log)
     sections = {**sections, **block_sections}
     seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage}
@@ -83,6 +84,6 @@ def run_demo(config: RunConfig, folder: Path, log: Callable[[str], None] = print
     meta = {"task": config.task, "backbone": trained.backbone_metrics, "patch_fraction": config.world.patch_fraction,
             "horizon": config.dynamics.horizon, "test_scenes": len(data.labels), **extra,
             **({"blocks": blocks} if blocks else {}), "seconds": seconds, "config": to_dict(config)}
-    table = write_task_report(config.task, folder, results, meta, sections, dynamics=config.dynamics)
-    episode_figure(named["rein_ead"], data, config.seed, folder / "episode.png")
+    table = evaluation.write(folder, results, meta, sections, dynamics=config.dynamics)
+    evaluation.episode(named["rein_ead"], data, config.seed, folder / "episode.png")
     return {"table": table, "sections": sections, "results": results, "seconds": seconds}

@@ -1,15 +1,18 @@
-"""What each task's evaluation runs and writes, in one place for the demo and the benchmark: the
-grid (ASR for classification; both modes of table 1 for verification; AP, tables 5 and 6, for
-detection), the report and the picture of one episode."""
+"""What each task's evaluation runs and writes, one class a task, registered by the task's name, so
+the demo and the benchmark call the same methods whatever the task: the grid (ASR for
+classification; both modes of table 1 for verification; AP, tables 5 and 6, for detection), its
+table, the report and the picture of one episode."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import ClassVar
 
 import torch
 
 from reinead.defenses.base import Defense
+from reinead.errors import ConfigError
 from reinead.eval.detection import boxes_episode, detection_table, evaluate_detection, write_detection_report
 from reinead.eval.evaluate import evaluate
 from reinead.eval.report import episode_picture, markdown_table, noise_episode, write_report
@@ -19,57 +22,107 @@ from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
 
-def evaluate_task(task: str, world: World, defenses: Sequence[Defense], attacks: dict[str, dict],
-                  data: HeldOutScenes, seed: int = 0, log: Callable[[str], None] = print, seeds: int = 1,
-                  folder: Path | None = None) -> tuple[dict, dict, dict[str, str]]:
-    """The task's grid: its results by defender, what it adds to the report's JSON (verification's
-    calibration) and its report sections (the two halves of table 1)."""
-    grid = (world, defenses, attacks, data, seed, log, seeds, folder)
-    if task == "verification":
-        results, calibration = evaluate_verification(*grid)
+class TaskEvaluation:
+    """A task's evaluation; this class is classification's (ASR and accuracy of every defender
+    under every attack, the paper's classification tables), and the other tasks override what
+    differs."""
+
+    name: ClassVar[str] = "classification"
+    sweeps: ClassVar[bool] = True
+    """Whether `reinead evaluate` draws the patch-size, shape and iteration sweeps and the loss
+    landscape, which are classification's figures."""
+    benchmark_episode: ClassVar[bool] = False
+    """Whether `reinead evaluate` draws the picture of one episode (the demo always does)."""
+
+    def grid(self, world: World, defenses: Sequence[Defense], attacks: dict[str, dict], data: HeldOutScenes,
+             seed: int = 0, log: Callable[[str], None] = print, seeds: int = 1,
+             folder: Path | None = None) -> tuple[dict, dict, dict[str, str]]:
+        """The results by defender, what the task adds to the report's JSON and its report sections."""
+        return evaluate(world, defenses, attacks, data, seed, log, seeds, folder), {}, {}
+
+    def table(self, results: dict, sections: dict[str, str]) -> str:
+        """The table of a grid's results (`sections` as `grid` returned them)."""
+        return markdown_table(results)
+
+    def per_step_attack(self, figure_attack: str) -> str:
+        """The column whose accuracy per step is drawn."""
+        return figure_attack
+
+    def write(self, folder: Path, results: dict, meta: dict, sections: dict[str, str],
+              per_step: list[str] | None = None, figure_attack: str = "eot",
+              dynamics: OrbitDynamics | None = None) -> str:
+        """results.json and results.md, the accuracy per step under `figure_attack` and, given the
+        dynamics, the states the movers visited; returns the main table."""
+        region = None if dynamics is None else (dynamics.yaw_range, dynamics.pitch_range)
+        return write_report(folder, results, meta, sections, per_step, self.per_step_attack(figure_attack), region)
+
+    def episode(self, defense: Defense, data: HeldOutScenes, seed: int, path: Path) -> Path:
+        """The defender's episode on the first held-out scene wearing a noise patch: what it saw
+        and said at each step."""
+        response, views = noise_episode(defense, data, seed)
+        return episode_picture(views, response.states[:, 0].numpy(), self.said(defense, data, response.outputs),
+                               self.truth(defense, data), path)
+
+    def said(self, defense: Defense, data: HeldOutScenes, outputs: torch.Tensor) -> list[str]:
+        names = defense.world.class_names
+        return [names[int(step[0].argmax())] for step in outputs]
+
+    def truth(self, defense: Defense, data: HeldOutScenes) -> str:
+        return defense.world.class_names[data.patched[0].label]
+
+
+class VerificationEvaluation(TaskEvaluation):
+    """Impersonation and dodging, the two halves of table 1, on the face-recognition protocol."""
+
+    name: ClassVar[str] = "verification"
+    sweeps: ClassVar[bool] = False
+
+    def grid(self, world, defenses, attacks, data, seed=0, log=print, seeds=1, folder=None):
+        results, calibration = evaluate_verification(world, defenses, attacks, data, seed, log, seeds, folder)
         return results, {"verification": calibration}, verification_sections(results)
-    if task == "detection":
-        return evaluate_detection(*grid), {}, {}
-    return evaluate(*grid), {}, {}
 
-
-def task_table(task: str, results: dict, sections: dict[str, str]) -> str:
-    """The task's table of a grid's results: ASR, AP (tables 5 and 6) or, for verification, the
-    two halves of table 1 (`sections`, as `evaluate_task` returned them) one after the other."""
-    if task == "detection":
-        return detection_table(results)
-    if task == "verification":
+    def table(self, results: dict, sections: dict[str, str]) -> str:
         return "\n".join(f"{title}\n\n{body}" for title, body in sections.items())
-    return markdown_table(results)
 
+    def per_step_attack(self, figure_attack: str) -> str:
+        return f"impersonation_{figure_attack}"
 
-def write_task_report(task: str, folder: Path, results: dict, meta: dict, sections: dict[str, str],
-                      per_step: list[str] | None = None, figure_attack: str = "eot",
-                      dynamics: OrbitDynamics | None = None) -> str:
-    """results.json and results.md in the task's layout (and, but for detection, the accuracy per
-    step under `figure_attack`, impersonation's for verification, and, given the dynamics, the
-    states the movers visited); returns the main table."""
-    if task == "detection":
-        return write_detection_report(folder, results, meta, sections)
-    per_step_attack = f"impersonation_{figure_attack}" if task == "verification" else figure_attack
-    region = None if dynamics is None else (dynamics.yaw_range, dynamics.pitch_range)
-    return write_report(folder, results, meta, sections, per_step, per_step_attack, region)
-
-
-def episode_figure(defense: Defense, data: HeldOutScenes, seed: int, path: Path) -> Path:
-    """The picture of the defender's episode on the first held-out scene wearing a noise patch:
-    what it saw and said (its class; for verification its similarity to its own embedding of the
-    clean scene; for detection its boxes)."""
-    task = defense.task.name
-    if task == "detection":
-        return boxes_episode(defense, data, seed, path)
-    response, views = noise_episode(defense, data, seed)
-    states = response.states[:, 0].numpy()
-    if task == "verification":
+    def said(self, defense: Defense, data: HeldOutScenes, outputs: torch.Tensor) -> list[str]:
+        """Each step's cosine similarity to the defender's own embedding of the clean scene."""
         with torch.no_grad():
             clean = defense.predict(data.clean[:1], None, data.initial_states[:1])[-1]
-        similarity = [float(torch.cosine_similarity(step, clean).item()) for step in response.outputs]
-        return episode_picture(views, states, [f"cos {s:.2f}" for s in similarity], "", path)
-    names = defense.world.class_names
-    predictions = [names[int(step[0].argmax())] for step in response.outputs]
-    return episode_picture(views, states, predictions, names[data.patched[0].label], path)
+        return [f"cos {float(torch.cosine_similarity(step, clean).item()):.2f}" for step in outputs]
+
+    def truth(self, defense: Defense, data: HeldOutScenes) -> str:
+        return ""
+
+
+class DetectionEvaluation(TaskEvaluation):
+    """AP@[.50:.95] clean and under the hiding attacks (tables 5 and 6), with the boxes drawn."""
+
+    name: ClassVar[str] = "detection"
+    sweeps: ClassVar[bool] = False
+    benchmark_episode: ClassVar[bool] = True
+
+    def grid(self, world, defenses, attacks, data, seed=0, log=print, seeds=1, folder=None):
+        return evaluate_detection(world, defenses, attacks, data, seed, log, seeds, folder), {}, {}
+
+    def table(self, results: dict, sections: dict[str, str]) -> str:
+        return detection_table(results)
+
+    def write(self, folder, results, meta, sections, per_step=None, figure_attack="eot", dynamics=None) -> str:
+        return write_detection_report(folder, results, meta, sections)
+
+    def episode(self, defense: Defense, data: HeldOutScenes, seed: int, path: Path) -> Path:
+        return boxes_episode(defense, data, seed, path)
+
+
+TASK_EVALUATIONS: dict[str, TaskEvaluation] = {
+    kind.name: kind() for kind in (TaskEvaluation, VerificationEvaluation, DetectionEvaluation)}
+"""Each task's evaluation by the task's name (`tasks.TASKS`)."""
+
+
+def task_evaluation(task: str) -> TaskEvaluation:
+    if task not in TASK_EVALUATIONS:
+        raise ConfigError(f"no evaluation for task {task!r}; choose from {', '.join(TASK_EVALUATIONS)}")
+    return TASK_EVALUATIONS[task]
