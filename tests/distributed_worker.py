@@ -10,7 +10,7 @@ import torch
 from reinead.config import apply_overrides
 from reinead.distributed import init_from_environment, leave
 from reinead.eval.demo import demo_defenses
-from reinead.eval.evaluate import evaluate
+from reinead.eval.grid import evaluate
 from reinead.eval.scenes import held_out_scenes
 from reinead.train.run_config import PRESETS, RunConfig
 from reinead.train.stages import train_stages

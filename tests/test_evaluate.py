@@ -7,7 +7,7 @@ import torch
 
 from reinead.defenses.base import Undefended
 from reinead.eval.detection import DetectionResult
-from reinead.eval.evaluate import (
+from reinead.eval.grid import (
     ADAPTIVE_WORST,
     WORST_CASE,
     DefenderResult,
@@ -116,7 +116,7 @@ def test_warm_start_takes_each_scenes_best_candidate(trained_run):
     objective rates highest on the defender; the non-adaptive attacks start from noise."""
     from reinead.attacks import AttackResult, create_attack
     from reinead.attacks.base import AttackCost
-    from reinead.eval.evaluate import Grid, attack_target
+    from reinead.eval.grid import Grid, attack_target
 
     trained, defenses = trained_run
     data = held_out_scenes(trained.world, defenses["rein_ead"].dynamics, seed=1)

@@ -185,7 +185,7 @@ def command_attack(args: argparse.Namespace) -> None:
 
 def command_evaluate(args: argparse.Namespace) -> None:
     from reinead.config import apply_overrides, from_dict, load_yaml
-    from reinead.eval.benchmark import EvaluateConfig, evaluate_preset, for_task, run_evaluation
+    from reinead.eval.evaluation import EvaluateConfig, evaluate_preset, for_task, run_evaluation
 
     other = args.task != "classification"
     folder = Path(args.out or ("reports/evaluate" + (f"-{args.task}" if other else "")))

@@ -14,7 +14,7 @@ from PIL import Image
 
 from reinead.attacks import AttackResult, create_attack
 from reinead.errors import ConfigError
-from reinead.eval.evaluate import attack_success_rate, attack_target, correct_per_step
+from reinead.eval.grid import attack_success_rate, attack_target, correct_per_step
 from reinead.eval.scenes import HeldOutScenes
 from reinead.io import write_atomically, write_json
 from reinead.train.surrogate import hand_surrogate

@@ -19,7 +19,7 @@ import torch
 from PIL import Image, ImageDraw
 
 from reinead.defenses.base import Defense
-from reinead.eval.evaluate import CLEAN, Grid
+from reinead.eval.grid import CLEAN, Grid
 from reinead.eval.report import noise_episode, ordered_attacks, percent, write_results
 from reinead.eval.scenes import HeldOutScenes
 from reinead.io import write_atomically

@@ -15,7 +15,7 @@ from PIL import Image, ImageDraw
 
 from reinead.attacks import ATTACKS, THREATS
 from reinead.defenses.base import Defense, Response
-from reinead.eval.evaluate import ADAPTIVE_WORST, CLEAN, WORST_CASE, DefenderResult
+from reinead.eval.grid import ADAPTIVE_WORST, CLEAN, WORST_CASE, DefenderResult
 from reinead.eval.intervals import wilson_interval
 from reinead.eval.scenes import HeldOutScenes
 from reinead.io import write_atomically, write_json

@@ -14,7 +14,7 @@ import torch
 from reinead.defenses.base import Defense
 from reinead.errors import ConfigError
 from reinead.eval.detection import boxes_episode, detection_table, evaluate_detection, write_detection_report
-from reinead.eval.evaluate import evaluate
+from reinead.eval.grid import evaluate
 from reinead.eval.report import episode_picture, markdown_table, noise_episode, write_report
 from reinead.eval.scenes import HeldOutScenes
 from reinead.eval.verification import evaluate_verification, verification_sections

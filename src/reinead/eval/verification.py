@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from reinead.defenses.base import Defense
-from reinead.eval.evaluate import DefenderResult, evaluate
+from reinead.eval.grid import DefenderResult, evaluate
 from reinead.eval.report import markdown_table
 from reinead.eval.scenes import HeldOutScenes
 from reinead.tasks.verification import best_threshold, lfw_accuracy, pair_targets

@@ -28,8 +28,8 @@ from reinead.distributed import barrier, on_main, ranks
 from reinead.errors import ConfigError, check_at_least
 from reinead.eval.ablation import run_ablation
 from reinead.eval.demo import evaluation_scenes
-from reinead.eval.evaluate import evaluate
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
+from reinead.eval.grid import evaluate
 from reinead.eval.scenes import HeldOutScenes
 from reinead.eval.tasks import task_evaluation
 from reinead.io import load_checkpoint, load_state, write_atomically, write_json
