@@ -146,7 +146,7 @@ def test_attack_lists_the_registry():
 @pytest.mark.slow
 def test_attack_a_trained_defender_writes_patches_success_and_cost(tiny_run, tmp_path):
     out = tmp_path / "pgd"
-    result = reinead("attack", "--attack", "pgd", "--defender", str(tiny_run), "--preset", "quick", "--limit", "4",
+    result = reinead("attack", "--attack", "pgd", "--run", str(tiny_run), "--preset", "quick", "--limit", "4",
                      "--out", str(out))
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((out / "results.json").read_text())
@@ -161,7 +161,8 @@ def test_attack_a_trained_defender_writes_patches_success_and_cost(tiny_run, tmp
     assert (out / "patches.png").is_file() and "| pgd | rein_ead | 4 |" in result.stdout
 
     star = tmp_path / "star"
-    result = reinead("attack", "--attack", "usp", "--defender", str(tiny_run / "checkpoints" / "defender_online.pt"),
+    result = reinead("attack", "--attack", "usp", "--defender",  # the flag's older name still works
+                     str(tiny_run / "checkpoints" / "defender_online.pt"),
                      "--defense", "undefended", "--set", "steps=2", "--set", "samples=1", "--shape", "star",
                      "--fraction", "0.3", "--limit", "2", "--out", str(star))
     assert result.returncode == 0, result.stderr[-2000:]

@@ -161,22 +161,22 @@ def command_attack(args: argparse.Namespace) -> None:
     if args.list:
         print("\n".join(sorted(ATTACKS)))
         return
-    if not args.attack or not args.defender:
-        raise ConfigError("give --attack NAME and --defender CHECKPOINT (or --list to see the attacks)")
+    if not args.attack or not args.run_folder:
+        raise ConfigError("give --attack NAME and --run RUN (or --list to see the attacks)")
     params = {**preset_parameters(args.preset, args.attack), **dict(map(parse_assignment, args.set))}
     create_attack(args.attack, **params)  # refuses bad names and parameters before any work
     if args.defense not in DEMO_DEFENSES:
         raise ConfigError(f"unknown defense {args.defense!r}; choose from {', '.join(DEMO_DEFENSES)}")
     folder = Path(args.out or f"reports/attack/{args.attack}-{args.defense}")
     check_output_folder(folder)
-    trained, config = load_trained(Path(args.defender), _device(args.device))
+    trained, config = load_trained(Path(args.run_folder), _device(args.device))
     if config.task != "classification":
-        raise ConfigError(f"reinead attack reports classification runs; {args.defender} is a {config.task} run: "
+        raise ConfigError(f"reinead attack reports classification runs; {args.run_folder} is a {config.task} run: "
                           f"use reinead evaluate --task {config.task}")
     defense = demo_defenses(trained, config)[args.defense]
     data = evaluation_scenes(trained.world, config, args.limit, args.shape, args.fraction)
     report = attack_defense(defense, data, args.attack, params, config.seed)
-    meta = {"checkpoint": args.defender, "preset": args.preset, "patch_shape": args.shape or config.world.patch_shape,
+    meta = {"checkpoint": args.run_folder, "preset": args.preset, "patch_shape": args.shape or config.world.patch_shape,
             "patch_fraction": args.fraction or config.world.patch_fraction}
     table = write_attack_report(folder, report, [scene.asset.name for scene in data.patched], meta)
     print(table, end="")
@@ -314,7 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
     attack = commands.add_parser("attack", help="attack a trained defender with one registered attack")
     attack.add_argument("--list", action="store_true", help="print the registered attacks, one a line")
     attack.add_argument("--attack", help="registry name (see --list)")
-    attack.add_argument("--defender", help="run folder or checkpoints/defender_online.pt of a trained run")
+    attack.add_argument("--run", "--defender", dest="run_folder", metavar="RUN",
+                        help="the trained run to attack: its folder or its checkpoints/defender_online.pt "
+                             "(--defender is the older name of this flag)")
     attack.add_argument("--defense", default="rein_ead",
                         help="the defender of the run to attack, one of defenses.registry.DEMO_DEFENSES "
                              "(an unknown name lists them)")
