@@ -201,7 +201,7 @@ def test_metrics_are_cut_back_to_the_checkpoints(tmp_path, capsys):
     from reinead.train.stages import Checkpoints, trim_metrics
 
     checkpoints = Checkpoints(tmp_path / "checkpoints", RunConfig())
-    checkpoints.folder.mkdir()
+    checkpoints.store.folder.mkdir()
     torch.save({}, checkpoints.path("backbone"))
     torch.save({key: 3 if key == "iteration" else {} for key in PARTIAL_KEYS}, checkpoints.path("offline_partial"))
     lines = [{"phase": "backbone", "epoch": 0}, *({"phase": "offline", "iteration": i} for i in range(5)),

@@ -32,9 +32,10 @@ from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscap
 from reinead.eval.grid import evaluate
 from reinead.eval.scenes import HeldOutScenes
 from reinead.eval.tasks import task_evaluation
-from reinead.io import load_checkpoint, load_state, write_atomically, write_json
+from reinead.io import load_checkpoint, load_state, write_json
 from reinead.models.backbone import freeze
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
+from reinead.train.artefacts import Artefacts
 from reinead.train.doa import DOAConfig, train_doa
 from reinead.train.run_config import PRESETS as RUN_PRESETS
 from reinead.train.run_config import TASK_SETTINGS, RunConfig
@@ -110,24 +111,17 @@ class Baselines:
     seconds: dict[str, float]
 
 
-def trained_once(path: Path, config: dict, train: Callable[[], tuple[nn.Module, dict]],
+def trained_once(store: Artefacts, name: str, config: dict, train: Callable[[], tuple[nn.Module, dict]],
                  build: Callable[[], nn.Module]) -> tuple[nn.Module, dict, float]:
-    """A model from its checkpoint when it was made with `config`, else trained (by rank 0 of a
-    distributed run) and saved atomically with the config and the seconds it took."""
-    def make() -> None:
-        start = time.perf_counter()
+    """A baseline's model, its metrics and its training seconds, from the store when it was made
+    with `config`, else trained (by rank 0 of a distributed run) and saved there first."""
+    def make() -> dict:
         model, metrics = train()
-        seconds = time.perf_counter() - start
-        write_atomically(path, lambda target: torch.save(
-            {"state": model.state_dict(), "metrics": metrics, "config": config, "seconds": seconds}, target))
+        return {"state": model.state_dict(), "metrics": metrics}
 
-    if not path.is_file():
-        on_main(make)
-    saved = load_checkpoint(path, "baseline checkpoint", ("config", "state", "metrics", "seconds"))
-    if saved["config"] != config:
-        raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
+    saved = store.made_once(name, config, make, ("state", "metrics", "seconds"))
     model = build()
-    load_state(model, saved["state"], path, "baseline checkpoint")
+    load_state(model, saved["state"], store.path(name), f"{name} checkpoint")
     return model, saved["metrics"], saved["seconds"]
 
 
@@ -135,16 +129,16 @@ def train_baselines(trained: Trained, config: EvaluateConfig, folder: Path, devi
     """The segmenters and DOA's backbone, trained on the run's world against its frozen backbone."""
     run, world, task, backbone = config.run, trained.world, trained.task, trained.backbone
     base = {section: to_dict(run)[section] for section in ("seed", "world", "dynamics", "backbone")}
-    models, metrics, seconds = {}, {}, {}
+    models, metrics, seconds, store = {}, {}, {}, Artefacts(folder)
     for key in ("segmenter", "segmenter_dagger"):
         settings: SegmenterConfig = getattr(config.baselines, key)
         model, metrics[key], seconds[key] = trained_once(
-            folder / f"{key}.pt", {**base, key: to_dict(settings)},
+            store, key, {**base, key: to_dict(settings)},
             lambda s=settings: train_segmenter(world, backbone, task, run.dynamics, s, device=device),
             lambda s=settings: PatchSegmenter(s.width, s.levels))
         models[key] = freeze_segmenter(model.to(device))
     doa, metrics["doa"], seconds["doa"] = trained_once(
-        folder / "doa.pt", {**base, "doa": to_dict(config.baselines.doa)},
+        store, "doa", {**base, "doa": to_dict(config.baselines.doa)},
         lambda: train_doa(world, backbone, task, run.dynamics, config.baselines.doa, device=device),
         lambda: perception_backbone(run, world))
     return Baselines(models["segmenter"], models["segmenter_dagger"], freeze(doa.to(device)), metrics, seconds)

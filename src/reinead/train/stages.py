@@ -25,6 +25,7 @@ from reinead.io import load_checkpoint, load_state, write_atomically
 from reinead.models.backbone import Backbone, create_backbone, freeze
 from reinead.models.defender import ActiveDefender
 from reinead.tasks import Task, create_task
+from reinead.train.artefacts import Artefacts
 from reinead.train.backbone import train_backbone
 from reinead.train.checkpoint import Resumable, partial_every, saved_iterations
 from reinead.train.oapa import PatchBank, build_patch_bank
@@ -69,14 +70,15 @@ STAGE_SECTIONS = {
 
 
 class Checkpoints:
-    """The run's checkpoint folder: each stage's artefact, saved atomically with the config it
-    depends on inside, so a run with other settings for later stages reuses the earlier ones."""
+    """The run's checkpoint folder, an artefact store (`train.artefacts`) whose artefacts are the
+    stages, each saved with the parts of the config it depends on (`STAGE_SECTIONS`), so a run
+    with other settings for later stages reuses the earlier ones."""
 
     def __init__(self, folder: Path, config: RunConfig) -> None:
-        self.folder, self.config = folder, to_dict(config)
+        self.store, self.config = Artefacts(folder), to_dict(config)
 
     def path(self, name: str) -> Path:
-        return self.folder / f"{name}.pt"
+        return self.store.path(name)
 
     def stage_config(self, stage: str) -> dict:
         """The parts of the config that the stage's result depends on."""
@@ -84,18 +86,15 @@ class Checkpoints:
 
     def load(self, name: str, stage: str) -> dict | None:
         """The stage's saved state, or None; refuses one made with other settings."""
-        path = self.path(name)
-        if not path.is_file():
-            return None
-        state = load_checkpoint(path, f"{name} checkpoint", ("config",))
-        if state["config"] != self.stage_config(stage):
-            raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
-        return state
+        return self.store.load(name, self.stage_config(stage))
 
     def save(self, name: str, stage: str, state: dict, seconds: float) -> None:
         """Save a stage's state with its config and the seconds it took to make."""
-        data = {**state, "config": self.stage_config(stage), "seconds": seconds}
-        write_atomically(self.path(name), lambda target: torch.save(data, target))
+        self.store.save(name, self.stage_config(stage), state, seconds)
+
+    def made_once(self, name: str, stage: str, make: Callable[[], dict]) -> dict:
+        """The stage's saved state, made (by rank 0) and saved first when it is missing."""
+        return self.store.made_once(name, self.stage_config(stage), make)
 
 
 RANK_SEED_STRIDE = 1000
@@ -177,24 +176,17 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     pretraining = create_task(config.task, world)
     seconds: dict[str, float] = {}
 
-    def made_once(name: str, stage: str, make: Callable[[], dict]) -> dict:
-        """The stage's saved state; rank 0 makes and saves it first when it is missing."""
-        if checkpoints.load(name, stage) is None:
-            start = time.perf_counter()
-            on_main(lambda: checkpoints.save(name, stage, make(), time.perf_counter() - start))
-        return checkpoints.load(name, stage)
-
     def make_backbone() -> dict:
         made, metrics = train_backbone(world, pretraining, config.dynamics, config.backbone, record, device)
         return {"state": made.state_dict(), "metrics": metrics}
 
-    saved = made_once("backbone", "backbone", make_backbone)
+    saved = checkpoints.made_once("backbone", "backbone", make_backbone)
     seconds["backbone"] = saved_seconds(saved)
     task, backbone, backbone_metrics = restore_backbone(saved, config, world, device)
     log(f"backbone: clean single-view {pretraining.held_out_split} accuracy "
         f"{100 * backbone_metrics['clean_test_accuracy']:.1f} % "
         f"({seconds['backbone']:.0f} s)")
-    saved = made_once("patch_bank", "patch_bank", lambda: {"bank": build_patch_bank(
+    saved = checkpoints.made_once("patch_bank", "patch_bank", lambda: {"bank": build_patch_bank(
         world, backbone, task, config.dynamics, config.oapa).state()})
     bank = PatchBank(**saved["bank"])
     seconds["oapa"] = saved_seconds(saved)

@@ -1,0 +1,55 @@
+"""The one store of everything trained and saved with its config: the Rein-EAD stages, the passive
+baselines' models and anything else made once and reused.
+
+Each artefact is a file `NAME.pt` in the store's folder holding its state, the config it was made
+with and the seconds it took; it is written atomically, so a killed run leaves it whole or absent,
+and loading one made with another config is refused, so a run never silently reuses what another
+setting made. (A phase's partial checkpoints, which a resumed run restarts from, are
+`train.checkpoint`'s.)
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+from reinead.distributed import on_main
+from reinead.errors import ConfigError
+from reinead.io import load_checkpoint, write_atomically
+
+
+class Artefacts:
+    """A folder of artefacts, each saved with the config it depends on."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+
+    def path(self, name: str) -> Path:
+        return self.folder / f"{name}.pt"
+
+    def load(self, name: str, config: dict, keys: tuple[str, ...] = ()) -> dict | None:
+        """The artefact's saved state (with `keys` required), or None when there is none; refuses
+        one made with another config."""
+        path = self.path(name)
+        if not path.is_file():
+            return None
+        state = load_checkpoint(path, f"{name} checkpoint", ("config", *keys))
+        if state["config"] != config:
+            raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
+        return state
+
+    def save(self, name: str, config: dict, state: dict, seconds: float) -> None:
+        """Save the state with the config it was made with and the seconds it took to make."""
+        data = {**state, "config": config, "seconds": seconds}
+        write_atomically(self.path(name), lambda target: torch.save(data, target))
+
+    def made_once(self, name: str, config: dict, make: Callable[[], dict], keys: tuple[str, ...] = ()) -> dict:
+        """The artefact's saved state; when it is missing, rank 0 of a distributed run makes and
+        saves it first (`make` returns the state), and every rank reads the saved one."""
+        if self.load(name, config, keys) is None:
+            start = time.perf_counter()
+            on_main(lambda: self.save(name, config, make(), time.perf_counter() - start))
+        return self.load(name, config, keys)
