@@ -40,7 +40,7 @@ from reinead.train.doa import DOAConfig, train_doa
 from reinead.train.run_config import PRESETS as RUN_PRESETS
 from reinead.train.run_config import TASK_SETTINGS, RunConfig
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
-from reinead.train.stages import Trained, defense_parts, perception_backbone, reusable, train_stages
+from reinead.train.stages import STAGE_SECTIONS, Trained, defense_parts, perception_backbone, reusable, train_stages
 from reinead.world.patch import SHAPES
 
 
@@ -128,7 +128,7 @@ def trained_once(store: Artefacts, name: str, config: dict, train: Callable[[], 
 def train_baselines(trained: Trained, config: EvaluateConfig, folder: Path, device: str) -> Baselines:
     """The segmenters and DOA's backbone, trained on the run's world against its frozen backbone."""
     run, world, task, backbone = config.run, trained.world, trained.task, trained.backbone
-    base = {section: to_dict(run)[section] for section in ("seed", "world", "dynamics", "backbone")}
+    base = {section: to_dict(run)[section] for section in STAGE_SECTIONS["backbone"]}  # they build on it
     models, metrics, seconds, store = {}, {}, {}, Artefacts(folder)
     for key in ("segmenter", "segmenter_dagger"):
         settings: SegmenterConfig = getattr(config.baselines, key)
