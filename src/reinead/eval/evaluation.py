@@ -128,7 +128,8 @@ def trained_once(store: Artefacts, name: str, config: dict, train: Callable[[], 
 def train_baselines(trained: Trained, config: EvaluateConfig, folder: Path, device: str) -> Baselines:
     """The segmenters and DOA's backbone, trained on the run's world against its frozen backbone."""
     run, world, task, backbone = config.run, trained.world, trained.task, trained.backbone
-    base = {section: to_dict(run)[section] for section in STAGE_SECTIONS["backbone"]}  # they build on it
+    sections = to_dict(run)
+    base = {section: sections[section] for section in STAGE_SECTIONS["backbone"]}  # they build on the backbone
     models, metrics, seconds, store = {}, {}, {}, Artefacts(folder)
     for key in ("segmenter", "segmenter_dagger"):
         settings: SegmenterConfig = getattr(config.baselines, key)

@@ -49,7 +49,9 @@ class Artefacts:
     def made_once(self, name: str, config: dict, make: Callable[[], dict], keys: tuple[str, ...] = ()) -> dict:
         """The artefact's saved state; when it is missing, rank 0 of a distributed run makes and
         saves it first (`make` returns the state), and every rank reads the saved one."""
-        if self.load(name, config, keys) is None:
+        saved = self.load(name, config, keys)
+        if saved is None:
             start = time.perf_counter()
             on_main(lambda: self.save(name, config, make(), time.perf_counter() - start))
-        return self.load(name, config, keys)
+            saved = self.load(name, config, keys)
+        return saved
