@@ -49,8 +49,12 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path):
     assert "## Patch 20% of the box (4 held-out scenes)" in text
     assert "Patch 20% of the box" in result.stdout
     for name in ("results.md", "accuracy_per_step.png", "visited_states.png", "episode.png", "contact_sheet.png",
-                 "metrics.jsonl"):
+                 "view_map.png", "metrics.jsonl"):
         assert (out / name).is_file(), name
+    views = report["view_map"]  # the paper region: from the front the patch shows, from the side it is edge-on
+    assert views["yaws"] == [-90, -45, 0, 45, 90] and set(views["accuracy"]) == {"undefended", "rein_ead_single_view"}
+    assert views["patch_visible"][0][2] > 0.9 > 0.1 > views["patch_visible"][0][4]
+    assert "## Views of the region" in text
     assert "| rein_ead |" in result.stdout
     # the mean |action| of each step: none for a single view, the sweep's the full yaw bound
     moves = report["defenders"]

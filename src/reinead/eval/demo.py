@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from reinead.config import to_dict
@@ -18,11 +18,16 @@ from reinead.defenses.registry import DEMO_DEFENSES, build_defenses
 from reinead.eval.report import results_json
 from reinead.eval.scenes import HeldOutScenes, held_out_scenes
 from reinead.eval.tasks import task_evaluation
+from reinead.eval.view_map import plot_view_map, view_map, view_map_table
 from reinead.tasks import Task
 from reinead.train.run_config import RunConfig
 from reinead.train.stages import Trained, defense_parts, train_stages
 from reinead.world.dynamics import with_geometry
 from reinead.world.world import World
+
+VIEW_MAP_DEFENSES = ("undefended", "rein_ead_single_view")
+"""The defenders that answer from one view, whose clean accuracy the view map draws."""
+VIEW_MAP_TITLE = "Views of the region: the patch in sight and single-view clean accuracy"
 
 
 def demo_defenses(trained: Trained, config: RunConfig) -> dict[str, Defense]:
@@ -70,7 +75,8 @@ def run_demo(config: RunConfig, folder: Path, log: Callable[[str], None] = print
     evaluation = task_evaluation(config.task)
     results, extra, sections = evaluation.grid(world, defenses, config.attacks, data, config.seed, log)
     block_sections, blocks = evaluate_blocks(config, world, defenses, trained.task, log)
-    sections = {**sections, **block_sections}
+    views = view_map([named[name] for name in VIEW_MAP_DEFENSES], data, config.dynamics)
+    sections = {**sections, **block_sections, VIEW_MAP_TITLE: view_map_table(views)}
     seconds = {**trained.seconds, "evaluation": time.perf_counter() - stage}
     for name in config.further_geometries:
         log(f"further geometry: {name} ({folder / name})")
@@ -83,7 +89,9 @@ def run_demo(config: RunConfig, folder: Path, log: Callable[[str], None] = print
     seconds["total"] = time.perf_counter() - start
     meta = {"task": config.task, "backbone": trained.backbone_metrics, "patch_fraction": config.world.patch_fraction,
             "horizon": config.dynamics.horizon, "test_scenes": len(data.labels), **extra,
-            **({"blocks": blocks} if blocks else {}), "seconds": seconds, "config": to_dict(config)}
+            **({"blocks": blocks} if blocks else {}), "view_map": asdict(views), "seconds": seconds,
+            "config": to_dict(config)}
     table = evaluation.write(folder, results, meta, sections, dynamics=config.dynamics)
     evaluation.episode(named["rein_ead"], data, config.seed, folder / "episode.png")
+    plot_view_map(views, folder / "view_map.png")
     return {"table": table, "sections": sections, "results": results, "seconds": seconds}

@@ -1,0 +1,86 @@
+"""The view map: over a grid of states of the feasible region, how much of the patch is in sight and
+how often a single clean view is judged right. It tells what a policy can buy in a region: the
+states where the patch is out of sight *and* the object is recognised are where a good policy
+goes (in the paper's classification region, yaw +-90 at pitch 45: the patch edge-on, the
+backbone right on most scenes; the top view hides the patch too, but the object with it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import product
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+
+from reinead.defenses.base import Defense
+from reinead.eval.scenes import HeldOutScenes
+from reinead.io import write_atomically
+from reinead.world.dynamics import OrbitDynamics
+
+
+@dataclass(frozen=True)
+class ViewMap:
+    """Per state of a yaws x pitches grid (arrays P x Y): the patch's visible share of its
+    front-view pixels (grey texture, mean over the scenes) and each single-view defender's clean
+    accuracy."""
+
+    yaws: list[float]
+    pitches: list[float]
+    patch_visible: list[list[float]]
+    accuracy: dict[str, list[list[float]]]
+
+
+def view_map(defenses: Sequence[Defense], data: HeldOutScenes, dynamics: OrbitDynamics,
+             points: tuple[int, int] = (5, 3)) -> ViewMap:
+    """The view map of the held-out scenes for defenders that answer from one view (their
+    `respond` from a state with no actions): `points` yaws and pitches, edges included."""
+    world = defenses[0].world
+    yaws, pitches = np.linspace(*dynamics.yaw_range, points[0]), np.linspace(*dynamics.pitch_range, points[1])
+    grey = torch.full((len(data.patched), 3, 2, 2), 0.5)
+    visible = np.zeros((len(pitches), len(yaws)))
+    accuracy = {defense.name: np.zeros((len(pitches), len(yaws))) for defense in defenses}
+    with torch.no_grad():
+        for (i, pitch), (j, yaw) in product(enumerate(pitches), enumerate(yaws)):
+            states = np.tile([yaw, pitch], (len(data.patched), 1))
+            output = world.render(data.patched, states, grey)
+            visible[i, j] = world.patch_visible_fraction(data.patched, output).mean()
+            for defense in defenses:
+                answer = defense.respond(data.clean, None, states).outputs[-1]
+                accuracy[defense.name][i, j] = defense.task.correct(answer, data.targets_for(defense)).float().mean()
+    return ViewMap(yaws.tolist(), pitches.tolist(), visible.round(4).tolist(),
+                   {name: grid.round(4).tolist() for name, grid in accuracy.items()})
+
+
+def view_map_table(view: ViewMap) -> str:
+    """The map as Markdown: a row per state, the patch's visible share and each defender's accuracy (%)."""
+    names = list(view.accuracy)
+    lines = ["| yaw | pitch | patch in sight (%) | " + " | ".join(f"{name} clean (%)" for name in names) + " |",
+             "| ---: | ---: | ---: | " + " | ".join("---:" for _ in names) + " |"]
+    for i, pitch in enumerate(view.pitches):
+        for j, yaw in enumerate(view.yaws):
+            cells = [f"{yaw:.0f}", f"{pitch:.0f}", f"{100 * view.patch_visible[i][j]:.0f}"]
+            cells += [f"{100 * view.accuracy[name][i][j]:.1f}" for name in names]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_view_map(view: ViewMap, path: Path) -> Path:
+    """The patch's visible share and each defender's single-view accuracy as heat maps side by side."""
+    panels = {"patch in sight": view.patch_visible, **{f"{name}, clean": grid for name, grid in view.accuracy.items()}}
+    figure, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.2), squeeze=False)
+    for axis, (title, grid) in zip(axes[0], panels.items(), strict=True):
+        image = axis.pcolormesh(view.yaws, view.pitches, 100 * np.asarray(grid), shading="nearest", cmap="viridis",
+                                vmin=0, vmax=100)
+        axis.set(xlabel="yaw (degrees)", ylabel="pitch (degrees)", title=f"{title} (%)")
+        figure.colorbar(image, ax=axis)
+    figure.tight_layout()
+    write_atomically(path, lambda target: figure.savefig(target, format="png", dpi=110))
+    plt.close(figure)
+    return path

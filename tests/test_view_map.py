@@ -1,0 +1,30 @@
+"""The view map: the patch's visible share and single-view accuracy over a grid of the region."""
+
+import numpy as np
+
+from reinead.defenses.base import Undefended
+from reinead.eval.grid import correct_per_step
+from reinead.eval.scenes import held_out_scenes
+from reinead.eval.view_map import plot_view_map, view_map, view_map_table
+from reinead.world.dynamics import OrbitDynamics, with_geometry
+
+
+def test_the_patch_is_in_sight_from_the_front_and_edge_on_from_the_side(small_world, small_backbone, tmp_path):
+    task, backbone = small_backbone
+    dynamics = with_geometry(OrbitDynamics(), "classification")  # yaw [-90, 90], pitch [0, 90]
+    data = held_out_scenes(small_world, dynamics, seed=0, limit=4)
+    defense = Undefended(small_world, backbone, task, dynamics)
+    view = view_map([defense], data, dynamics)
+    assert view.yaws == [-90, -45, 0, 45, 90] and view.pitches == [0, 45, 90]
+    visible = np.array(view.patch_visible)  # pitches x yaws
+    assert visible[0, 2] > 0.9 and visible[0, 2] == visible.max()  # the front view shows it whole
+    assert visible[0, 0] < 0.1 and visible[0, 4] < 0.1  # from the sides it is edge-on
+    assert 0.2 < visible[0, 1] < 0.8 and 0.2 < visible[0, 3] < 0.8  # foreshortened at 45 degrees
+    # each cell is the defender judged from that state: the side view's row and column, not transposed
+    side = held_out_scenes(small_world, dynamics, seed=0, limit=4)
+    side = type(side)(side.clean, side.patched, side.labels, np.tile([90.0, 45.0], (4, 1)), side.mask)
+    right = correct_per_step(defense, side.clean, None, side, seed=0).correct[-1].float().mean()
+    assert view.accuracy["undefended"][1][4] == round(float(right), 4)
+    table = view_map_table(view)
+    assert len(table.splitlines()) == 2 + 15 and "| 90 | 45 |" in table
+    assert plot_view_map(view, tmp_path / "view_map.png").is_file()
