@@ -62,9 +62,10 @@ def trained_run(tmp_path_factory):
 SMALL_RUN = ("world.image_size=32",)
 """The tiny run at 32 x 32 pixels, a quarter of the renders' cost, for the tests of what comes after
 training (the attack and evaluate commands)."""
-DETECTION_RUN = ("world.image_size=32", "backbone.epochs=20", "offline.iterations=100")
+DETECTION_RUN = ("world.image_size=32", "backbone.epochs=14", "offline.iterations=60")
 """The tiny detection run's settings in the tests that need its boxes to beat a guess (at 32 x 32
-its AP was 45 % against 31 % for a box in the middle of every image)."""
+the clean AP was 42 % undefended and 39 % for Rein-EAD against 31 % for a box in the middle of
+every image; with 8 epochs and 40 iterations the backbone fell below that box)."""
 
 
 @pytest.fixture(scope="session")
@@ -91,3 +92,26 @@ def seed_stages(tmp_path_factory):
         return folder
 
     return seed
+
+
+TINY_EVALUATION = ("evaluate", "--preset", "tiny", "--set", "run.world.image_size=32", "--set", "seeds=1",
+                   "--set", 'attacks={"eot": {"steps": 2, "samples": 1}, "usp": {"steps": 1, "samples": 1}, '
+                            '"policy": {"steps": 1}}',
+                   "--set", "iterations=[1]", "--set", "patch_fractions=[0.3]", "--set", "patch_shapes=[\"star\"]")
+"""`reinead evaluate` on the tiny preset at 32 x 32 with one step of each attack: every defender, the
+sweeps and the figures at the least cost. Its Rein-EAD run is `seed_stages`' (SMALL_RUN)."""
+
+
+@pytest.fixture(scope="session")
+def tiny_evaluation(tmp_path_factory, seed_stages):
+    """The folder of one `TINY_EVALUATION` run (`--out ev` under a session folder), made once for
+    the tests that read its report or resume into a copy of its trained defenders."""
+    import subprocess
+    import sys
+
+    cwd = tmp_path_factory.mktemp("evaluation")
+    seed_stages(cwd / "ev" / "rein_ead", overrides=SMALL_RUN)
+    result = subprocess.run([sys.executable, "-m", "reinead", *TINY_EVALUATION, "--out", "ev"], capture_output=True,
+                            text=True, cwd=cwd, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    return cwd / "ev"

@@ -18,8 +18,8 @@ from reinead.train.stages import train_stages
 
 def main(out: Path) -> None:
     me = init_from_environment("cpu")
-    config = apply_overrides(RunConfig, PRESETS["tiny"], ["offline.iterations=3", "online.iterations=2",
-                                                          "offline.batch=8", "online.batch=8"])
+    config = apply_overrides(RunConfig, PRESETS["tiny"], ["world.image_size=32", "offline.iterations=3",
+                                                          "online.iterations=2", "offline.batch=8", "online.batch=8"])
     trained = train_stages(config, out / "run", log=lambda line: None)
     flat = torch.cat([p.detach().reshape(-1) for p in trained.defender.parameters()])
     torch.save(flat, out / f"parameters-rank-{me.rank}.pt")

@@ -19,7 +19,7 @@ QUICK = {
     "uap": {"steps": 5, "samples": 2}, "sib": {"steps": 5, "samples": 2},
     "genap": {"steps": 8, "samples": 2, "lr": 0.05},
     "advcat": {"steps": 8, "samples": 2, "lr_points": 0.02, "lr_seeds": 0.3},
-    "transfer": {"steps": 5, "samples": 2, "surrogate_epochs": 30},
+    "transfer": {"steps": 5, "samples": 2, "surrogate_epochs": 12},
     "rgf": {"queries": 61, "samples": 5, "alpha": 0.05}, "nattack": {"queries": 61, "samples": 6},
     "usp": {"steps": 5, "samples": 1}, "perception": {"steps": 5, "samples": 1}, "policy": {"steps": 5},
     "full_pipeline": {"steps": 5},

@@ -47,17 +47,19 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, args, messag
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
-def test_unknown_class_folder_and_faceless_mesh(tmp_path):
+def test_unknown_class_folder_and_faceless_mesh(tmp_path, capsys):
+    from reinead.cli import main  # in-process: the real command's refusals are tests/test_bad_input.py's
+
     (tmp_path / "empty").mkdir()
-    result = reinead("render", "--out", str(tmp_path / "a.png"), "--source", str(tmp_path / "empty"))
-    assert result.returncode == 2 and "no class subfolder" in result.stderr
+    assert main(["render", "--out", str(tmp_path / "a.png"), "--source", str(tmp_path / "empty")]) == 2
+    assert "no class subfolder" in capsys.readouterr().err
     (tmp_path / "meshes" / "thing").mkdir(parents=True)
     (tmp_path / "meshes" / "thing" / "points.obj").write_text("v 0 0 0\nv 1 0 0\n")
-    result = reinead("render", "--out", str(tmp_path / "b.png"), "--source", str(tmp_path / "meshes"))
-    assert result.returncode == 2 and "test split of the world holds no scene" in result.stderr
-    result = reinead("render", "--out", str(tmp_path / "b.png"), "--source", str(tmp_path / "meshes"),
-                     "--split", "train")
-    assert result.returncode == 2 and "no faces" in result.stderr
+    assert main(["render", "--out", str(tmp_path / "b.png"), "--source", str(tmp_path / "meshes")]) == 2
+    assert "test split of the world holds no scene" in capsys.readouterr().err
+    assert main(["render", "--out", str(tmp_path / "b.png"), "--source", str(tmp_path / "meshes"),
+                 "--split", "train"]) == 2
+    assert "no faces" in capsys.readouterr().err
 
 
 def test_bench_render_prints_json_on_the_last_line():

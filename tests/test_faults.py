@@ -14,12 +14,10 @@ from pathlib import Path
 import pytest
 import torch
 
+from conftest import TINY_EVALUATION
+
 TRAIN = ("train", "--preset", "tiny", "--set", "world.image_size=32", "--set", "online.iterations=10")
 """Partial checkpoints every 4 offline (of 20) and every 2 online (of 10) iterations."""
-EVALUATE = ("evaluate", "--preset", "tiny", "--set", "run.world.image_size=32", "--set", "seeds=1",
-            "--set", "attacks={\"mim\": {\"steps\": 2}, \"usp\": {\"steps\": 1, \"samples\": 1}}",
-            "--set", "figure_attack=mim", "--set", "iterations=[1]", "--set", "patch_fractions=[0.3]",
-            "--set", "patch_shapes=[\"star\"]")
 
 
 def command(*args: str) -> list[str]:
@@ -93,20 +91,19 @@ def test_a_killed_training_resumes_to_the_uninterrupted_run(tmp_path, whole_trai
 
 
 @pytest.mark.slow
-def test_a_killed_evaluation_resumes_to_the_uninterrupted_one(tmp_path):
+def test_a_killed_evaluation_resumes_to_the_uninterrupted_one(tmp_path, tiny_evaluation):
     """Killed mid-grid, after the uninterrupted evaluation's trained defenders were copied in
     (the kill point lies after the training), the evaluation resumes to the same figures."""
-    run(*EVALUATE, "--out", "whole", cwd=tmp_path)
-    copy(tmp_path / "whole", tmp_path / "killed", ("rein_ead/checkpoints", "checkpoints"))
+    copy(tiny_evaluation, tmp_path / "killed", ("rein_ead/checkpoints", "checkpoints"))
     cells = tmp_path / "killed" / "grid" / "cells.jsonl"
 
     def some_cells() -> bool:
         return cells.is_file() and len(cells.read_text().splitlines()) >= 8
 
-    kill_when((*EVALUATE, "--out", "killed"), tmp_path, some_cells)
-    run(*EVALUATE, "--out", "killed", "--resume", cwd=tmp_path)
-    whole, resumed = (json.loads((tmp_path / name / "results.json").read_text())["defenders"]
-                      for name in ("whole", "killed"))
+    kill_when((*TINY_EVALUATION, "--out", "killed"), tmp_path, some_cells)
+    run(*TINY_EVALUATION, "--out", "killed", "--resume", cwd=tmp_path)
+    whole, resumed = (json.loads((folder / "results.json").read_text())["defenders"]
+                      for folder in (tiny_evaluation, tmp_path / "killed"))
     for name, figures in whole.items():
         assert resumed[name]["asr"] == figures["asr"] and resumed[name]["clean_accuracy"] == figures["clean_accuracy"]
     lines = cells.read_text().splitlines()

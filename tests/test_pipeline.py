@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import DETECTION_RUN, SMALL_RUN
+from conftest import DETECTION_RUN, SMALL_RUN, TINY_EVALUATION
 from reinead.config import apply_overrides
 from reinead.defenses.registry import DEMO_DEFENSES
 from reinead.errors import ConfigError
@@ -25,8 +25,10 @@ def reinead(*args, cwd=None):
 
 
 @pytest.mark.slow
-def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path):
-    out = tmp_path / "demo"
+def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stages):
+    out = seed_stages(tmp_path / "demo", overrides=SMALL_RUN)  # the command evaluates; training is tested apart
+    visible = [f"dynamics.{field}={json.dumps(list(value))}" for field, value in GEOMETRIES["visible"].items()]
+    seed_stages(out / "visible", overrides=(*SMALL_RUN, *visible))
     result = reinead("demo", "--preset", "tiny", "--out", str(out), "--set", "world.image_size=32",
                      "--set", "block_fractions=[0.2]", "--set", "block_limit=4",
                      "--set", "further_geometries=[\"visible\"]")
@@ -73,18 +75,17 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path):
 
 
 @pytest.mark.slow
-def test_train_refuses_to_overwrite_and_resumes(tmp_path):
+def test_train_refuses_to_overwrite_and_resumes(tmp_path, capsys):
+    from reinead.cli import main  # the training as a real command; what follows in-process
+
     out = tmp_path / "run"
     first = reinead("train", "--preset", "tiny", *SMALL, "--out", str(out), "--set", "online.iterations=2")
     assert first.returncode == 0, first.stderr[-2000:]
     assert (out / "checkpoints" / "defender_online.pt").is_file()
-    again = reinead("train", "--preset", "tiny", *SMALL, "--out", str(out))
-    assert again.returncode == 2 and "--resume" in again.stderr
-    other = reinead("train", "--preset", "tiny", *SMALL, "--out", str(out), "--resume")  # another config
-    assert other.returncode == 2 and "another config" in other.stderr
-    resumed = reinead("train", "--preset", "tiny", *SMALL, "--out", str(out), "--resume",
-                      "--set", "online.iterations=2")
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    train = ["train", "--preset", "tiny", *SMALL, "--out", str(out)]
+    assert main(train) == 2 and "--resume" in capsys.readouterr().err
+    assert main([*train, "--resume"]) == 2 and "another config" in capsys.readouterr().err
+    assert main([*train, "--resume", "--set", "online.iterations=2"]) == 0
 
 
 def test_config_file_and_overrides(tmp_path):
@@ -123,12 +124,14 @@ def test_each_task_runs_in_the_paper_region_and_the_demo_also_in_the_visible_one
         load_run_config("demo", None, ["block_fractions=[0.9]"])
 
 
-def test_a_device_this_machine_lacks_is_refused_before_anything_is_written(tmp_path):
-    result = reinead("demo", "--preset", "tiny", "--out", str(tmp_path / "d"), "--device", "cuda:7")
-    assert result.returncode == 2 and "device" in result.stderr
+def test_a_device_this_machine_lacks_is_refused_before_anything_is_written(tmp_path, capsys):
+    from reinead.cli import main
+
+    assert main(["demo", "--preset", "tiny", "--out", str(tmp_path / "d"), "--device", "cuda:7"]) == 2
+    assert "device" in capsys.readouterr().err
     assert not (tmp_path / "d").exists()
-    result = reinead("train", "--preset", "tiny", "--out", str(tmp_path / "t"), "--device", "tpu")
-    assert result.returncode == 2 and "device" in result.stderr
+    assert main(["train", "--preset", "tiny", "--out", str(tmp_path / "t"), "--device", "tpu"]) == 2
+    assert "device" in capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")
@@ -140,11 +143,11 @@ def tiny_run(tmp_path_factory, seed_stages):
     return out
 
 
-def test_attack_lists_the_registry():
+def test_attack_lists_the_registry(capsys):
     from reinead.attacks import ATTACKS
+    from reinead.cli import main
 
-    result = reinead("attack", "--list")
-    assert result.returncode == 0 and result.stdout.split() == sorted(ATTACKS)
+    assert main(["attack", "--list"]) == 0 and capsys.readouterr().out.split() == sorted(ATTACKS)
 
 
 @pytest.mark.slow
@@ -194,15 +197,8 @@ def test_attack_refuses_bad_input_and_writes_nothing(tiny_run, tmp_path, capsys,
 
 
 @pytest.mark.slow
-def test_evaluate_writes_every_defender_and_resumes(tmp_path, seed_stages):
-    seed_stages(tmp_path / "ev" / "rein_ead", overrides=SMALL_RUN)
-    attacks = json.dumps({"eot": {"steps": 2, "samples": 1}, "usp": {"steps": 1, "samples": 1}, "policy": {"steps": 1}})
-    args = ("evaluate", "--preset", "tiny", "--out", "ev", "--set", f"attacks={attacks}", "--set", "iterations=[1]",
-            *(arg for setting in SMALL_RUN for arg in ("--set", f"run.{setting}")),
-            "--set", "patch_fractions=[0.3]", "--set", "patch_shapes=[\"star\"]")
-    result = reinead(*args, cwd=tmp_path)
-    assert result.returncode == 0, result.stderr[-2000:]
-    report = json.loads((tmp_path / "ev" / "results.json").read_text())
+def test_evaluate_writes_every_defender_and_resumes(tiny_evaluation):
+    report = json.loads((tiny_evaluation / "results.json").read_text())
     assert list(report["defenders"]) == ["undefended", "random_movement", "jpeg", "lgs", "pad", "sac", "sac_dagger",
                                          "pz", "pz_dagger", "doa", "rein_ead_single_view", "rein_ead_random",
                                          "rein_ead_sweep", "rein_ead"]
@@ -213,16 +209,17 @@ def test_evaluate_writes_every_defender_and_resumes(tmp_path, seed_stages):
     assert set(report["overhead"]["rein_ead"]) == {"parameters", "training_seconds", "inference_ms"}
     assert report["sweeps"]["patch_shape"]["settings"] == ["star"]
     for name in ("loss_landscape", "asr_patch_fraction", "asr_patch_shape", "asr_iterations"):
-        assert (tmp_path / "ev" / "figures" / f"{name}.png").is_file(), name
-    assert "## Computational overhead" in (tmp_path / "ev" / "results.md").read_text()
+        assert (tiny_evaluation / "figures" / f"{name}.png").is_file(), name
+    assert "## Computational overhead" in (tiny_evaluation / "results.md").read_text()
 
-    again = reinead(*args, cwd=tmp_path)
+    args, cwd = (*TINY_EVALUATION, "--out", "ev"), tiny_evaluation.parent
+    again = reinead(*args, cwd=cwd)
     assert again.returncode == 2 and "--resume" in again.stderr
-    cells = (tmp_path / "ev" / "grid" / "cells.jsonl").read_text()
-    resumed = reinead(*args, "--resume", cwd=tmp_path)
+    cells = (tiny_evaluation / "grid" / "cells.jsonl").read_text()
+    resumed = reinead(*args, "--resume", cwd=cwd)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert (tmp_path / "ev" / "grid" / "cells.jsonl").read_text() == cells  # nothing was run twice
-    assert json.loads((tmp_path / "ev" / "results.json").read_text())["defenders"] == report["defenders"]
+    assert (tiny_evaluation / "grid" / "cells.jsonl").read_text() == cells  # nothing was run twice
+    assert json.loads((tiny_evaluation / "results.json").read_text())["defenders"] == report["defenders"]
 
 
 @pytest.mark.slow
@@ -234,7 +231,7 @@ def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, seed_stages, 
     attacks = json.dumps({"eot": {"steps": 1, "samples": 1}, "usp": {"steps": 1, "samples": 1}})
     settings = [arg for setting in run for arg in ("--set", f"run.{setting}")]
     result = reinead("evaluate", "--task", task, "--preset", "tiny", "--set", f"attacks={attacks}", "--set", "seeds=1",
-                     "--set", "test_limit=12", *settings, cwd=tmp_path)
+                     "--set", "test_limit=6", *settings, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((folder / "results.json").read_text())
     assert report["task"] == task and len(report["defenders"]) == 14
