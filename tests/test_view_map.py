@@ -1,5 +1,7 @@
 """The view map: the patch's visible share and single-view accuracy over a grid of the region."""
 
+from dataclasses import replace
+
 import numpy as np
 
 from reinead.defenses.base import Undefended
@@ -21,8 +23,7 @@ def test_the_patch_is_in_sight_from_the_front_and_edge_on_from_the_side(small_wo
     assert visible[0, 0] < 0.1 and visible[0, 4] < 0.1  # from the sides it is edge-on
     assert 0.2 < visible[0, 1] < 0.8 and 0.2 < visible[0, 3] < 0.8  # foreshortened at 45 degrees
     # each cell is the defender judged from that state: the side view's row and column, not transposed
-    side = held_out_scenes(small_world, dynamics, seed=0, limit=4)
-    side = type(side)(side.clean, side.patched, side.labels, np.tile([90.0, 45.0], (4, 1)), side.mask)
+    side = replace(data, initial_states=np.tile([90.0, 45.0], (4, 1)))
     right = correct_per_step(defense, side.clean, None, side, seed=0).correct[-1].float().mean()
     assert view.accuracy["undefended"][1][4] == round(float(right), 4)
     table = view_map_table(view)
