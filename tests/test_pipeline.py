@@ -26,7 +26,7 @@ def reinead(*args, cwd=None):
 
 @pytest.mark.slow
 def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stages):
-    out = seed_stages(tmp_path / "demo", overrides=SMALL_RUN)  # the command trains the online phase on
+    out = seed_stages(tmp_path / "demo", overrides=SMALL_RUN)  # seeded to the offline phase; the command trains on
     visible = [f"dynamics.{field}={json.dumps(list(value))}" for field, value in GEOMETRIES["visible"].items()]
     seed_stages(out / "visible", overrides=(*SMALL_RUN, *visible))
     result = reinead("demo", "--preset", "tiny", "--out", str(out), "--set", "world.image_size=32",
