@@ -30,6 +30,12 @@ class Artefacts:
     def path(self, name: str) -> Path:
         return self.folder / f"{name}.pt"
 
+    def matches(self, name: str, config: dict) -> bool:
+        """Whether the artefact is saved and was made with this config: `load`'s check, answered
+        instead of refused (what a run asks before it copies another run's artefact)."""
+        path = self.path(name)
+        return path.is_file() and load_checkpoint(path, f"{name} checkpoint", ("config",))["config"] == config
+
     def load(self, name: str, config: dict, keys: tuple[str, ...] = ()) -> dict | None:
         """The artefact's saved state (with `keys` required), or None when there is none; refuses
         one made with another config."""

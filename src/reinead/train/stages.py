@@ -229,11 +229,10 @@ def share_stages(source: Path, target: Path, config: RunConfig) -> None:
     run in `target` when they were made with the settings `config` gives those stages, so runs
     that differ only in later stages (the ablation's variants) train them once. A copied offline
     stage carries its random generators, so the online phase continues exactly as after training."""
-    mine = Checkpoints(target / "checkpoints", config)
+    mine, theirs = Checkpoints(target / "checkpoints", config), Artefacts(source / "checkpoints")
     for name, stage in (("backbone", "backbone"), ("patch_bank", "patch_bank"), ("defender_offline", "offline")):
-        path = Checkpoints(source / "checkpoints", config).path(name)
-        if path.is_file() and not mine.path(name).is_file() and \
-                load_checkpoint(path, f"{name} checkpoint", ("config",))["config"] == mine.stage_config(stage):
+        path = theirs.path(name)
+        if not mine.path(name).is_file() and theirs.matches(name, mine.stage_config(stage)):
             write_atomically(mine.path(name), lambda copy, path=path: copy.write_bytes(path.read_bytes()))
 
 
