@@ -61,6 +61,7 @@ CASES = [
     ((*TRAIN, "--set", "oapa.steps=0"), "oapa.steps must be at least 1"),
     ((*TRAIN, "--set", "oapa.attack=cw"), "unknown oapa.attack 'cw'"),
     ((*TRAIN, "--set", "seed=abc"), "seed must be an integer, got 'abc'"),
+    ((*TRAIN, "--set", "cache_capacity=0"), "cache_capacity must be at least 1"),
     ((*TRAIN, "--set", "seed=true"), "seed must be an integer, got True"),
     ((*TRAIN, "--set", "world.patch_fraction=abc"), "world.patch_fraction must be a number, got 'abc'"),
     ((*TRAIN, "--set", "dynamics.yaw_range=[1]"), "dynamics.yaw_range must be a list of 2 values"),

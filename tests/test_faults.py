@@ -91,20 +91,26 @@ def test_a_killed_training_resumes_to_the_uninterrupted_run(tmp_path, whole_trai
 
 
 @pytest.mark.slow
-def test_a_killed_evaluation_resumes_to_the_uninterrupted_one(tmp_path, tiny_evaluation):
-    """Killed mid-grid, after the uninterrupted evaluation's trained defenders were copied in
-    (the kill point lies after the training), the evaluation resumes to the same figures."""
+@pytest.mark.parametrize(("cells", "count"), [("grid/cells.jsonl", 8), ("sweeps/shape/star/cells.jsonl", 1)])
+def test_a_killed_evaluation_resumes_to_the_uninterrupted_one(tmp_path, tiny_evaluation, cells, count):
+    """Killed mid-grid, or in the sweeps once the size sweep is done and the shape sweep has begun,
+    after the uninterrupted evaluation's trained defenders were copied in (the kill point lies
+    after the training), the evaluation resumes to the same figures, each cell once."""
     copy(tiny_evaluation, tmp_path / "killed", ("rein_ead/checkpoints", "checkpoints"))
-    cells = tmp_path / "killed" / "grid" / "cells.jsonl"
+    log = tmp_path / "killed" / cells
 
     def some_cells() -> bool:
-        return cells.is_file() and len(cells.read_text().splitlines()) >= 8
+        return log.is_file() and len(log.read_text().splitlines()) >= count
 
     kill_when((*TINY_EVALUATION, "--out", "killed"), tmp_path, some_cells)
+    assert not (tmp_path / "killed" / "results.json").exists()  # killed mid-way
     run(*TINY_EVALUATION, "--out", "killed", "--resume", cwd=tmp_path)
-    whole, resumed = (json.loads((folder / "results.json").read_text())["defenders"]
+    whole, resumed = (json.loads((folder / "results.json").read_text())
                       for folder in (tiny_evaluation, tmp_path / "killed"))
-    for name, figures in whole.items():
-        assert resumed[name]["asr"] == figures["asr"] and resumed[name]["clean_accuracy"] == figures["clean_accuracy"]
-    lines = cells.read_text().splitlines()
-    assert len({(json.loads(line)["defense"], json.loads(line)["attack"]) for line in lines}) == len(lines)
+    for name, figures in whole["defenders"].items():
+        assert resumed["defenders"][name]["asr"] == figures["asr"]
+        assert resumed["defenders"][name]["clean_accuracy"] == figures["clean_accuracy"]
+    assert resumed["sweeps"] == whole["sweeps"]
+    for path in (tmp_path / "killed").glob("**/cells.jsonl"):
+        lines = path.read_text().splitlines()
+        assert len({(json.loads(line)["defense"], json.loads(line)["attack"]) for line in lines}) == len(lines)

@@ -143,6 +143,22 @@ def tiny_run(tmp_path_factory, seed_stages):
     return out
 
 
+def test_the_cache_capacity_bounds_the_run_world_and_no_artefact_depends_on_it(tiny_run, tmp_path):
+    """A run's `cache_capacity` reaches its world's caches; it changes no result, so a trained run
+    with another capacity is reused whole and trains nothing."""
+    import shutil
+
+    from reinead.train.stages import reusable, train_stages
+
+    config = load_run_config("tiny", None, [*SMALL_RUN, "online.iterations=2", "cache_capacity=3"])
+    assert reusable(tiny_run, config)
+    copy = tmp_path / "run"
+    shutil.copytree(tiny_run, copy)
+    log = (copy / "metrics.jsonl").read_text()
+    trained = train_stages(config, copy, log=lambda line: None)
+    assert trained.world.cache_capacity == 3 and (copy / "metrics.jsonl").read_text() == log
+
+
 def test_attack_lists_the_registry(capsys):
     from reinead.attacks import ATTACKS
     from reinead.cli import main

@@ -20,6 +20,7 @@ from reinead.train.backbone import BackboneConfig
 from reinead.train.oapa import OAPAConfig
 from reinead.train.offline import OfflineConfig
 from reinead.train.online import OnlineConfig
+from reinead.world.cache import CAPACITY
 from reinead.world.dynamics import OrbitDynamics, with_geometry
 from reinead.world.patch import check_fraction
 from reinead.world.world import WorldConfig
@@ -45,6 +46,9 @@ class RunConfig:
             (each a whole run of its own, in the sub-folder of its name, with its own table).
         seed: seeds everything not seeded by a stage's own config.
         task: classification, verification or detection (`reinead.tasks.TASKS`).
+        cache_capacity: the most built assets, scenes and surroundings the world keeps in each of
+            its caches (`world.cache`); it changes no result, so no stage's artefact depends on
+            it, and lowering it bounds the memory of a run over a large mesh folder.
     """
 
     world: WorldConfig = field(default_factory=lambda: WorldConfig(patch_fraction=0.4))
@@ -62,6 +66,7 @@ class RunConfig:
     further_geometries: tuple[str, ...] = ()
     seed: int = 0
     task: str = "classification"
+    cache_capacity: int = CAPACITY
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
@@ -71,8 +76,9 @@ class RunConfig:
         for name in self.further_geometries:
             with_geometry(self.dynamics, name)
         check_attacks(self.attacks)
-        check_at_least(1, **{k: v for k, v in (("test_limit", self.test_limit), ("block_limit", self.block_limit))
-                             if v is not None})
+        check_at_least(1, cache_capacity=self.cache_capacity,
+                       **{k: v for k, v in (("test_limit", self.test_limit), ("block_limit", self.block_limit))
+                          if v is not None})
 
 
 PRESETS: dict[str, RunConfig] = {

@@ -172,7 +172,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
                 handle.write(json.dumps(entry) + "\n")
 
     torch.manual_seed(config.seed)
-    world = World(config.world)
+    world = World(config.world, config.cache_capacity)
     pretraining = create_task(config.task, world)
     seconds: dict[str, float] = {}
 
@@ -260,7 +260,7 @@ def load_trained(path: Path, device: str = "cpu") -> tuple[Trained, RunConfig]:
     backbone_file = file.parent / "backbone.pt"
     if not backbone_file.is_file():
         raise ConfigError(f"{file} needs the backbone checkpoint beside it, {backbone_file}, which is missing")
-    world = World(config.world)
+    world = World(config.world, config.cache_capacity)
     task, backbone, metrics = restore_backbone(load_checkpoint(backbone_file, "backbone checkpoint", ("state",)),
                                                config, world, device)
     defender = build_defender(world, backbone, config, task.num_outputs).to(device)

@@ -109,6 +109,7 @@ class World:
         """`cache_capacity` bounds each cache of built assets, scenes and surroundings (`cache`):
         memory stays flat however many scenes a run walks through."""
         self.config = config or WorldConfig()
+        self.cache_capacity = cache_capacity
         self.library = open_library(self.config, cache_capacity)
         if self.config.distractors and len(self.library.class_names) < 2:
             raise ConfigError("distractors need assets of another class than the target's: "
