@@ -12,13 +12,13 @@ from reinead.distributed import init_from_environment, leave
 from reinead.eval.demo import demo_defenses
 from reinead.eval.grid import evaluate
 from reinead.eval.scenes import held_out_scenes
-from reinead.train.run_config import PRESETS, RunConfig
+from reinead.train.run_config import RunConfig, preset
 from reinead.train.stages import train_stages
 
 
 def main(out: Path) -> None:
     me = init_from_environment("cpu")
-    config = apply_overrides(RunConfig, PRESETS["tiny"], ["world.image_size=32", "offline.iterations=3",
+    config = apply_overrides(RunConfig, preset("tiny"), ["world.image_size=32", "offline.iterations=3",
                                                           "online.iterations=2", "offline.batch=8", "online.batch=8"])
     trained = train_stages(config, out / "run", log=lambda line: None)
     flat = torch.cat([p.detach().reshape(-1) for p in trained.defender.parameters()])

@@ -1,5 +1,6 @@
 """The whole chain as a user runs it: `reinead demo` and `reinead train` on the tiny preset."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -102,6 +103,62 @@ def test_config_file_and_overrides(tmp_path):
     path.write_text("online: [1, 2]\n")
     with pytest.raises(ConfigError, match="mapping"):
         load_run_config("tiny", path, [])
+
+
+def changed_fields(data: dict, config, default, where: str = "") -> list[str]:
+    """The fields a preset file sets, each with whether it differs from the default (recursing
+    into sections)."""
+    found = []
+    for name, value in data.items():
+        mine, theirs = getattr(config, name), getattr(default, name)
+        if isinstance(value, dict) and dataclasses.is_dataclass(mine):
+            found += changed_fields(value, mine, theirs, f"{where}{name}.")
+        else:
+            found.append(f"{where}{name} {'changed' if mine != theirs else 'repeats the default'}")
+    return found
+
+
+@pytest.mark.parametrize("kind", ["run", "evaluate"])
+def test_every_preset_is_a_yaml_file_that_writes_only_what_differs_from_the_defaults(kind, tmp_path):
+    """Each shipped preset loads, sets no field to its default (each default is written once), and
+    copied as a user's `--config` file on top of the same preset, changes nothing."""
+    from reinead.config import load_yaml, preset_names
+    from reinead.eval import evaluation
+    from reinead.train import run_config
+
+    module, cls = (run_config, RunConfig) if kind == "run" else (evaluation, evaluation.EvaluateConfig)
+    load = run_config.preset if kind == "run" else evaluation.evaluate_preset
+    names = preset_names(module.PRESET_FOLDER)
+    assert names == (("demo", "full", "paper", "tiny") if kind == "run" else
+                     ("ablation", "full", "quick", "standard", "tiny"))
+    for name in names:
+        data = load_yaml(module.PRESET_FOLDER / f"{name}.yaml")
+        changed = changed_fields(data, load(name), cls())
+        assert all(entry.endswith(" changed") for entry in changed), (name, changed)
+        copy = tmp_path / f"{name}.yaml"
+        copy.write_text((module.PRESET_FOLDER / f"{name}.yaml").read_text())
+        again = (load_run_config(name, copy, []) if kind == "run" else
+                 evaluation.load_evaluate_config(name, copy, []))
+        assert again == load(name)
+    with pytest.raises(ConfigError, match="unknown preset 'huge'; choose from demo, full, paper, tiny"):
+        load_run_config("huge", None, [])
+
+
+def test_a_list_picks_from_the_attacks_and_a_run_name_starts_from_that_run_preset(tmp_path):
+    """`attacks: [names]` keeps those of the attacks below it, at their budgets; an evaluate file's
+    `run: NAME` is that run preset, in the evaluation's task."""
+    from reinead.eval.evaluation import load_evaluate_config
+
+    config = load_run_config("tiny", None, ['attacks=["usp", "mim"]'])
+    assert config.attacks == {"usp": preset("tiny").attacks["usp"], "mim": preset("tiny").attacks["mim"]}
+    with pytest.raises(ConfigError, match="attacks picks pgd, which it does not have; it has mim, eot, usp"):
+        load_run_config("tiny", None, ['attacks=["pgd"]'])
+    path = tmp_path / "evaluate.yaml"
+    path.write_text("run: full\ntest_limit: 4\n")
+    evaluation = load_evaluate_config("tiny", path, [], "detection")
+    assert evaluation.test_limit == 4 and evaluation.run.backbone == preset("full").backbone
+    assert evaluation.run.task == "detection" and evaluation.run.dynamics.yaw_range == (-60, 60)
+    assert evaluation.attacks == load_evaluate_config("tiny", None, [], "detection").attacks
 
 
 def test_each_task_runs_in_the_paper_region_and_the_demo_also_in_the_visible_one():
@@ -264,9 +321,8 @@ def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, seed_stages, 
 @pytest.mark.slow
 def test_ablation_trains_every_variant_once_and_shares_the_backbone(tmp_path):
     from reinead.eval.ablation import VARIANTS, run_ablation
-    from reinead.train.run_config import PRESETS
 
-    small = apply_overrides(RunConfig, PRESETS["tiny"], list(SMALL_RUN))
+    small = apply_overrides(RunConfig, preset("tiny"), list(SMALL_RUN))
     table = run_ablation(small, tmp_path, {"eot": {"steps": 1, "samples": 1}}, 6, 2, log=lambda line: None)
     report = json.loads((tmp_path / "results.json").read_text())
     assert list(report["defenders"]) == ["undefended", "random_movement", *VARIANTS]

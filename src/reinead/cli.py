@@ -184,15 +184,11 @@ def command_attack(args: argparse.Namespace) -> None:
 
 
 def command_evaluate(args: argparse.Namespace) -> None:
-    from reinead.config import apply_overrides, from_dict, load_yaml
-    from reinead.eval.evaluation import EvaluateConfig, evaluate_preset, for_task, run_evaluation
+    from reinead.eval.evaluation import load_evaluate_config, run_evaluation
 
     other = args.task != "classification"
     folder = Path(args.out or ("reports/evaluate" + (f"-{args.task}" if other else "")))
-    config = for_task(evaluate_preset(args.preset), args.task)
-    if args.config:
-        config = from_dict(EvaluateConfig, load_yaml(Path(args.config)), args.config, config)
-    config = apply_overrides(EvaluateConfig, config, args.set)
+    config = load_evaluate_config(args.preset, Path(args.config) if args.config else None, args.set, args.task)
     check_output_folder(folder)
     device, log = _join(_device(args.device))
     demo = Path(args.demo or (f"{DEMO_DIR}-{args.task}" if other else DEMO_DIR))

@@ -1,12 +1,16 @@
 """Typed configuration: nested dataclasses read from YAML, with `section.field=value` overrides.
 
-A YAML file holds any subset of a `RunConfig`'s sections (world, dynamics, backbone, oapa,
-defender, offline, online, attacks, test_limit, seed) on top of a preset; unknown keys are
-refused by name, and values are converted to the field's type (lists to tuples).
+A YAML file holds any subset of a config's sections (a `RunConfig`'s world, dynamics, backbone,
+oapa, defender, offline, online, attacks, test_limit, seed, ...) on top of a preset; unknown keys
+are refused by name, and values are converted to the field's type (lists to tuples). A list given
+for a mapping field picks those entries of the mapping it goes on top of (`attacks: [mim, usp]`:
+those two of the preset's attacks, at its budgets). The presets themselves are such files, shipped
+in a `presets` folder beside the config they configure (`load_preset`).
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import types
@@ -70,6 +74,8 @@ def from_dict(cls: type, data: dict, where: str = "config", base: Any = None) ->
         field_name = f"{where}.{name}" if where else name
         if dataclasses.is_dataclass(hints[name]):
             values[name] = from_dict(hints[name], value, field_name, current)
+        elif isinstance(value, list) and isinstance(current, dict):
+            values[name] = _pick(current, value, field_name)
         else:
             values[name] = _convert(hints[name], value, field_name)
     try:
@@ -78,6 +84,29 @@ def from_dict(cls: type, data: dict, where: str = "config", base: Any = None) ->
         raise  # the section's own checks name their field
     except (TypeError, ValueError) as error:
         raise ConfigError(f"{where or 'the config'}: {error}") from error
+
+
+def _pick(mapping: dict, keys: list, where: str) -> dict:
+    """The entries `keys` of `mapping`, in that order (each value copied), or a ConfigError naming
+    a key it lacks."""
+    missing = [key for key in keys if key not in mapping]
+    if missing:
+        raise ConfigError(f"{where} picks {', '.join(map(str, missing))}, which it does not have; "
+                          f"it has {', '.join(mapping)}")
+    return {key: copy.deepcopy(mapping[key]) for key in keys}
+
+
+def preset_names(folder: Path) -> tuple[str, ...]:
+    """The presets in a `presets` folder: the names of its YAML files, sorted."""
+    return tuple(sorted(path.stem for path in folder.glob("*.yaml")))
+
+
+def load_preset(folder: Path, name: str, what: str) -> dict:
+    """The settings of the preset `name` of `folder` (its YAML file), or a ConfigError listing the
+    presets there; `what` names the kind of preset in the message."""
+    if name not in preset_names(folder):
+        raise ConfigError(f"unknown {what} {name!r}; choose from {', '.join(preset_names(folder))}")
+    return load_yaml(folder / f"{name}.yaml")
 
 
 def load_yaml(path: Path) -> dict:

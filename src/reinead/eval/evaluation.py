@@ -9,6 +9,7 @@ defender's computational overhead, and writes the report folder.
 
 from __future__ import annotations
 
+import functools
 import json
 import statistics
 import time
@@ -21,7 +22,7 @@ from torch import nn
 
 from reinead.attacks import check_attacks
 from reinead.attacks.presets import QUICK
-from reinead.config import to_dict
+from reinead.config import apply_overrides, from_dict, load_preset, load_yaml, to_dict
 from reinead.defenses.base import Defense
 from reinead.defenses.registry import DEFENSES, build_defenses, check_defenses
 from reinead.distributed import barrier, on_main, ranks
@@ -37,8 +38,8 @@ from reinead.models.backbone import freeze
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 from reinead.train.artefacts import Artefacts
 from reinead.train.doa import DOAConfig, train_doa
-from reinead.train.run_config import PRESETS as RUN_PRESETS
 from reinead.train.run_config import TASK_SETTINGS, RunConfig
+from reinead.train.run_config import preset as run_preset
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
 from reinead.train.stages import STAGE_SECTIONS, Trained, defense_parts, perception_backbone, reusable, train_stages
 from reinead.world.patch import SHAPES
@@ -73,7 +74,7 @@ class EvaluateConfig:
         iterations: attack iterations of the iteration sweep.
     """
 
-    run: RunConfig = field(default_factory=lambda: RUN_PRESETS["demo"])
+    run: RunConfig = field(default_factory=lambda: run_preset("demo"))
     baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
     defenders: tuple[str, ...] = tuple(DEFENSES)
     attacks: dict = field(default_factory=lambda: {name: dict(params) for name, params in QUICK.items()})
@@ -293,28 +294,26 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     return {"table": table, "results": results, "seconds": seconds}
 
 
-PRESETS: dict[str, EvaluateConfig] = {
-    "quick": EvaluateConfig(),
-    "standard": EvaluateConfig(test_limit=None),  # quick's budgets on every held-out scene (180 of the demo world)
-    "full": EvaluateConfig(
-        run=RUN_PRESETS["full"],
-        baselines=BaselinesConfig(segmenter=SegmenterConfig(epochs=12), doa=DOAConfig(
-            epochs=5, views_per_instance=6, pgd_alpha=8 / 255, pgd_steps=30),
-            segmenter_dagger=SegmenterConfig(patches="eot", epochs=12, eot_steps=50, eot_samples=8)),
-        attacks={name: {} for name in QUICK}, test_limit=None, iterations=(10, 25, 50, 100)),
-    "ablation": EvaluateConfig(kind="ablation", attacks={name: dict(QUICK[name]) for name in ("mim", "eot", "genap",
-                                                                                             "usp")}),
-    "tiny": EvaluateConfig(
-        run=RUN_PRESETS["tiny"],
-        baselines=BaselinesConfig(segmenter=SegmenterConfig(epochs=1, views_per_instance=2),
-                                  segmenter_dagger=SegmenterConfig(patches="eot", epochs=1, views_per_instance=2,
-                                                                   eot_steps=1, eot_samples=1),
-                                  doa=DOAConfig(epochs=1, views_per_instance=2, pgd_steps=1, test_views=1)),
-        attacks={"mim": {"steps": 2}, "eot": {"steps": 2, "samples": 1}, "transfer": {
-            "steps": 1, "samples": 1, "surrogate_epochs": 1}, "rgf": {"queries": 13, "samples": 3},
-            "usp": {"steps": 1, "samples": 1}, "policy": {"steps": 1}},
-        test_limit=6, seeds=2, patch_fractions=(0.2, 0.3), patch_shapes=("rectangle", "star"), iterations=(1, 2)),
-}
+PRESET_FOLDER = Path(__file__).parent / "presets"
+"""The evaluate presets, one YAML file each (`quick`, `standard`, `full`, `ablation`, `tiny`), every
+setting that differs from `EvaluateConfig`'s defaults written beside the reason for it."""
+
+
+def evaluate_config(data: dict, where: str, base: EvaluateConfig) -> EvaluateConfig:
+    """`EvaluateConfig` sections of a YAML file (a preset's or the user's) on top of `base`; a `run`
+    given as a name starts the run from that run preset (`train.run_config.preset`), with the
+    settings of `base`'s task."""
+    if isinstance(data.get("run"), str):
+        task = base.run.task
+        run = TASK_SETTINGS[task].apply(replace(run_preset(data["run"]), task=task))
+        base, data = replace(base, run=run), {key: value for key, value in data.items() if key != "run"}
+    return from_dict(EvaluateConfig, data, where, base)
+
+
+@functools.cache
+def evaluate_preset(name: str) -> EvaluateConfig:
+    """The evaluate preset `name`: its file in `PRESET_FOLDER` on top of `EvaluateConfig`'s defaults."""
+    return evaluate_config(load_preset(PRESET_FOLDER, name, "evaluate preset"), "", EvaluateConfig())
 
 
 def for_task(config: EvaluateConfig, task: str) -> EvaluateConfig:
@@ -324,7 +323,11 @@ def for_task(config: EvaluateConfig, task: str) -> EvaluateConfig:
                    attacks=settings.budgets(config.attacks))
 
 
-def evaluate_preset(name: str) -> EvaluateConfig:
-    if name not in PRESETS:
-        raise ConfigError(f"unknown evaluate preset {name!r}; choose from {', '.join(PRESETS)}")
-    return PRESETS[name]
+def load_evaluate_config(preset_name: str, path: Path | None, assignments: list[str],
+                         task: str = "classification") -> EvaluateConfig:
+    """An evaluate preset, then the task's settings (`for_task`), then a YAML file's sections on
+    top, then `section.field=value` overrides (all together)."""
+    config = for_task(evaluate_preset(preset_name), task)
+    if path is not None:
+        config = evaluate_config(load_yaml(path), str(path), config)
+    return apply_overrides(EvaluateConfig, config, assignments)

@@ -1,18 +1,19 @@
 """The configuration of a run: every stage's settings in one typed value, its presets, and what
 each task changes in them.
 
-`RunConfig` is what `reinead demo` and `reinead train` read (a preset, then the task's settings,
-then a YAML file, then `--set`); the training stages (`train.stages`) and the demo's evaluation
+`RunConfig` is what `reinead demo` and `reinead train` read (a preset, `presets/NAME.yaml`, then the
+task's settings, then a YAML file, then `--set`); the training stages (`train.stages`) and the demo's evaluation
 (`eval.demo`) take it.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from reinead.attacks import check_attacks
-from reinead.config import apply_overrides, from_dict, load_yaml
+from reinead.config import apply_overrides, from_dict, load_preset, load_yaml
 from reinead.errors import ConfigError, check_at_least
 from reinead.models.defender import DefenderConfig
 from reinead.tasks import TASKS
@@ -81,37 +82,16 @@ class RunConfig:
                           if v is not None})
 
 
-PRESETS: dict[str, RunConfig] = {
-    "demo": RunConfig(world=WorldConfig(shades=3, train_instances=20, test_instances=5, patch_fraction=0.2),
-                      backbone=BackboneConfig(epochs=6), online=OnlineConfig(refresh_every=20), test_limit=72,
-                      further_geometries=("visible",)),
-    "full": RunConfig(
-        dynamics=with_geometry(OrbitDynamics(horizon=8), "classification"),
-        backbone=BackboneConfig(epochs=15, views_per_instance=8),
-        oapa=OAPAConfig(patches_per_instance=2),
-        offline=OfflineConfig(iterations=600),
-        online=OnlineConfig(iterations=500),
-        attacks={"mim": {"steps": 100}, "eot": {"steps": 100, "samples": 8}, "usp": {"steps": 100, "samples": 4}},
-    ),
-    "paper": RunConfig(
-        world=WorldConfig(shades=3, train_instances=20, test_instances=5, patch_fraction=0.2),
-        backbone=BackboneConfig(epochs=6),
-        offline=OfflineConfig(iterations=563, batch=128, lr=2e-4),
-        online=OnlineConfig(iterations=1172, batch=128, lr=1e-4, policy_lr=1e-4, minibatches=1),
-        attacks={"mim": {"steps": 200}, "eot": {"steps": 200, "samples": 8}, "usp": {"steps": 200, "samples": 4}},
-        test_limit=144,
-    ),
-    "tiny": RunConfig(
-        world=WorldConfig(classes=("mug", "car", "tree", "house"), train_instances=4, test_instances=3,
-                          patch_fraction=0.4),
-        dynamics=with_geometry(OrbitDynamics(horizon=2), "classification"),
-        backbone=BackboneConfig(epochs=6, views_per_instance=12),
-        oapa=OAPAConfig(steps=3),
-        offline=OfflineConfig(iterations=20, batch=16),
-        online=OnlineConfig(iterations=4, batch=16),
-        attacks={"mim": {"steps": 3}, "eot": {"steps": 3, "samples": 2}, "usp": {"steps": 3, "samples": 1}},
-    ),
-}
+PRESET_FOLDER = Path(__file__).parent / "presets"
+"""The run presets, one YAML file each (`demo`, `paper`, `full`, `tiny`), every setting that
+differs from `RunConfig`'s defaults written beside the reason for it: a user copies one, edits it
+and passes it with `--config`."""
+
+
+@functools.cache
+def preset(name: str) -> RunConfig:
+    """The run preset `name`: its file in `PRESET_FOLDER` on top of `RunConfig`'s defaults."""
+    return from_dict(RunConfig, load_preset(PRESET_FOLDER, name, "preset"), "", RunConfig())
 
 
 @dataclass(frozen=True)
@@ -160,26 +140,6 @@ with the paper's 25 % patch on the side the first view sees, every episode start
 view (the view whose box is the answer), and the hiding attacks of tables 5 and 6.
 The room makes every render about 4.5 times dearer, so the demo judges 60 held-out scenes: all 120
 of the twelve-class world took 24 minutes on 2 cores."""
-
-
-"""`demo` keeps to about 20 minutes on 2 cores, two settings of 72 held-out scenes each (2 of the 5
-test instances of each of the 36 classes). Beyond the paper, its online phase re-makes 128 bank
-patches by USP against the current defender every 20 rounds (`online.refresh_every`): with the
-OAPA bank alone the perception model soon solves every training episode at its first view and the
-policy learns little (USP ASR 37.3 % against 26.5 % with the refresh, uniform random actions of the
-same perception model 29.7 %); `--set online.refresh_every=0` is the paper's recipe. `paper` has
-the training budgets of the paper's object classification table on the demo's world: offline 100
-epochs of the 720 training scenes at batch 128 (563 steps) and lr 2e-4, online 150,000 episodes
-(1,172 rounds of 128) at lr 1e-4 for every part and n = 2 updates of one step, gamma 0.95, r_patch
-0.8, no refresh; its attacks run 200 iterations (the paper's 100, doubled so that the reported
-figures come from attacks that stopped rising). The paper's M = 128 views per EoT step is cut to 8
-and USP's trajectories to 4 (CPU time). `full` is the longer horizon (H = 8)."""
-
-
-def preset(name: str) -> RunConfig:
-    if name not in PRESETS:
-        raise ConfigError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}")
-    return PRESETS[name]
 
 
 def load_run_config(preset_name: str, path: Path | None, assignments: list[str], task: str | None = None

@@ -1,0 +1,12 @@
+# Every attack at the paper's settings (each attack class's defaults) on every held-out scene,
+# with the full Rein-EAD run (H = 8) and longer baseline training.
+
+run: full                # the run preset of that name (reinead/train/presets/full.yaml)
+baselines:
+  segmenter: {epochs: 12}
+  segmenter_dagger: {epochs: 12, eot_steps: 50, eot_samples: 8}
+  doa: {epochs: 5, views_per_instance: 6, pgd_alpha: 0.03137254901960784, pgd_steps: 30}  # alpha 8/255
+attacks: {fgsm: {}, pgd: {}, mim: {}, eot: {}, eot2d: {}, uap: {}, sib: {}, genap: {}, transfer: {}, rgf: {},
+          nattack: {}, usp: {}, perception: {}, policy: {}, full_pipeline: {}}
+test_limit: null
+iterations: [10, 25, 50, 100]

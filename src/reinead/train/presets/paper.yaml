@@ -1,0 +1,28 @@
+# The training budgets of the paper's object classification table on the demo's world.
+
+world:
+  shades: 3
+  train_instances: 20
+  test_instances: 5
+  patch_fraction: 0.2
+backbone:
+  epochs: 6
+offline:
+  iterations: 563        # 100 epochs of the 720 training scenes at batch 128
+  batch: 128
+  lr: 2.0e-4
+online:
+  iterations: 1172       # 150,000 episodes in rounds of 128
+  batch: 128
+  lr: 1.0e-4             # the paper's one rate for every part
+  policy_lr: 1.0e-4
+  minibatches: 1         # n = 2 updates of one step each
+  # gamma 0.95 and r_patch 0.8 are the defaults; no bank refresh (the paper's recipe)
+attacks:
+  # 200 iterations, the paper's 100 doubled so that the reported figures come from attacks that
+  # stopped rising. The paper's M = 128 views per EoT step is cut to 8 and USP's trajectories
+  # to 4 (CPU time).
+  mim: {steps: 200}
+  eot: {steps: 200, samples: 8}
+  usp: {steps: 200, samples: 4}
+test_limit: 144

@@ -1,0 +1,23 @@
+# Seconds on 2 cores: 4 classes, H = 2, a few iterations of everything. For tests and a first try.
+
+world:
+  classes: [mug, car, tree, house]
+  train_instances: 4
+  test_instances: 3
+dynamics:
+  horizon: 2
+backbone:
+  epochs: 6
+  views_per_instance: 12
+oapa:
+  steps: 3
+offline:
+  iterations: 20
+  batch: 16
+online:
+  iterations: 4
+  batch: 16
+attacks:
+  mim: {steps: 3}
+  eot: {steps: 3, samples: 2}
+  usp: {steps: 3, samples: 1}
