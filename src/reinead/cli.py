@@ -269,7 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", help="report folder, checkpoints kept inside (default reports/demo, or "
                       "reports/demo-TASK for another task)")
     _task_argument(demo)
-    demo.add_argument("--preset", default="demo", help="demo, full or tiny")
+    demo.add_argument("--preset", default="demo", help="demo, paper, full or tiny (the files of reinead/train/presets)")
     demo.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override a config field, e.g. --set online.iterations=50")
     demo.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
@@ -277,7 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     train = commands.add_parser("train", help="train the backbone, OAPA bank and Rein-EAD defender")
     train.add_argument("--config", help="YAML file of config sections on top of the preset")
-    train.add_argument("--preset", default="demo", help="demo, full or tiny")
+    train.add_argument("--preset", default="demo", help="demo, paper, full or tiny "
+                       "(the files of reinead/train/presets)")
     train.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                        help="override a config field, e.g. --set online.iterations=50")
     train.add_argument("--out", default="runs/train", help="run folder: checkpoints/ and metrics.jsonl")
@@ -289,7 +290,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = commands.add_parser("evaluate", help="every defender against every attack: the paper's tables "
                                    "and figures")
     evaluate.add_argument("--preset", default="quick",
-                          help="quick (about 30 minutes on 2 cores), full, ablation (tables 2 and 4) or tiny")
+                          help="quick (about 30 minutes on 2 cores), standard, full, ablation (tables 2 and 4) or tiny "
+                          "(the files of reinead/eval/presets)")
     evaluate.add_argument("--config", help="YAML file of EvaluateConfig sections on top of the preset")
     evaluate.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                           help="override a config field, e.g. --set seeds=5 or --set run.online.iterations=50")
