@@ -46,6 +46,7 @@ def write_inputs(folder: Path) -> None:
 
 
 TRAIN = ("train", "--preset", "tiny", "--out", "out")
+DEMO = ("demo", "--preset", "tiny", "--out", "out")
 EVALUATE = ("evaluate", "--preset", "tiny", "--out", "out")
 ATTACK = ("attack", "--attack", "pgd", "--out", "out", "--defender")
 CASES = [
@@ -66,11 +67,12 @@ CASES = [
     ((*TRAIN, "--set", "world.patch_fraction=abc"), "world.patch_fraction must be a number, got 'abc'"),
     ((*TRAIN, "--set", "dynamics.yaw_range=[1]"), "dynamics.yaw_range must be a list of 2 values"),
     ((*TRAIN, "--set", "dynamics.yaw_range=[\"a\", 3]"), "dynamics.yaw_range[0] must be a number"),
-    ((*TRAIN, "--set", "further_geometries=visible"), "further_geometries must be a list, got 'visible'"),
-    ((*TRAIN, "--set", "attacks={\"bogus\": {}}"), "unknown attack 'bogus'"),
-    ((*TRAIN, "--set", "attacks={\"mim\": 3}"), "attacks.mim must be a mapping of parameters"),
-    ((*TRAIN, "--set", "attacks={\"mim\": {\"steps\": \"many\"}}"), "attack mim.steps must be an integer"),
-    ((*TRAIN, "--set", "test_limit=0"), "test_limit must be at least 1"),
+    ((*DEMO, "--set", "further_geometries=visible"), "further_geometries must be a list, got 'visible'"),
+    ((*DEMO, "--set", "attacks={\"bogus\": {}}"), "unknown attack 'bogus'"),
+    ((*DEMO, "--set", "attacks={\"mim\": 3}"), "attacks.mim must be a mapping of parameters"),
+    ((*DEMO, "--set", "attacks={\"mim\": {\"steps\": \"many\"}}"), "attack mim.steps must be an integer"),
+    ((*DEMO, "--set", "test_limit=0"), "test_limit must be at least 1"),
+    ((*TRAIN, "--set", "test_limit=3"), "has no field test_limit"),  # how the demo judges, not training
     ((*TRAIN, "--set", "offlin.iterations=3"), "has no field offlin"),
     ((*TRAIN, "--set", "noequals"), "is not of the form key=value"),
     ((*EVALUATE, "--set", "attacks={\"bogus\": {}}"), "unknown attack 'bogus'"),

@@ -13,6 +13,7 @@ from conftest import DETECTION_RUN, SMALL_RUN, TINY_EVALUATION
 from reinead.config import apply_overrides
 from reinead.defenses.registry import DEMO_DEFENSES
 from reinead.errors import ConfigError
+from reinead.eval.demo import demo_preset, load_demo_config
 from reinead.eval.report import percent
 from reinead.train.run_config import RunConfig, load_run_config, preset
 from reinead.world.dynamics import GEOMETRIES, OrbitDynamics, with_geometry
@@ -118,30 +119,34 @@ def changed_fields(data: dict, config, default, where: str = "") -> list[str]:
     return found
 
 
-@pytest.mark.parametrize("kind", ["run", "evaluate"])
+@pytest.mark.parametrize("kind", ["run", "demo", "evaluate"])
 def test_every_preset_is_a_yaml_file_that_writes_only_what_differs_from_the_defaults(kind, tmp_path):
     """Each shipped preset loads, sets no field to its default (each default is written once), and
-    copied as a user's `--config` file on top of the same preset, changes nothing."""
+    copied as a user's `--config` file on top of the same preset, changes nothing. The demo's
+    presets are the run presets' judging, one of each name."""
     from reinead.config import load_yaml, preset_names
-    from reinead.eval import evaluation
+    from reinead.eval import demo, evaluation
     from reinead.train import run_config
 
-    module, cls = (run_config, RunConfig) if kind == "run" else (evaluation, evaluation.EvaluateConfig)
-    load = run_config.preset if kind == "run" else evaluation.evaluate_preset
-    names = preset_names(module.PRESET_FOLDER)
-    assert names == (("demo", "full", "paper", "tiny") if kind == "run" else
-                     ("ablation", "full", "quick", "standard", "tiny"))
+    folder, load, read, default = {
+        "run": (run_config.PRESET_FOLDER, run_config.preset, load_run_config, RunConfig()),
+        "demo": (demo.PRESET_FOLDER, demo.demo_preset, demo.load_demo_config, None),
+        "evaluate": (evaluation.PRESET_FOLDER, evaluation.evaluate_preset, evaluation.load_evaluate_config,
+                     evaluation.EvaluateConfig())}[kind]
+    names = preset_names(folder)
+    assert names == (("ablation", "full", "quick", "standard", "tiny") if kind == "evaluate" else
+                     ("demo", "full", "paper", "tiny"))
     for name in names:
-        data = load_yaml(module.PRESET_FOLDER / f"{name}.yaml")
-        changed = changed_fields(data, load(name), cls())
+        data = load_yaml(folder / f"{name}.yaml")
+        base = demo.DemoConfig(**demo.run_settings(run_config.preset(name))) if kind == "demo" else default
+        changed = changed_fields(data, load(name), base)
         assert all(entry.endswith(" changed") for entry in changed), (name, changed)
         copy = tmp_path / f"{name}.yaml"
-        copy.write_text((module.PRESET_FOLDER / f"{name}.yaml").read_text())
-        again = (load_run_config(name, copy, []) if kind == "run" else
-                 evaluation.load_evaluate_config(name, copy, []))
-        assert again == load(name)
-    with pytest.raises(ConfigError, match="unknown preset 'huge'; choose from demo, full, paper, tiny"):
-        load_run_config("huge", None, [])
+        copy.write_text((folder / f"{name}.yaml").read_text())
+        assert read(name, copy, []) == load(name)
+    with pytest.raises(ConfigError, match=f"unknown {'evaluate ' if kind == 'evaluate' else ''}preset 'huge'; "
+                                          f"choose from {', '.join(names)}"):
+        read("huge", None, [])
 
 
 def test_a_list_picks_from_the_attacks_and_a_run_name_starts_from_that_run_preset(tmp_path):
@@ -149,10 +154,11 @@ def test_a_list_picks_from_the_attacks_and_a_run_name_starts_from_that_run_prese
     `run: NAME` is that run preset, in the evaluation's task."""
     from reinead.eval.evaluation import load_evaluate_config
 
-    config = load_run_config("tiny", None, ['attacks=["usp", "mim"]'])
-    assert config.attacks == {"usp": preset("tiny").attacks["usp"], "mim": preset("tiny").attacks["mim"]}
+    config = load_demo_config("tiny", None, ['attacks=["usp", "mim"]'])
+    tiny = demo_preset("tiny").attacks
+    assert config.attacks == {"usp": tiny["usp"], "mim": tiny["mim"]}
     with pytest.raises(ConfigError, match="attacks picks pgd, which it does not have; it has mim, eot, usp"):
-        load_run_config("tiny", None, ['attacks=["pgd"]'])
+        load_demo_config("tiny", None, ['attacks=["pgd"]'])
     path = tmp_path / "evaluate.yaml"
     path.write_text("run: full\ntest_limit: 4\n")
     evaluation = load_evaluate_config("tiny", path, [], "detection")
@@ -162,12 +168,12 @@ def test_a_list_picks_from_the_attacks_and_a_run_name_starts_from_that_run_prese
 
 
 def test_each_task_runs_in_the_paper_region_and_the_demo_also_in_the_visible_one():
-    demo = load_run_config("demo", None, [])
+    demo = load_demo_config("demo", None, [])
     assert demo.world.shades == 3 and demo.world.patch_fraction == 0.2 and demo.further_geometries == ("visible",)
     assert (demo.dynamics.yaw_range, demo.dynamics.pitch_range) == ((-90, 90), (0, 90))
     regions = {"verification": ((-20, 20), (-14, 14)), "detection": ((-60, 60), (0, 30))}
     for task, region in regions.items():
-        config = load_run_config("demo", None, [], task)
+        config = load_demo_config("demo", None, [], task)
         assert config.further_geometries == () and config.online.r_patch == 0.4
         assert (config.dynamics.yaw_range, config.dynamics.pitch_range) == region
     for name in GEOMETRIES:  # every edge two actions from the front view (visible: the demo's four)
@@ -175,10 +181,10 @@ def test_each_task_runs_in_the_paper_region_and_the_demo_also_in_the_visible_one
         actions = 4 if name == "visible" else 2
         assert np.all(np.abs(np.concatenate([dynamics.low, dynamics.high])) <= actions * np.tile(dynamics.max_step, 2))
     with pytest.raises(ConfigError, match="unknown geometry"):
-        load_run_config("demo", None, ["further_geometries=[\"sideways\"]"])
+        load_demo_config("demo", None, ["further_geometries=[\"sideways\"]"])
     assert load_run_config("tiny", None, [], "detection").world.train_instances == preset("tiny").world.train_instances
     with pytest.raises(ConfigError, match="patch fraction must lie in"):
-        load_run_config("demo", None, ["block_fractions=[0.9]"])
+        load_demo_config("demo", None, ["block_fractions=[0.9]"])
 
 
 def test_a_device_this_machine_lacks_is_refused_before_anything_is_written(tmp_path, capsys):

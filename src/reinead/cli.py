@@ -76,13 +76,12 @@ def command_render(args: argparse.Namespace) -> None:
 
 
 def command_demo(args: argparse.Namespace) -> None:
-    from reinead.eval.demo import run_demo
-    from reinead.train.run_config import load_run_config
+    from reinead.eval.demo import load_demo_config, run_demo
 
     start = time.perf_counter()
     folder = Path(args.out or (DEMO_DIR if args.task == "classification" else f"{DEMO_DIR}-{args.task}"))
     device = _device(args.device)
-    config = load_run_config(args.preset, Path(args.config) if args.config else None, args.set, args.task)
+    config = load_demo_config(args.preset, Path(args.config) if args.config else None, args.set, args.task)
     check_output_folder(folder)
     write_sheet(config.world, config.dynamics, folder / "contact_sheet.png", seed=config.seed)
     outcome = run_demo(config, folder, device=device)

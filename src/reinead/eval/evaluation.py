@@ -38,7 +38,8 @@ from reinead.models.backbone import freeze
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 from reinead.train.artefacts import Artefacts
 from reinead.train.doa import DOAConfig, train_doa
-from reinead.train.run_config import TASK_SETTINGS, RunConfig
+from reinead.train.run_config import RunConfig
+from reinead.train.run_config import for_task as for_run_task
 from reinead.train.run_config import preset as run_preset
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
 from reinead.train.stages import STAGE_SECTIONS, Trained, defense_parts, perception_backbone, reusable, train_stages
@@ -294,7 +295,7 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     return {"table": table, "results": results, "seconds": seconds}
 
 
-PRESET_FOLDER = Path(__file__).parent / "presets"
+PRESET_FOLDER = Path(__file__).parent / "presets" / "evaluate"
 """The evaluate presets, one YAML file each (`quick`, `standard`, `full`, `ablation`, `tiny`), every
 setting that differs from `EvaluateConfig`'s defaults written beside the reason for it."""
 
@@ -304,8 +305,7 @@ def evaluate_config(data: dict, where: str, base: EvaluateConfig) -> EvaluateCon
     given as a name starts the run from that run preset (`train.run_config.preset`), with the
     settings of `base`'s task."""
     if isinstance(data.get("run"), str):
-        task = base.run.task
-        run = TASK_SETTINGS[task].apply(replace(run_preset(data["run"]), task=task))
+        run = for_run_task(run_preset(data["run"]), base.run.task)
         base, data = replace(base, run=run), {key: value for key, value in data.items() if key != "run"}
     return from_dict(EvaluateConfig, data, where, base)
 
@@ -317,10 +317,9 @@ def evaluate_preset(name: str) -> EvaluateConfig:
 
 
 def for_task(config: EvaluateConfig, task: str) -> EvaluateConfig:
-    """The evaluation of a task: its run settings and its attacks (`TASK_SETTINGS`)."""
-    settings = TASK_SETTINGS[task]
-    return replace(config, run=settings.apply(replace(config.run, task=task)),
-                   attacks=settings.budgets(config.attacks))
+    """The evaluation of a task: its run's settings (`train.run_config.for_task`) and its attacks
+    (`TaskEvaluation.budgets`)."""
+    return replace(config, run=for_run_task(config.run, task), attacks=task_evaluation(task).budgets(config.attacks))
 
 
 def load_evaluate_config(preset_name: str, path: Path | None, assignments: list[str],

@@ -33,6 +33,17 @@ class TaskEvaluation:
     landscape, which are classification's figures."""
     benchmark_episode: ClassVar[bool] = False
     """Whether `reinead evaluate` draws the picture of one episode (the demo always does)."""
+    attacks: ClassVar[tuple[str, ...] | None] = None
+    """The attacks of the task's tables (None: the preset's); one the preset does not budget gets
+    the preset's EoT budget (`budgets`)."""
+    demo_overrides: ClassVar[tuple[str, ...]] = ()
+    """What the task changes in how the demo judges a run (`eval.demo.DemoConfig` settings)."""
+
+    def budgets(self, attacks: dict[str, dict]) -> dict[str, dict]:
+        """The task's attacks with the budgets of `attacks` (all of them when the task names none)."""
+        if self.attacks is None:
+            return attacks
+        return {name: dict(attacks.get(name, attacks["eot"])) for name in self.attacks}
 
     def grid(self, world: World, defenses: Sequence[Defense], attacks: dict[str, dict], data: HeldOutScenes,
              seed: int = 0, log: Callable[[str], None] = print, seeds: int = 1,
@@ -76,6 +87,8 @@ class VerificationEvaluation(TaskEvaluation):
 
     name: ClassVar[str] = "verification"
     sweeps: ClassVar[bool] = False
+    demo_overrides: ClassVar[tuple[str, ...]] = ("further_geometries=[]", "test_limit=120")
+    """One setting, 120 held-out identities, so that the demo keeps to its time."""
 
     def grid(self, world, defenses, attacks, data, seed=0, log=print, seeds=1, folder=None):
         results, calibration = evaluate_verification(world, defenses, attacks, data, seed, log, seeds, folder)
@@ -103,6 +116,11 @@ class DetectionEvaluation(TaskEvaluation):
     name: ClassVar[str] = "detection"
     sweeps: ClassVar[bool] = False
     benchmark_episode: ClassVar[bool] = True
+    attacks: ClassVar[tuple[str, ...] | None] = ("eot", "uap", "sib", "advcat", "usp")
+    """The hiding attacks of tables 5 and 6."""
+    demo_overrides: ClassVar[tuple[str, ...]] = ("further_geometries=[]", "test_limit=60")
+    """One setting; the room makes every render about 4.5 times dearer, so the demo judges 60
+    held-out scenes (all 120 of the twelve-class world took 24 minutes on 2 cores)."""
 
     def grid(self, world, defenses, attacks, data, seed=0, log=print, seeds=1, folder=None):
         return evaluate_detection(world, defenses, attacks, data, seed, log, seeds, folder), {}, {}

@@ -1,6 +1,6 @@
-# reinead demo: about 20 minutes on 2 cores, two settings of 72 held-out scenes each.
-# The settings below are what the demo changes in the defaults of each section
-# (`reinead.train.run_config.RunConfig`); copy this file, edit it and pass it with
+# The run of `reinead demo` (how the demo judges it: reinead/eval/presets/demo/demo.yaml).
+# The settings below are what it changes in the defaults of each section of
+# `reinead.train.run_config.RunConfig`; copy this file, edit it and pass it with
 # `--config FILE` (it is read on top of the preset given by --preset).
 
 world:
@@ -17,5 +17,3 @@ online:
   # refresh, uniform random actions of the same perception model 29.7 %).
   # `--set online.refresh_every=0` is the paper's recipe.
   refresh_every: 20
-test_limit: 72           # 2 of the 5 test instances of each of the 36 classes
-further_geometries: [visible]   # also trained and judged where the patch stays in sight

@@ -11,7 +11,3 @@ offline:
   iterations: 600
 online:
   iterations: 500
-attacks:
-  mim: {steps: 100}
-  eot: {steps: 100, samples: 8}
-  usp: {steps: 100, samples: 4}

@@ -17,7 +17,3 @@ offline:
 online:
   iterations: 4
   batch: 16
-attacks:
-  mim: {steps: 3}
-  eot: {steps: 3, samples: 2}
-  usp: {steps: 3, samples: 1}

@@ -1,7 +1,7 @@
 # Every attack at the paper's settings (each attack class's defaults) on every held-out scene,
 # with the full Rein-EAD run (H = 8) and longer baseline training.
 
-run: full                # the run preset of that name (reinead/train/presets/full.yaml)
+run: full                # the run preset of that name (reinead/train/presets/full.yaml, without the demo's judging)
 baselines:
   segmenter: {epochs: 12}
   segmenter_dagger: {epochs: 12, eot_steps: 50, eot_samples: 8}
