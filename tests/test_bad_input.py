@@ -186,13 +186,13 @@ def test_results_are_written_with_the_users_umask(tmp_path):
 
 
 def test_a_damaged_partial_checkpoint_restarts_its_phase_with_a_warning(tmp_path, capsys):
+    from reinead.train.artefacts import Artefacts
     from reinead.train.checkpoint import Resumable, resume_state
 
-    path = tmp_path / "offline_partial.pt"
-    path.write_bytes(b"PK\x03\x04 not really a zip")
+    (tmp_path / "offline_partial.pt").write_bytes(b"PK\x03\x04 not really a zip")
     model = torch.nn.Linear(2, 2)
-    start = resume_state(Resumable(path), model, torch.optim.SGD(model.parameters(), lr=0.1),
-                         np.random.default_rng(0), torch.Generator())
+    start = resume_state(Resumable(Artefacts(tmp_path), "offline_partial"), model,
+                         torch.optim.SGD(model.parameters(), lr=0.1), np.random.default_rng(0), torch.Generator())
     assert start == 0 and "the phase starts again from its first iteration" in capsys.readouterr().err
 
 

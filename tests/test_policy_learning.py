@@ -21,6 +21,7 @@ from reinead.models.defender import ActiveDefender, DefenderConfig
 from reinead.models.transformer import TransformerConfig
 from reinead.rollout import rollout
 from reinead.tasks import Classification
+from reinead.train.artefacts import Artefacts
 from reinead.train.checkpoint import Resumable
 from reinead.train.oapa import PatchBank
 from reinead.train.offline import OfflineConfig, train_offline
@@ -128,7 +129,7 @@ def test_a_phase_stopped_midway_resumes_to_the_uninterrupted_run(peephole, tmp_p
     def run(iterations: int, defender: ActiveDefender, name: str) -> tuple[np.random.Generator, torch.Generator]:
         rng, generator = np.random.default_rng(1), torch.Generator().manual_seed(1)
         train(world, backbone, defender, task, bank, DYNAMICS, HORIZON, replace(config, iterations=iterations), rng,
-              generator, resumable=Resumable(tmp_path / f"{name}.pt", every=2))
+              generator, resumable=Resumable(Artefacts(tmp_path), name, every=2))
         return rng, generator
 
     uninterrupted = copy.deepcopy(trained)

@@ -4,8 +4,8 @@ baselines' models and anything else made once and reused.
 Each artefact is a file `NAME.pt` in the store's folder holding its state, the config it was made
 with and the seconds it took; it is written atomically, so a killed run leaves it whole or absent,
 and loading one made with another config is refused, so a run never silently reuses what another
-setting made. (A phase's partial checkpoints, which a resumed run restarts from, are
-`train.checkpoint`'s.)
+setting made. A phase's partial checkpoints, which a resumed run restarts from, are artefacts of
+the run's store too (`train.checkpoint.Resumable`).
 """
 
 from __future__ import annotations
@@ -33,23 +33,28 @@ class Artefacts:
     def matches(self, name: str, config: dict) -> bool:
         """Whether the artefact is saved and was made with this config: `load`'s check, answered
         instead of refused (what a run asks before it copies another run's artefact)."""
-        path = self.path(name)
-        return path.is_file() and load_checkpoint(path, f"{name} checkpoint", ("config",))["config"] == config
+        return self.path(name).is_file() and self.read(name)["config"] == config
+
+    def read(self, name: str, keys: tuple[str, ...] = ()) -> dict:
+        """The saved artefact, whatever config made it (with `keys` and its config required), or a
+        ConfigError naming the file and what is wrong with it."""
+        return load_checkpoint(self.path(name), f"{name} checkpoint", ("config", *keys))
+
+    def checked(self, name: str, state: dict, config: dict) -> dict:
+        """The artefact's state read by `read`, refused when another config made it."""
+        if state["config"] != config:
+            raise ConfigError(f"{self.path(name)} was made with another config: use another output folder or delete it")
+        return state
 
     def load(self, name: str, config: dict, keys: tuple[str, ...] = ()) -> dict | None:
         """The artefact's saved state (with `keys` required), or None when there is none; refuses
         one made with another config."""
-        path = self.path(name)
-        if not path.is_file():
-            return None
-        state = load_checkpoint(path, f"{name} checkpoint", ("config", *keys))
-        if state["config"] != config:
-            raise ConfigError(f"{path} was made with another config: use another output folder or delete it")
-        return state
+        return self.checked(name, self.read(name, keys), config) if self.path(name).is_file() else None
 
-    def save(self, name: str, config: dict, state: dict, seconds: float) -> None:
-        """Save the state with the config it was made with and the seconds it took to make."""
-        data = {**state, "config": config, "seconds": seconds}
+    def save(self, name: str, config: dict, state: dict, seconds: float | None = None) -> None:
+        """Save the state with the config it was made with and the seconds it took to make (when
+        they are known: a phase's partial state has none)."""
+        data = {**state, "config": config, **({} if seconds is None else {"seconds": seconds})}
         write_atomically(self.path(name), lambda target: torch.save(data, target))
 
     def made_once(self, name: str, config: dict, make: Callable[[], dict], keys: tuple[str, ...] = ()) -> dict:

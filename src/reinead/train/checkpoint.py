@@ -1,8 +1,8 @@
 """Resumable training phases: the state a killed run needs to continue where it stopped.
 
-Every `every` iterations a phase writes its defender, optimiser and random generators,
-with the run's config inside, atomically (temporary file, then rename); a resumed phase
-loads them (with `weights_only=True`) and continues at the next iteration with the same
+Every `every` iterations a phase writes its defender, optimiser and random generators as an
+artefact of the run's store (`train.artefacts`: with the config inside, atomically); a resumed
+phase loads them (with `weights_only=True`) and continues at the next iteration with the same
 random draws it would have made. In a distributed run rank 0 writes the file with every rank's
 random generators in it, and each rank resumes with its own.
 """
@@ -17,18 +17,25 @@ import torch
 
 from reinead.distributed import gather, ranks
 from reinead.errors import ConfigError, TrainingError, warn
-from reinead.io import load_checkpoint, load_state, write_atomically
+from reinead.io import load_state
+from reinead.train.artefacts import Artefacts
 
 PARTIAL_KEYS = ("iteration", "config", "rng", "generator", "model", "optimizer")
 
 
 @dataclass(frozen=True)
 class Resumable:
-    """Where a phase keeps its partial state, how often it writes it, and the config to store."""
+    """Where a phase keeps its partial state (the artefact `name` of `store`), how often it writes
+    it, and the config it is made with."""
 
-    path: Path
+    store: Artefacts
+    name: str
     every: int = 25
     config: dict = field(default_factory=dict)
+
+    @property
+    def path(self) -> Path:
+        return self.store.path(self.name)
 
 
 def partial_every(iterations: int, most: int = 25) -> int:
@@ -44,12 +51,11 @@ def resume_state(resumable: Resumable | None, model: torch.nn.Module, optimizer:
     if resumable is None or not resumable.path.is_file():
         return 0
     try:
-        state = load_checkpoint(resumable.path, "partial checkpoint", PARTIAL_KEYS)
+        state = resumable.store.read(resumable.name, PARTIAL_KEYS)
     except ConfigError as error:  # a kill mid-write cannot cause this (writes are atomic); a damaged disk can
         warn(f"{error}; the phase starts again from its first iteration")
         return 0
-    if state["config"] != resumable.config:
-        raise ConfigError(f"{resumable.path} was made with another config: use another output folder or delete it")
+    resumable.store.checked(resumable.name, state, resumable.config)
     if len(state["rng"]) != ranks().size:
         raise ConfigError(f"{resumable.path} was written by {len(state['rng'])} processes; resume it with as many")
     load_state(model, state["model"], resumable.path, "partial checkpoint")
@@ -59,10 +65,11 @@ def resume_state(resumable: Resumable | None, model: torch.nn.Module, optimizer:
     return int(state["iteration"])
 
 
-def saved_iterations(path: Path) -> int:
-    """How many iterations the partial checkpoint at `path` holds (0 when it is missing or unreadable)."""
+def saved_iterations(store: Artefacts, name: str) -> int:
+    """How many iterations the partial checkpoint `name` of `store` holds (0 when it is missing or
+    unreadable)."""
     try:
-        return int(load_checkpoint(path, "partial checkpoint", PARTIAL_KEYS)["iteration"]) if path.is_file() else 0
+        return int(store.read(name, PARTIAL_KEYS)["iteration"]) if store.path(name).is_file() else 0
     except ConfigError:
         return 0
 
@@ -87,5 +94,5 @@ def snapshot(resumable: Resumable | None, iteration: int, model: torch.nn.Module
     rngs, generators = gather([rng.bit_generator.state]), gather([generator.get_state()])
     if ranks().main:
         state = {"iteration": iteration, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                 "rng": rngs, "generator": generators, "config": resumable.config}
-        write_atomically(resumable.path, lambda target: torch.save(state, target))
+                 "rng": rngs, "generator": generators}
+        resumable.store.save(resumable.name, resumable.config, state)

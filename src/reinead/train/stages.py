@@ -140,7 +140,7 @@ def trim_metrics(path: Path, checkpoints: Checkpoints) -> None:
         return
     done = {stage: checkpoints.path(name).is_file() for stage, name in
             (("backbone", "backbone"), ("offline", "defender_offline"), ("online", "defender_online"))}
-    partial = {phase: saved_iterations(checkpoints.path(f"{phase}_partial")) for phase in ("offline", "online")}
+    partial = {phase: saved_iterations(checkpoints.store, f"{phase}_partial") for phase in ("offline", "online")}
     lines, kept = path.read_text().splitlines(), []
     for number, line in enumerate(lines, 1):
         try:
@@ -203,7 +203,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
         stage = time.perf_counter()
         saved = checkpoints.load(f"defender_{phase}", phase)
         if saved is None:
-            partial = Resumable(checkpoints.path(f"{phase}_partial"), partial_every(phase_config.iterations),
+            partial = Resumable(checkpoints.store, f"{phase}_partial", partial_every(phase_config.iterations),
                                 checkpoints.stage_config(phase))
             train(world, backbone, defender, task, bank, config.dynamics, config.dynamics.horizon, phase_config,
                   rng, generator, record, partial)
