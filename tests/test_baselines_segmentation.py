@@ -6,7 +6,7 @@ import pytest
 import torch
 from torch import nn
 
-from reinead.defenses.base import straight_through
+from reinead.autograd import straight_through
 from reinead.defenses.patchzero import PatchZero
 from reinead.defenses.sac import SAC, complete_to_boxes
 from reinead.errors import ConfigError

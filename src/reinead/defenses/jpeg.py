@@ -15,7 +15,8 @@ import numpy as np
 import torch
 from PIL import Image
 
-from reinead.defenses.base import Undefended, straight_through
+from reinead.autograd import straight_through
+from reinead.defenses.base import Undefended
 from reinead.errors import ConfigError
 from reinead.world.render import to_uint8
 

@@ -22,7 +22,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from reinead.defenses.base import Undefended, straight_through
+from reinead.autograd import straight_through
+from reinead.defenses.base import Undefended
 from reinead.errors import ConfigError
 
 PUBLISHED_SIDE = 299

@@ -33,7 +33,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from reinead.defenses.base import Undefended, straight_through
+from reinead.autograd import straight_through
+from reinead.defenses.base import Undefended
 from reinead.defenses.jpeg import jpeg_roundtrip
 from reinead.defenses.lgs import LUMA
 from reinead.errors import ConfigError

@@ -20,7 +20,8 @@ from abc import abstractmethod
 
 import torch
 
-from reinead.defenses.base import Undefended, straight_through
+from reinead.autograd import straight_through
+from reinead.defenses.base import Undefended
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone
 from reinead.models.segmenter import PatchSegmenter
