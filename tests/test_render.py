@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from reinead.errors import ConfigError
 from reinead.world.camera import Camera
 from reinead.world.mesh import TexturedMesh
 from reinead.world.render import Renderer, RenderSettings, sample_bilinear
@@ -202,3 +203,98 @@ def test_each_scene_reads_only_its_own_textures(small_world):
         after = small_world.render(scenes, states, *args).image
         assert (after[1] - before[1]).abs().sum() > 1
         assert torch.equal(after[0], before[0]) and torch.equal(after[2], before[2])
+
+
+CAMERA_STATES = np.array([[20.0, 10.0], [-30.0, 5.0], [50.0, 40.0], [5.0, 60.0]])
+"""Views of four scenes: near the front, to the side, oblique and from above."""
+
+
+def kept_hits(fragments, scenes, renderer, states: np.ndarray, eps: float) -> tuple[np.ndarray, dict]:
+    """The hits that see the same triangle when either angle moves by +-eps (silhouette samples
+    carry no gradient by design), and the fragments of the four moved views with each hit's place
+    among their hits."""
+    from reinead.world.render import rasterize
+
+    kept, moved = np.ones(len(fragments.index), bool), {}
+    for axis in range(2):
+        for sign in (-1, 1):
+            shifted = states.copy()
+            shifted[:, axis] += sign * eps
+            other = rasterize(scenes, shifted, renderer.camera, renderer.settings, tables=True)
+            where = {key: place for place, key in enumerate(other.index.tolist())}
+            place = np.array([where.get(key, -1) for key in fragments.index.tolist()])
+            same = other.tables.positions[np.maximum(place, 0)] == fragments.tables.positions
+            kept &= (place >= 0) & same.all(1)
+            moved[axis, sign] = (other, np.maximum(place, 0))
+    return kept, moved
+
+
+def test_the_hits_follow_the_camera_as_finite_differences_of_the_ray_caster_say(small_world):
+    """The texture lookups and the shading that `follow_camera` recomputes in torch carry the
+    derivative in yaw and pitch of what Embree finds when the camera moves by +-0.05 degrees, on
+    every hit that keeps its triangle (98 % of them here). Embree works in float32, whose lookups
+    move by about 1e-4 over that step against a resolution of 1e-7, so the two agree to 1e-3 of
+    the largest derivative; the forward values are the ray caster's exactly."""
+    from reinead.world.render import follow_camera, rasterize
+
+    scenes = [small_world.scene("train", i) for i in range(4)]
+    renderer, eps = small_world.renderer, 0.05
+    fragments = rasterize(scenes, CAMERA_STATES, renderer.camera, renderer.settings, tables=True)
+    kept, moved = kept_hits(fragments, scenes, renderer, CAMERA_STATES, eps)
+    assert kept.mean() > 0.9
+    states = torch.tensor(CAMERA_STATES, requires_grad=True)
+    grid, shading = follow_camera(fragments, states, renderer.camera, renderer.settings)
+    assert torch.equal(grid, torch.from_numpy(fragments.grid))
+    assert torch.equal(shading, torch.from_numpy(fragments.shading))
+    generator = torch.Generator().manual_seed(0)
+    for name, values in (("grid", grid), ("shading", shading)):
+        weights = torch.randn(values.shape, generator=generator) * torch.from_numpy(kept)[:, None]
+        (analytic,) = torch.autograd.grad((values * weights).sum(), states, retain_graph=True)
+        numeric = np.zeros((4, 2))
+        for axis in range(2):
+            (plus, at_plus), (minus, at_minus) = moved[axis, 1], moved[axis, -1]
+            change = (getattr(plus, name)[at_plus].astype(np.float64) - getattr(minus, name)[at_minus]) / (2 * eps)
+            per_hit = (change * weights.numpy()).sum(1)
+            numeric[:, axis] = [per_hit[fragments.scene == b].sum() for b in range(4)]
+        assert np.abs(numeric).max() > 0.05, name
+        assert np.allclose(analytic.numpy(), numeric, atol=1e-3 * np.abs(numeric).max()), (name, analytic, numeric)
+
+
+def test_an_image_that_follows_the_camera_is_the_same_image_with_the_finite_differences_gradient(small_world):
+    """Rendered with `camera_gradient`, the image and its patch-texture gradient are those of the
+    plain render, and the image's derivative in the camera state matches finite differences of
+    plain renders at +-0.05 degrees on the pixels that keep their triangle. The textures are linear
+    ramps, whose bilinear lookups are linear across texels, so no texel edge bends the difference
+    quotient; the tolerance is 2 % of the largest derivative (float32 renders)."""
+    scenes = [small_world.scene("train", i) for i in range(4)]
+    renderer, eps, size = small_world.renderer, 0.05, small_world.camera.image_size
+    ramp = torch.linspace(0.1, 0.9, 32)
+    objects = torch.stack([ramp[None, :, None] * ramp[None, None, :] * torch.ones(3, 1, 1)] * 4)
+    patch = (ramp[None, None, :] * torch.tensor([1.0, 0.5, 0.2])[:, None, None]).expand(3, 32, 32).clone()
+    patch.requires_grad_(True)
+    states = torch.tensor(CAMERA_STATES, requires_grad=True)
+    followed = renderer.render(scenes, states, patch, objects, camera_gradient=True)
+    plain = renderer.render(scenes, CAMERA_STATES, patch, objects)
+    assert torch.equal(followed.image, plain.image)
+    weights = torch.rand(followed.image.shape, generator=torch.Generator().manual_seed(1))
+    from reinead.world.render import rasterize
+
+    fragments = rasterize(scenes, CAMERA_STATES, renderer.camera, renderer.settings, tables=True)
+    kept, _ = kept_hits(fragments, scenes, renderer, CAMERA_STATES, eps)
+    interior = np.zeros(4 * size * size, np.float32)
+    interior[fragments.index[kept]] = 1.0
+    weights = weights * torch.from_numpy(interior).view(4, 1, size, size)
+    (by_state, by_patch) = torch.autograd.grad((followed.image * weights).sum(), (states, patch))
+    (plain_by_patch,) = torch.autograd.grad((plain.image * weights).sum(), patch)
+    assert torch.equal(by_patch, plain_by_patch)
+    numeric = np.zeros((4, 2))
+    for axis in range(2):
+        shifted = [CAMERA_STATES.copy(), CAMERA_STATES.copy()]
+        shifted[0][:, axis] += eps
+        shifted[1][:, axis] -= eps
+        plus, minus = (renderer.render(scenes, s, patch.detach(), objects).image.double() for s in shifted)
+        numeric[:, axis] = (((plus - minus) / (2 * eps)) * weights).sum((1, 2, 3)).numpy()
+    assert np.abs(numeric).max() > 0.05
+    assert np.allclose(by_state.numpy(), numeric, atol=0.02 * np.abs(numeric).max()), (by_state, numeric)
+    with pytest.raises(ConfigError, match="needs the states as a torch tensor"):
+        renderer.render(scenes, CAMERA_STATES, patch, objects, camera_gradient=True)

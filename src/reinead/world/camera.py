@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
+import torch
 
 from reinead.errors import ConfigError
 
@@ -35,6 +37,16 @@ def rotation_pitch(pitch_deg: float) -> np.ndarray:
     v = math.radians(pitch_deg)
     c, s = math.cos(v), math.sin(v)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rotations_torch(states: torch.Tensor) -> torch.Tensor:
+    """R_t = R^y(h) R^x(v) of B x 2 states (yaw, pitch) in degrees, B x 3 x 3, differentiable in
+    the states: `Camera.rotation`'s matrices in torch."""
+    h, v = torch.deg2rad(states[:, 0]), torch.deg2rad(states[:, 1])
+    zero, one = torch.zeros_like(h), torch.ones_like(h)
+    yaw = torch.stack([torch.cos(h), zero, torch.sin(h), zero, one, zero, -torch.sin(h), zero, torch.cos(h)], 1)
+    pitch = torch.stack([one, zero, zero, zero, torch.cos(v), -torch.sin(v), zero, torch.sin(v), torch.cos(v)], 1)
+    return yaw.view(-1, 3, 3) @ pitch.view(-1, 3, 3)
 
 
 @dataclass(frozen=True)
@@ -134,3 +146,12 @@ class Camera:
         pixels = np.stack([cols.ravel(), rows.ravel()], axis=1)
         pairs = [self.pixel_rays(pixels, yaw, pitch, res) for yaw, pitch in states]
         return np.stack([o for o, _ in pairs]), np.stack([d for _, d in pairs])
+
+
+@cache
+def pixel_directions(camera: Camera, resolution: int) -> np.ndarray:
+    """(R * R) x 3 camera-frame ray directions through the pixel centres, raster order."""
+    cols, rows = np.meshgrid(np.arange(resolution) + 0.5, np.arange(resolution) + 0.5)
+    pixels = np.stack([cols.ravel(), rows.ravel()], axis=1)
+    _, directions = camera.pixel_rays(pixels, 0.0, 0.0, resolution)
+    return directions

@@ -7,10 +7,15 @@ the samples that hit something (the background costs nothing). Only the last sta
 in torch, where the gradient is needed: bilinear texture lookup of the object and patch
 textures (`sample_bilinear`, grid_sample's arithmetic on the hit samples only), shading,
 compositing over the background and the supersampling average. So the image is
-differentiable with respect to both textures, while the geometry (where each pixel lands)
-is a constant of the render. A scene's surroundings (the detection world's room and
-distractors, `surroundings`) are drawn from their own texture layers, without gradient,
-and count in the image only: the masks and the depth are the target's (object and patch).
+differentiable with respect to both textures. Asked to (`camera_gradient`), it is also
+differentiable in the camera state, as nvdiffrast's `interpolate` is: visibility (which triangle
+each sample sees) stays the ray caster's constant, and the hit's barycentrics and the light fixed
+to the camera are recomputed in torch from the state (`world.follow`), so the texture lookup
+and the shading carry the camera's gradient. Silhouette edges carry none (nvdiffrast without
+`antialias`): a sample that would change triangle contributes no gradient. A scene's
+surroundings (the detection world's room and distractors, `surroundings`) are drawn from their
+own texture layers, without gradient, and count in the image only: the masks and the depth are
+the target's (object and patch).
 
 Shapes: B scenes, R = image size x supersample pixels per side, N = R * R samples per
 scene, S samples that hit over the batch, T x T object textures, h x w patch textures,
@@ -21,14 +26,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cache
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from reinead.errors import ConfigError
-from reinead.world.camera import Camera
+from reinead.world.camera import Camera, pixel_directions
+from reinead.world.follow import HitTables, follow_camera
 from reinead.world.raycast import Hits, worker_pool
 from reinead.world.scene import Scene, SceneGeometry, corner_planes
 
@@ -73,6 +78,7 @@ class Fragments:
         shading: S x C float32 Lambert plus ambient light, times the vertex colour when a
             scene has one (C = 3; else C = 1).
         depth: S float32 depth along the optical axis.
+        tables: the hits' tables for the camera's gradient, when they were asked for.
     """
 
     batch: int
@@ -84,6 +90,7 @@ class Fragments:
     layer: np.ndarray
     shading: np.ndarray
     depth: np.ndarray
+    tables: HitTables | None = None
 
     def plane(self, values: np.ndarray | None = None) -> torch.Tensor:
         """B x 1 x R x R float32 image of per-hit values (1 where None), 0 on the background."""
@@ -112,15 +119,6 @@ class RenderOutput:
     depth: torch.Tensor
 
 
-@cache
-def _pixel_directions(camera: Camera, resolution: int) -> np.ndarray:
-    """(R * R) x 3 camera-frame ray directions through the pixel centres, raster order."""
-    cols, rows = np.meshgrid(np.arange(resolution) + 0.5, np.arange(resolution) + 0.5)
-    pixels = np.stack([cols.ravel(), rows.ravel()], axis=1)
-    _, directions = camera.pixel_rays(pixels, 0.0, 0.0, resolution)
-    return directions
-
-
 def cast_rays(geometries: Sequence[SceneGeometry], rotations: np.ndarray, cameras: np.ndarray,
               local: np.ndarray) -> list[Hits]:
     """Embree hits of every scene's rays, one task per scene on the worker threads."""
@@ -134,7 +132,7 @@ def cast_rays(geometries: Sequence[SceneGeometry], rotations: np.ndarray, camera
 
 
 def interpolate(geometries: Sequence[SceneGeometry], hits: Sequence[Hits], cameras: np.ndarray,
-                lights: np.ndarray, ambient: float) -> Fragments:
+                lights: np.ndarray, ambient: float, tables: bool = False) -> Fragments:
     """Barycentric interpolation and shading of the batch's hits from the per-face tables.
 
     The scenes' tables are concatenated, so the batch is a handful of vectorised gathers
@@ -147,6 +145,7 @@ def interpolate(geometries: Sequence[SceneGeometry], hits: Sequence[Hits], camer
         geometries: B scene geometries.
         hits: their B `Hits`, N rays each.
         cameras, lights: B x 3 camera positions and world directions towards the light.
+        tables: also keep the hits' `HitTables`, for a render differentiable in the camera.
     """
     counts = np.array([len(g.face_normals) for g in geometries])
     offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
@@ -159,12 +158,13 @@ def interpolate(geometries: Sequence[SceneGeometry], hits: Sequence[Hits], camer
     u = np.concatenate([h.u for h in hits])[index, None]
     v = np.concatenate([h.v for h in hits])[index, None]
     normals = np.concatenate([g.face_normals for g in geometries])[face]
-    points = np.concatenate([g.face_points for g in geometries])[face]
-    facing = np.einsum("ij,ij->i", cameras[scene] - points, normals) > 0
+    positions = np.concatenate([g.position_planes for g in geometries])[face]
+    facing = np.einsum("ij,ij->i", cameras[scene] - positions[:, 0:3], normals) > 0
     lambert = np.clip(np.where(facing, 1.0, -1.0) * np.einsum("ij,ij->i", normals, lights[scene]), 0.0, None)
     shading = (ambient + (1.0 - ambient) * lambert)[:, None]
     planes = np.concatenate([g.grid_planes for g in geometries])[face]
     grid = planes[:, 0:2] + u * planes[:, 2:4] + v * planes[:, 4:6]
+    tints = None
     if any(g.tint_planes is not None for g in geometries):
         white = corner_planes(np.ones((1, 3, 3), np.float32))
         tints = np.concatenate([np.broadcast_to(white, (n, 9)) if g.tint_planes is None else g.tint_planes
@@ -174,20 +174,24 @@ def interpolate(geometries: Sequence[SceneGeometry], hits: Sequence[Hits], camer
     layer = np.concatenate([g.face_layers for g in geometries])[face]
     patch = (local_face >= object_faces[scene]) & (layer < 0) & facing
     depth = np.concatenate([h.distance for h in hits])[index]
+    kept = HitTables(index % samples, positions, planes, np.where(facing[:, None], normals, -normals), tints
+                     ) if tables else None
     return Fragments(len(hits), samples, index, scene, grid.astype(np.float32), patch, layer,
-                     shading.astype(np.float32), depth)
+                     shading.astype(np.float32), depth, kept)
 
 
-def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, settings: RenderSettings) -> Fragments:
-    """Cast one ray per sample for every scene and interpolate what it hits (numpy stages)."""
-    local = _pixel_directions(camera, camera.image_size * settings.supersample)
+def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, settings: RenderSettings,
+              tables: bool = False) -> Fragments:
+    """Cast one ray per sample for every scene and interpolate what it hits (numpy stages); with
+    `tables`, keep what `follow_camera` needs."""
+    local = pixel_directions(camera, camera.image_size * settings.supersample)
     rotations = np.stack([camera.rotation(yaw, pitch) for yaw, pitch in states])
     cameras = np.stack([camera.position(yaw, pitch) for yaw, pitch in states])
     geometries = [scene.geometry for scene in scenes]
     hits = cast_rays(geometries, rotations, cameras, local)
     light = np.asarray(settings.light, dtype=np.float64)
     lights = rotations @ (light / np.linalg.norm(light))
-    return interpolate(geometries, hits, cameras, lights, settings.ambient)
+    return interpolate(geometries, hits, cameras, lights, settings.ambient, tables)
 
 
 def sample_bilinear(texels: torch.Tensor, which: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
@@ -224,7 +228,8 @@ def _textures_for(textures: torch.Tensor, batch: int, name: str) -> tuple[torch.
 
 def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tensor],
           patch_textures: torch.Tensor | None, settings: RenderSettings,
-          surroundings: tuple[torch.Tensor, torch.Tensor] | None = None) -> RenderOutput:
+          surroundings: tuple[torch.Tensor, torch.Tensor] | None = None,
+          followed: tuple[torch.Tensor, torch.Tensor] | None = None) -> RenderOutput:
     """Texture lookup, shading and compositing in torch, then the supersampling average.
 
     Args:
@@ -234,10 +239,12 @@ def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tenso
         settings: shading, background and supersampling.
         surroundings: L x T x T x 3 texels of the surroundings' layers and the B indices of
             each scene's first layer (`surroundings_textures`), or None when no scene has any.
+        followed: the hits' lookups and shading from `follow_camera`, differentiable in the
+            camera, in place of the fragments' constants (None: those).
     """
     textures, texture_of = object_textures
     scene = torch.from_numpy(fragments.scene)
-    grid = torch.from_numpy(fragments.grid)
+    grid, shading = followed or (torch.from_numpy(fragments.grid), torch.from_numpy(fragments.shading))
     color = sample_bilinear(textures, texture_of[scene], grid)
     if fragments.patch.any():
         if patch_textures is None:
@@ -252,7 +259,7 @@ def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tenso
         on_around = torch.from_numpy(np.flatnonzero(around))
         which = first[scene[on_around]] + torch.from_numpy(fragments.layer[around])
         color = color.index_put((on_around,), sample_bilinear(layers, which, grid[on_around]))
-    color = color * torch.from_numpy(fragments.shading)
+    color = color * shading
     background = torch.tensor(settings.background, dtype=torch.float32)
     canvas = background.expand(fragments.batch * fragments.samples, 3)
     canvas = canvas.index_put((torch.from_numpy(fragments.index),), color)
@@ -282,6 +289,7 @@ class Renderer:
         states: np.ndarray | torch.Tensor,
         patch_textures: torch.Tensor | None = None,
         object_textures: torch.Tensor | None = None,
+        camera_gradient: bool = False,
     ) -> RenderOutput:
         """Render the scenes.
 
@@ -291,7 +299,12 @@ class Renderer:
             patch_textures: 3 x h x w (shared) or B x 3 x h x w, values in [0, 1].
             object_textures: B x 3 x T x T replacing the scenes' own textures (an attack on
                 the object's texture passes them with requires_grad), or None.
+            camera_gradient: make the image differentiable in `states` too (a tensor then),
+                inside triangles (`follow_camera`); the image is the same.
         """
+        if camera_gradient and not isinstance(states, torch.Tensor):
+            raise ConfigError("a render differentiable in the camera needs the states as a torch tensor")
+        tensor = states
         states = np.asarray(torch.as_tensor(states).detach().cpu(), dtype=np.float64).reshape(-1, 2)
         if len(states) != len(scenes):
             raise ConfigError(f"got {len(scenes)} scenes but {len(states)} states")
@@ -300,8 +313,10 @@ class Renderer:
         else:
             textures, texture_of = _textures_for(object_textures, len(scenes), "object textures")
             textures = (textures, torch.zeros(len(scenes), dtype=torch.long) if texture_of is None else texture_of)
-        fragments = rasterize(scenes, states, self.camera, self.settings)
-        return shade(fragments, textures, patch_textures, self.settings, surroundings_textures(scenes))
+        fragments = rasterize(scenes, states, self.camera, self.settings, tables=camera_gradient)
+        followed = (follow_camera(fragments, tensor.reshape(-1, 2).cpu(), self.camera, self.settings)
+                    if camera_gradient else None)
+        return shade(fragments, textures, patch_textures, self.settings, surroundings_textures(scenes), followed)
 
 
 def to_uint8(images: torch.Tensor) -> torch.Tensor:

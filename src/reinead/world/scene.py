@@ -65,7 +65,9 @@ class SceneGeometry:
         tint_planes: F x 9 float32 `corner_planes` of the vertex colours that multiply the
             texture, or None when the mesh has none.
         face_normals: F x 3 float32 unit normals.
-        face_points: F x 3 float32 a corner of each face (which side of its plane a camera is).
+        position_planes: F x 9 float32 `corner_planes` of the corners' positions: corner 0 (which
+            side of its plane a camera is) and the two edges from it, from which the renderer
+            recomputes a hit in torch when it differentiates in the camera.
         object_faces: how many of the F faces belong to the object.
         face_layers: F int64 layer of the surroundings' textures of each surroundings face,
             -1 on the target's (object and patch) faces.
@@ -75,7 +77,7 @@ class SceneGeometry:
     grid_planes: np.ndarray
     tint_planes: np.ndarray | None
     face_normals: np.ndarray
-    face_points: np.ndarray
+    position_planes: np.ndarray
     object_faces: int
     face_layers: np.ndarray
     caster: RayCaster
@@ -130,7 +132,7 @@ class Scene:
             grid_planes=corner_planes(grid).astype(np.float32),
             tint_planes=tint_planes,
             face_normals=np.concatenate(normals).astype(np.float32),
-            face_points=all_triangles[:, 0],
+            position_planes=corner_planes(all_triangles).astype(np.float32),
             object_faces=len(mesh.faces),
             face_layers=np.concatenate(layers),
             caster=RayCaster(all_triangles),

@@ -183,18 +183,19 @@ class World:
         states: np.ndarray | torch.Tensor,
         patch_textures: torch.Tensor | None = None,
         object_textures: torch.Tensor | None = None,
+        camera_gradient: bool = False,
     ) -> RenderOutput:
         """Render B scenes from B states (yaw, pitch in degrees); see `Renderer.render`. Textures
         must be finite and in [0, 1] (refused otherwise: a render would not be an image), states
-        finite."""
+        finite; with `camera_gradient` the image is differentiable in the states too."""
         if len(scenes) == 0:
             raise ConfigError("nothing to render: give at least one scene")
         for name, textures in (("patch textures", patch_textures), ("object textures", object_textures)):
             if textures is not None:
                 check_texture_values(textures, name)
-        if not torch.isfinite(torch.as_tensor(states, dtype=torch.float64)).all():
+        if not torch.isfinite(torch.as_tensor(states).detach().to(torch.float64)).all():
             raise ConfigError("camera states must be finite (yaw, pitch in degrees)")
-        return self.renderer.render(scenes, states, patch_textures, object_textures)
+        return self.renderer.render(scenes, states, patch_textures, object_textures, camera_gradient)
 
     def front_patch_pixels(self, scene: Scene) -> float:
         """How many pixels the scene's patch covers in the front view (cached per scene)."""
