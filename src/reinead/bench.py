@@ -43,11 +43,16 @@ class RenderBenchmark:
     raycast_seconds_per_batch: float
     observations_per_second: float
     ratio_to_raycast: float
+    texture_gradient_seconds_per_batch: float
+    camera_gradient_seconds_per_batch: float
+    camera_gradient_ratio: float
 
 
 def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int = 0) -> RenderBenchmark:
     """Observations per second of full renders (rays, Embree, interpolation, textures, patch)
-    against raw Embree ray casting of the same rays on the same thread pool."""
+    against raw Embree ray casting of the same rays on the same thread pool, and the cost of a
+    render and its backward pass to the patch textures, alone and with the camera states too
+    (`camera_gradient`)."""
     world = World(WorldConfig(image_size=image_size, train_instances=max(1, batch // 12 + 1)))
     rng = np.random.default_rng(seed)
     indices = rng.choice(world.num_scenes("train"), size=batch, replace=batch > world.num_scenes("train"))
@@ -63,9 +68,16 @@ def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int
     def raycast() -> None:
         list(worker_pool().map(lambda i: scenes[i].geometry.caster.cast(origins[i], directions[i]), range(batch)))
 
+    def backward(camera: bool) -> None:
+        patches = textures.clone().requires_grad_(True)
+        moving = torch.tensor(states, requires_grad=True) if camera else states
+        world.render(scenes, moving, patches, camera_gradient=camera).image.sum().backward()
+
     full = median_seconds(render, runs)
     raw = median_seconds(raycast, runs)
-    return RenderBenchmark(batch, image_size, runs, worker_count(), full, raw, batch / full, full / raw)
+    texture, camera = (median_seconds(lambda camera=camera: backward(camera), runs) for camera in (False, True))
+    return RenderBenchmark(batch, image_size, runs, worker_count(), full, raw, batch / full, full / raw, texture,
+                           camera, camera / texture)
 
 
 @dataclass(frozen=True)

@@ -255,6 +255,9 @@ def command_bench(args: argparse.Namespace) -> None:
     print(f"  raw Embree ray cast   {result.raycast_seconds_per_batch * 1000:8.1f} ms per batch")
     print(f"  observations/second   {result.observations_per_second:8.0f}")
     print(f"  ratio to ray casting  {result.ratio_to_raycast:8.2f}")
+    print(f"  with the patch's gradient  {result.texture_gradient_seconds_per_batch * 1000:8.1f} ms per batch")
+    print(f"  and the camera's too       {result.camera_gradient_seconds_per_batch * 1000:8.1f} ms per batch "
+          f"({result.camera_gradient_ratio:.2f} times)")
     if args.json:
         print(json.dumps(asdict(result)))
 
