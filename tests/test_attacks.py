@@ -22,7 +22,7 @@ QUICK = {
     "transfer": {"steps": 5, "samples": 2, "surrogate_epochs": 12},
     "rgf": {"queries": 61, "samples": 5, "alpha": 0.05}, "nattack": {"queries": 61, "samples": 6},
     "usp": {"steps": 5, "samples": 1}, "perception": {"steps": 5, "samples": 1}, "policy": {"steps": 5},
-    "full_pipeline": {"steps": 5},
+    "full_pipeline": {"steps": 5}, "full_pipeline_camera": {"steps": 5},
 }
 MARGIN = 0.05
 """How far every attack's objective must climb above its own start on the trained run: the smallest

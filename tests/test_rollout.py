@@ -75,3 +75,34 @@ def test_uniform_and_sweep_policies(parts):
     expected = (start[:, 0] + dynamics.horizon * bound[0]).clamp(max=dynamics.high[0])
     torch.testing.assert_close(sweep.states[-1, :, 0], expected)
     torch.testing.assert_close(sweep.states[-1, :, 1], start[:, 1])
+
+
+def test_following_the_camera_keeps_the_episode_and_adds_the_path_through_where_it_looks(parts):
+    """With `follow_camera` the episode is the same, number for number; the gradient of the final
+    answer now reaches the actions that moved the camera (nothing does without it, where the
+    camera's movement is a constant), and the patch's gradient changes by the path through the
+    policy's actions. Given actions beyond the bound move the camera no further: no gradient."""
+    trained, dynamics, scenes, patches, start = parts
+
+    def final(follow: bool, actions: torch.Tensor | None = None):
+        textures = patches.clone().requires_grad_(True)
+        trajectory = rollout(trained.world, trained.backbone, trained.defender, scenes, textures, start, dynamics,
+                             dynamics.horizon, "mean" if actions is None else actions, follow_camera=follow)
+        return trajectory, textures
+
+    plain, plain_patches = final(False)
+    followed, followed_patches = final(True)
+    for name in ("outputs", "states", "previous_actions", "actions"):
+        assert torch.equal(getattr(plain, name), getattr(followed, name)), name
+    (plain_gradient,) = torch.autograd.grad(plain.outputs[-1].logsumexp(1).sum(), plain_patches)
+    (followed_gradient,) = torch.autograd.grad(followed.outputs[-1].logsumexp(1).sum(), followed_patches)
+    assert not torch.allclose(plain_gradient, followed_gradient)
+    bound = torch.tensor(dynamics.max_step, dtype=torch.float32)
+    inside = (0.5 * bound * torch.ones(dynamics.horizon, 6, 2)).requires_grad_(True)
+    beyond = (3 * bound * torch.ones(dynamics.horizon, 6, 2)).requires_grad_(True)
+    for actions, moves in ((inside, True), (beyond, False)):
+        trajectory, _ = final(True, actions)
+        (gradient,) = torch.autograd.grad(trajectory.outputs[-1].logsumexp(1).sum(), actions, allow_unused=True)
+        assert (gradient is not None and gradient.abs().sum() > 0) == moves
+    trajectory, _ = final(False, inside)
+    assert torch.autograd.grad(trajectory.outputs[-1].logsumexp(1).sum(), inside, allow_unused=True)[0] is None

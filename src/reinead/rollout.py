@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from torch.utils.checkpoint import checkpoint
 
+from reinead.autograd import straight_through
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender, DefenderOutput
 from reinead.world.dynamics import OrbitDynamics
@@ -63,20 +64,35 @@ def replay(defender: ActiveDefender, trajectory: Trajectory) -> DefenderOutput:
                     trajectory.previous_actions.transpose(0, 1))
 
 
-def observe(world: World, backbone: Backbone, scenes: Sequence[Scene], states: np.ndarray,
+def observe(world: World, backbone: Backbone, scenes: Sequence[Scene], states: np.ndarray | torch.Tensor,
             patch_textures: torch.Tensor | None, checkpointing: bool = False) -> torch.Tensor:
-    """B x D backbone features of the scenes seen from the states (gradients reach the patches).
+    """B x D backbone features of the scenes seen from the states (gradients reach the patches,
+    and the states too when they are a tensor that requires them: `camera_gradient`).
 
     With `checkpointing`, the render and the backbone keep no activations for the backward
     pass and run again during it (Chen et al. 2016): what lets an attack backpropagate
     through a whole trajectory in bounded memory.
     """
-    def features(textures: torch.Tensor | None) -> torch.Tensor:
-        return backbone.forward_features(world.render(scenes, states, textures).image)
+    moving = isinstance(states, torch.Tensor) and states.requires_grad
+
+    def features(textures: torch.Tensor | None, at: np.ndarray | torch.Tensor) -> torch.Tensor:
+        return backbone.forward_features(world.render(scenes, at, textures, camera_gradient=moving).image)
 
     if checkpointing and patch_textures is not None and patch_textures.requires_grad:
-        return checkpoint(features, patch_textures, use_reentrant=False)
-    return features(patch_textures)
+        return checkpoint(features, patch_textures, states, use_reentrant=False)
+    return features(patch_textures, states)
+
+
+def follow(camera: torch.Tensor, action: torch.Tensor, dynamics: OrbitDynamics, reached: np.ndarray
+           ) -> tuple[torch.Tensor, torch.Tensor]:
+    """T(s, a) = clip(s + clip(a)) in torch: the next B x 2 states (float64) and the applied
+    action clip(a) (float32), differentiable in the action and in the states `camera`; their
+    values are the numpy transition's exactly (`reached`, the next states)."""
+    bound = torch.tensor(dynamics.max_step, dtype=torch.float64)
+    applied = torch.minimum(torch.maximum(action.cpu().double(), -bound), bound)
+    low, high = (torch.from_numpy(edge) for edge in (dynamics.low, dynamics.high))
+    moved = torch.minimum(torch.maximum(camera + applied, low), high)
+    return straight_through(torch.from_numpy(reached), moved), applied.float()
 
 
 def uniform_actions(generator: torch.Generator, horizon: int, batch: int, dynamics: OrbitDynamics) -> torch.Tensor:
@@ -94,7 +110,7 @@ def sweep_actions(horizon: int, batch: int, dynamics: OrbitDynamics) -> torch.Te
 def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: Sequence[Scene],
             patch_textures: torch.Tensor | None, initial_states: np.ndarray, dynamics: OrbitDynamics,
             horizon: int, policy: str | torch.Tensor = "mean", generator: torch.Generator | None = None,
-            checkpointing: bool = False) -> Trajectory:
+            checkpointing: bool = False, follow_camera: bool = False) -> Trajectory:
     """Run B episodes of `horizon` actions.
 
     Args:
@@ -104,6 +120,10 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
         generator: the random source of "sample" and "uniform".
         checkpointing: recompute each observation in the backward pass instead of storing it
             (`observe`); the outputs and gradients are the same.
+        follow_camera: the camera moves in torch (`follow`) and every render follows it
+            (`camera_gradient`), so the outputs are differentiable in where the actions take
+            the camera, and the actions and states the defender reads carry their gradient;
+            the outputs are the same.
     """
     if isinstance(policy, str) and policy not in POLICIES:
         raise ValueError(f"unknown policy {policy!r}; choose from {POLICIES} or give actions")
@@ -115,12 +135,14 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
         given = sweep_actions(horizon, batch, dynamics)
     states = np.asarray(initial_states, dtype=np.float64)
     previous = torch.zeros(batch, 2)
+    camera = torch.from_numpy(states) if follow_camera else None  # the states in torch, followed
     cache = None
     record: dict[str, list[torch.Tensor]] = {key: [] for key in ("features", "states", "previous", "actions",
                                                                   "outputs", "beliefs", "values", "log_probs")}
     for t in range(horizon + 1):
-        features = observe(world, backbone, scenes, states, patch_textures, checkpointing)
-        state = torch.as_tensor(states, dtype=torch.float32)
+        features = observe(world, backbone, scenes, states if camera is None else camera, patch_textures,
+                           checkpointing)
+        state = torch.as_tensor(states, dtype=torch.float32) if camera is None else camera.float()
         out, cache = defender.step(features, state, previous, cache)
         for key, value in (("features", features), ("states", state), ("previous", previous),
                            ("outputs", out.outputs), ("beliefs", out.belief), ("values", out.value)):
@@ -139,6 +161,9 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
         applied = dynamics.clip_actions(action.detach().cpu().numpy().astype(np.float64))
         states = dynamics.transition(states, applied)
         previous = torch.as_tensor(applied, dtype=torch.float32)
+        if camera is not None:
+            camera, moved = follow(camera, action, dynamics, states)
+            previous = straight_through(previous, moved).to(previous.device)
     empty = torch.zeros(0, batch, 2, device=features.device)
     return Trajectory(
         features=torch.stack(record["features"]),

@@ -6,9 +6,12 @@ through every observation, the backbone and the transformer's whole history. Sto
 graph grows with the horizon (the paper: 4 steps took about 90 GB), so each observation is
 recomputed during the backward pass instead (gradient checkpointing, Chen et al. 2016).
 
-The renderer casts rays, so it is not differentiable in the camera pose: the gradient does
-not follow the patch's effect on where the policy moves the camera next; it follows
-everything else, including the defender's reading of each observation.
+In its first form (`full_pipeline`) the camera's movement is a constant of the objective: the
+gradient does not follow the patch's effect on where the policy moves the camera next; it
+follows everything else, including the defender's reading of each observation.
+`full_pipeline_camera` (`follow_camera`) follows that too: the camera moves in torch and the
+renders are differentiable in its state inside triangles (`world.follow`), as the paper's
+overall attack differentiates through a differentiable renderer.
 """
 
 from __future__ import annotations
@@ -34,10 +37,22 @@ class FullPipeline(SignGradientAttack):
     momentum: float = 1.0
     samples: int = 1
     checkpointing: bool = True
+    follow_camera: bool = False
 
     def objective(self, target, patches):
         defense = target.defense
         losses = [defense.task.attack_loss(defense.respond(target.scenes, patches, target.initial_states,
-                                                           target.generator, checkpointing=self.checkpointing)
+                                                           target.generator, checkpointing=self.checkpointing,
+                                                           follow_camera=self.follow_camera)
                                            .outputs[-1], target.labels) for _ in range(self.samples)]
         return torch.stack(losses).mean(0)
+
+
+@register
+@dataclass
+class FullPipelineCamera(FullPipeline):
+    """`FullPipeline` through the camera's movement too: the patch is optimised for the trajectory
+    it causes."""
+
+    name = "full_pipeline_camera"
+    follow_camera: bool = True

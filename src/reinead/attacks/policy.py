@@ -43,6 +43,8 @@ class Policy(SignGradientAttack):
     c_low: float = 1.0
     c_high: float = 10_000.0
     tolerance: float = 0.1
+    follow_camera: bool = False
+    """Backpropagate through the camera's movement too (`Defense.respond`)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -53,7 +55,8 @@ class Policy(SignGradientAttack):
                               f"{self.tolerance}")
 
     def _respond(self, target: AttackTarget, patches: torch.Tensor) -> Response:
-        return target.defense.respond(target.scenes, patches, target.initial_states, target.generator)
+        return target.defense.respond(target.scenes, patches, target.initial_states, target.generator,
+                                      follow_camera=self.follow_camera)
 
     def _movement(self, target: AttackTarget, response: Response) -> torch.Tensor:
         """B mean squared actions over the steps, as fractions of the bound (0 without a policy)."""

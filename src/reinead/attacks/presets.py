@@ -21,6 +21,7 @@ QUICK: dict[str, dict] = {
     "perception": {"steps": 20, "samples": 2},
     "policy": {"steps": 20},
     "full_pipeline": {"steps": 20},
+    "full_pipeline_camera": {"steps": 20},
 }
 ATTACK_PRESETS = ("paper", "quick")
 

@@ -60,8 +60,11 @@ class Defense(ABC):
     @abstractmethod
     def respond(self, scenes: Sequence[Scene], patches: torch.Tensor | None, initial_states: np.ndarray,
                 generator: torch.Generator | None = None, actions: torch.Tensor | None = None,
-                checkpointing: bool = False) -> Response:
-        """Play the episodes; `actions` (horizon x B x 2) overrides the policy."""
+                checkpointing: bool = False, follow_camera: bool = False) -> Response:
+        """Play the episodes; `actions` (horizon x B x 2) overrides the policy. With
+        `follow_camera`, a defender whose policy moves the camera moves it in torch and renders
+        differentiably in it (`rollout.rollout`), so its answers carry the gradient of where the
+        patch makes it look; the others have no such path and answer as without it."""
 
     @property
     def perception_key(self) -> object:
@@ -91,7 +94,8 @@ class Undefended(Defense):
         """B x 3 x H x W observations in [0, 1] as the backbone sees them (unchanged here)."""
         return images
 
-    def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False):
+    def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False,
+                follow_camera=False):
         images = self.world.render(scenes, initial_states, patches).image
         features = self.backbone.forward_features(self.preprocess(images))
         return Response(self.backbone.forward_head(features)[None], features[None],

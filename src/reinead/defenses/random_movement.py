@@ -20,7 +20,8 @@ class RandomMovement(Defense):
         super().__init__(world, backbone, task, dynamics)
         self.horizon = horizon
 
-    def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False):
+    def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False,
+                follow_camera=False):  # its actions are drawn at random: the patch cannot move the camera
         if actions is None:
             actions = uniform_actions(generator, self.horizon, len(scenes), self.dynamics)
         states = [np.asarray(initial_states, dtype=np.float64)]

@@ -29,8 +29,9 @@ class ReinEAD(Defense):
     def perception_key(self) -> object:
         return ("rein_ead", id(self.defender), self.horizon)
 
-    def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False):
+    def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False,
+                follow_camera=False):
         policy = self.policy if actions is None else actions
         trajectory = rollout(self.world, self.backbone, self.defender, scenes, patches, initial_states,
-                             self.dynamics, self.horizon, policy, generator, checkpointing)
+                             self.dynamics, self.horizon, policy, generator, checkpointing, follow_camera)
         return Response(trajectory.outputs, trajectory.beliefs, trajectory.actions, trajectory.states)
