@@ -98,3 +98,65 @@ def test_mesh_without_faces_is_refused(tmp_path):
     path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
     with pytest.raises(AssetError, match="no faces"):
         load_mesh(path)
+
+
+def robotics_lamp() -> trimesh.Trimesh:
+    """A mesh in the robotics convention: tall along +Z (Z-up), its front, red, facing +X."""
+    lamp = trimesh.creation.box(extents=(0.4, 0.4, 1.6))
+    lamp.unmerge_vertices()  # every corner of one face only, so the face colours stay sharp
+    front = lamp.face_normals[:, 0] > 0.9
+    colors = np.where(front[:, None], [220, 20, 20, 255], [120, 120, 120, 255]).astype(np.uint8)
+    corners = np.zeros((len(lamp.vertices), 4), np.uint8)
+    corners[lamp.faces] = colors[:, None]  # each corner takes its one face's colour
+    lamp.visual = trimesh.visual.ColorVisuals(lamp, vertex_colors=corners)
+    return lamp
+
+
+def front_view(world: World) -> tuple[float, float]:
+    """The object's height over its width in the front view, and how much redder than green it is there."""
+    out = world.render([world.scene("train", 0, patched=False)], np.zeros((1, 2)))
+    mask = out.object_mask[0, 0] > 0.5
+    height, width = int(mask.any(1).sum()), int(mask.any(0).sum())
+    image = out.image[0]
+    return height / width, float(image[0][mask].mean() - image[1][mask].mean())
+
+
+def test_a_z_up_mesh_stands_upright_with_its_front_to_the_front_view(tmp_path):
+    """Read as it comes, a Z-up lamp lies along the line of sight (seen end-on, grey); with its
+    axes given, in the world config or in the folder's reinead.yaml, it stands upright (three
+    times taller than wide) with its red front to the front view."""
+    (tmp_path / "lamp").mkdir()
+    robotics_lamp().export(tmp_path / "lamp" / "lamp.ply")
+    as_it_comes = front_view(World(WorldConfig(source=str(tmp_path))))
+    given = front_view(World(WorldConfig(source=str(tmp_path), up_axis="+z", front_axis="+x")))
+    (tmp_path / "reinead.yaml").write_text("up_axis: +z\nfront_axis: +x\n")
+    from_file = front_view(World(WorldConfig(source=str(tmp_path))))
+    assert as_it_comes[0] == pytest.approx(1.0, abs=0.15) and as_it_comes[1] < 0.05
+    for shape, red in (given, from_file):
+        assert shape > 3.0 and red > 0.3
+    turned = front_view(World(WorldConfig(source=str(tmp_path), front_axis="-x")))  # the file's up, its back
+    assert turned[0] > 3.0 and turned[1] < 0.05
+    from reinead.cli import main
+
+    sheet = tmp_path / "sheet.png"
+    assert main(["render", "--source", str(tmp_path), "--split", "train", "--up-axis", "+z", "--front-axis", "+x",
+                 "--out", str(sheet)]) == 0 and sheet.is_file()
+
+
+@pytest.mark.parametrize(("settings", "metadata", "message"), [
+    ({"up_axis": "+z", "front_axis": "-z"}, None, "up_axis \\+z and front_axis -z must be perpendicular"),
+    ({"up_axis": "up"}, None, "up_axis must be one of \\+x, -x, \\+y, -y, \\+z, -z, got 'up'"),
+    ({}, "upaxis: +z\n", "reinead.yaml has no field upaxis"),
+    ({}, "up_axis: +z\n", "up_axis \\+z and front_axis -z must be perpendicular"),
+])
+def test_bad_axes_are_refused_by_name(tmp_path, settings, metadata, message):
+    from reinead.errors import ConfigError
+
+    (tmp_path / "lamp").mkdir()
+    robotics_lamp().export(tmp_path / "lamp" / "lamp.ply")
+    if metadata is not None:
+        (tmp_path / "reinead.yaml").write_text(metadata)
+    with pytest.raises(ConfigError, match=message):
+        World(WorldConfig(source=str(tmp_path), **settings))
+    with pytest.raises(ConfigError, match="turn a mesh folder's files"):
+        WorldConfig(up_axis="+z")

@@ -30,6 +30,10 @@ def _world_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seeds the objects and the patch texture")
     parser.add_argument("--shades", type=int, default=1,
                         help="split each embedded class by the hue of its body (1, 2, 3, 4 or 6)")
+    parser.add_argument("--up-axis", help="the up axis of a mesh folder's files: +x, -x, +y, -y, +z or -z "
+                        "(default: its reinead.yaml's, else +y; Z-up sets, robotics and CAD: +z)")
+    parser.add_argument("--front-axis", help="the axis the front view sees (default: its reinead.yaml's, else -z; "
+                        "robotics sets: +x)")
 
 
 def _world_config(args: argparse.Namespace):
@@ -37,7 +41,8 @@ def _world_config(args: argparse.Namespace):
     from reinead.world.world import WorldConfig
 
     return WorldConfig(source=args.source, image_size=args.size, patch_shape=args.shape, patch_fraction=args.fraction,
-                       seed=args.seed, shades=args.shades, render=RenderSettings(supersample=args.supersample))
+                       seed=args.seed, shades=args.shades, render=RenderSettings(supersample=args.supersample),
+                       up_axis=args.up_axis, front_axis=args.front_axis)
 
 
 def write_sheet(config, dynamics, out: Path, split: str = "test", instance: int = 0, seed: int = 0) -> Path:

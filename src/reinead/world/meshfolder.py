@@ -4,19 +4,28 @@ Layout: one subfolder per class; every mesh file below it (OBJ, GLB, GLTF, PLY, 
 so OmniObject3D's `<class>/<instance>/Scan/Scan.obj` works as it is) is one instance.
 Instances are split into train and test per class by a seeded shuffle. A mesh keeps its UV
 texture (resized to the world's texture size) or its vertex colours (over a white texture
-mapped by box projection, which an attack on the texture can still paint); it is centred
-and scaled to a unit box (appendix D.1) when it is read.
+mapped by box projection, which an attack on the texture can still paint); it is turned so
+that its up and front axes are the world's (`Orientation`), then centred and scaled to a unit box
+(appendix D.1) when it is read.
+
+Sets differ in their axes: glTF and most scan sets (OmniObject3D) are Y-up, robotics and CAD
+sets Z-up with the front along +X, and ShapeNet-style sets Y-up with the front along +Z. The
+axes are the world config's (`world.up_axis`, `world.front_axis`) or, when the config leaves
+them unset, those of a `reinead.yaml` beside the class folders (`up_axis: +z`, `front_axis: +x`),
+else Y-up and front -Z, the world's own: the front view looks at the object's -Z side.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import trimesh
 from PIL import Image
 
+from reinead.config import load_yaml
 from reinead.errors import AssetError, ConfigError
 from reinead.world.cache import CAPACITY
 from reinead.world.library import AssetLibrary, check_split
@@ -24,6 +33,46 @@ from reinead.world.mesh import TexturedMesh, box_projection_uvs, normalized
 from reinead.world.scene import ObjectAsset
 
 MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply")
+AXES = {f"{sign}{name}": sign_value * np.eye(3)[index] for index, name in enumerate("xyz")
+        for sign, sign_value in (("+", 1.0), ("-", -1.0))}
+"""The axes a mesh file's up and front may lie along, by name."""
+METADATA = "reinead.yaml"
+"""The file beside a mesh folder's classes that may give its axes (`up_axis`, `front_axis`)."""
+
+
+def check_axis(name: str, axis: str) -> None:
+    """Refuse an axis name that is not one of `AXES`."""
+    if axis not in AXES:
+        raise ConfigError(f"{name} must be one of {', '.join(AXES)}, got {axis!r}")
+
+
+@dataclass(frozen=True)
+class Orientation:
+    """Which axes of a mesh file are up and front (the side the front view sees); reading a mesh
+    turns them to the world's, +Y up and front -Z."""
+
+    up: str = "+y"
+    front: str = "-z"
+
+    def __post_init__(self) -> None:
+        for name, axis in (("up_axis", self.up), ("front_axis", self.front)):
+            check_axis(name, axis)
+        if self.up[1] == self.front[1]:
+            raise ConfigError(f"up_axis {self.up} and front_axis {self.front} must be perpendicular")
+
+    def rotation(self) -> np.ndarray:
+        """The 3 x 3 rotation R with R up = +Y and R front = -Z (rows: right, up, back)."""
+        up, back = AXES[self.up], -AXES[self.front]
+        return np.stack([np.cross(up, back), up, back])
+
+
+def folder_orientation(root: Path, up: str | None, front: str | None) -> Orientation:
+    """The axes of the mesh folder `root`: those given, else its `reinead.yaml`'s, else the world's."""
+    saved = load_yaml(root / METADATA) if (root / METADATA).is_file() else {}
+    unknown = sorted(set(saved) - {"up_axis", "front_axis"})
+    if unknown:
+        raise ConfigError(f"{root / METADATA} has no field {', '.join(unknown)}; it has up_axis, front_axis")
+    return Orientation(str(up or saved.get("up_axis", "+y")), str(front or saved.get("front_axis", "-z")))
 
 
 def find_meshes(root: Path) -> dict[str, list[Path]]:
@@ -78,14 +127,17 @@ def to_textured_mesh(mesh: trimesh.Trimesh, texture_size: int) -> TexturedMesh:
     return normalized(TexturedMesh(vertices, faces, uvs, white * 0.7))
 
 
-def load_mesh(path: Path, texture_size: int = 128) -> TexturedMesh:
-    """Read one mesh file (all its parts merged into one mesh)."""
+def load_mesh(path: Path, texture_size: int = 128, orientation: Orientation = Orientation()) -> TexturedMesh:
+    """Read one mesh file (all its parts merged into one mesh), turned to the world's axes."""
     try:
         loaded = trimesh.load(path, force="mesh", process=False)
     except Exception as error:  # trimesh raises many kinds for unreadable files
         raise AssetError(f"cannot read mesh {path}: {error}") from error
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise AssetError(f"mesh {path} has no faces")
+    rotation = np.eye(4)
+    rotation[:3, :3] = orientation.rotation()
+    loaded.apply_transform(rotation)
     try:
         return to_textured_mesh(loaded, texture_size)
     except AssetError as error:
@@ -96,11 +148,13 @@ class MeshFolderLibrary(AssetLibrary):
     """The meshes of a folder, split by instance within each class."""
 
     def __init__(self, root: str | Path, test_fraction: float = 0.2, seed: int = 0,
-                 texture_size: int = 128, cache_capacity: int = CAPACITY) -> None:
+                 texture_size: int = 128, cache_capacity: int = CAPACITY, up_axis: str | None = None,
+                 front_axis: str | None = None) -> None:
         super().__init__(cache_capacity)
         if not 0.0 < test_fraction < 1.0:
             raise ConfigError(f"test fraction must lie in (0, 1), got {test_fraction}")
         meshes = find_meshes(Path(root))
+        self.orientation = folder_orientation(Path(root), up_axis, front_axis)
         self.class_names = tuple(meshes)
         self._texture_size = texture_size
         self._splits: tuple[list[tuple[int, Path]], list[tuple[int, Path]]] = ([], [])
@@ -119,5 +173,5 @@ class MeshFolderLibrary(AssetLibrary):
 
     def _load(self, split: str, index: int) -> ObjectAsset:
         label, path = self._splits[check_split(split)][index]
-        mesh = load_mesh(path, self._texture_size)
+        mesh = load_mesh(path, self._texture_size, self.orientation)
         return ObjectAsset(self.class_names[label], label, str(path), mesh)

@@ -19,7 +19,7 @@ from reinead.errors import ConfigError
 from reinead.world.cache import CAPACITY, BoundedCache
 from reinead.world.camera import Camera
 from reinead.world.library import AssetLibrary, ProceduralLibrary, check_split
-from reinead.world.meshfolder import MeshFolderLibrary
+from reinead.world.meshfolder import MeshFolderLibrary, Orientation, check_axis
 from reinead.world.patch import check_fraction, outline, place_patch, texture_mask
 from reinead.world.render import Renderer, RenderOutput, RenderSettings
 from reinead.world.scene import Scene, absent_asset
@@ -41,6 +41,8 @@ class WorldConfig:
         train_instances: procedural instances per class in the train split.
         test_instances: procedural instances per class in the test split.
         test_fraction: share of each mesh-folder class held out for testing.
+        up_axis, front_axis: which axes of a mesh folder's files are up and front (+x, -x, +y,
+            -y, +z or -z; `world.meshfolder`); None: its `reinead.yaml`'s, else +y and -z.
         seed: seeds the procedural instances and the mesh-folder split.
         image_size: observation height and width in pixels.
         texture_size: side of every object texture, in texels.
@@ -61,6 +63,8 @@ class WorldConfig:
     train_instances: int = 40
     test_instances: int = 10
     test_fraction: float = 0.2
+    up_axis: str | None = None
+    front_axis: str | None = None
     seed: int = 0
     image_size: int = 64
     texture_size: int = 128
@@ -75,6 +79,13 @@ class WorldConfig:
         check_surroundings(self.distractors, self.ground)
         if self.shades != 1 and self.source != EMBEDDED:
             raise ConfigError("shades split the embedded classes; a mesh folder's classes are its own")
+        if (self.up_axis or self.front_axis) and self.source == EMBEDDED:
+            raise ConfigError("up_axis and front_axis turn a mesh folder's files; the embedded objects stand upright")
+        if self.up_axis and self.front_axis:
+            Orientation(self.up_axis, self.front_axis)  # refuses unknown or parallel axes
+        for name, axis in (("up_axis", self.up_axis), ("front_axis", self.front_axis)):
+            if axis is not None:
+                check_axis(name, axis)
         check_fraction(self.patch_fraction)
         outline(self.patch_shape)  # refuses unknown shapes
         Camera(self.image_size)  # refuses small images
@@ -86,7 +97,7 @@ def open_library(config: WorldConfig, cache_capacity: int = CAPACITY) -> AssetLi
         return ProceduralLibrary(config.classes, config.train_instances, config.test_instances,
                                  config.seed, config.texture_size, config.shades, cache_capacity)
     return MeshFolderLibrary(Path(config.source), config.test_fraction, config.seed, config.texture_size,
-                             cache_capacity)
+                             cache_capacity, config.up_axis, config.front_axis)
 
 
 def check_texture_values(textures: torch.Tensor, name: str) -> None:
