@@ -74,6 +74,41 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stage
     assert visible["config"]["dynamics"]["yaw_range"] == [-35.0, 35.0]
     assert "Geometry visible" in (out / "results.md").read_text() and "Geometry visible" in result.stdout
     assert report["config"]["dynamics"]["yaw_range"] == [-90.0, 90.0]
+    # TensorBoard: the training curves of the phases the command trained, and the report's pictures
+    curves, pictures = (read_events(out / "tensorboard" / kind) for kind in ("training", "report"))
+    assert [step for step, _ in curves["scalars"]["online/losses/policy"]] == list(range(4))
+    assert {"episode", "view_map", "accuracy_per_step"} <= set(pictures["images"])
+
+
+def read_events(folder) -> dict:
+    """The scalars (tag -> [(step, value)]) and image tags of the TensorBoard event files in `folder`."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(folder))
+    events.Reload()
+    tags = events.Tags()
+    return {"scalars": {tag: [(e.step, e.value) for e in events.Scalars(tag)] for tag in tags["scalars"]},
+            "images": tags["images"]}
+
+
+def test_the_log_becomes_tensorboard_scalars_once_each_whatever_the_resumes(tmp_path):
+    """Each number of a metrics.jsonl line is a scalar of its phase, at its iteration or epoch; a
+    torn last line is left out, and writing again (after the next stage) replaces the file, so
+    no step appears twice."""
+    from reinead.events import write_scalars
+
+    log = tmp_path / "metrics.jsonl"
+    lines = [{"phase": "backbone", "epoch": 0, "loss": 2.0}, {"phase": "backbone", "epoch": 1, "loss": 1.0},
+             *({"phase": "online", "iteration": i, "losses/policy": 0.1 * i, "charts/final_accuracy": 0.5}
+               for i in range(3))]
+    log.write_text("".join(json.dumps(line) + "\n" for line in lines) + '{"phase": "onl')
+    for _ in range(2):
+        write_scalars(log, tmp_path / "board")
+    scalars = read_events(tmp_path / "board")["scalars"]
+    assert scalars["backbone/loss"] == [(0, 2.0), (1, 1.0)]
+    assert [(step, round(value, 6)) for step, value in scalars["online/losses/policy"]] == [(0, 0.0), (1, 0.1),
+                                                                                            (2, 0.2)]
+    assert set(scalars) == {"backbone/loss", "online/losses/policy", "online/charts/final_accuracy"}
 
 
 @pytest.mark.slow

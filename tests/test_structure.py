@@ -7,7 +7,7 @@ from pathlib import Path
 SOURCE = Path(__file__).resolve().parent.parent / "src" / "reinead"
 FLOORS = [
     {"errors"},
-    {"config", "io", "progress", "distributed", "memory", "autograd"},
+    {"config", "io", "progress", "distributed", "memory", "autograd", "events"},
     {"world"},
     {"models"},
     {"tasks"},

@@ -82,6 +82,7 @@ def command_render(args: argparse.Namespace) -> None:
 
 def command_demo(args: argparse.Namespace) -> None:
     from reinead.eval.demo import load_demo_config, run_demo
+    from reinead.events import write_report_images
 
     start = time.perf_counter()
     folder = Path(args.out or (DEMO_DIR if args.task == "classification" else f"{DEMO_DIR}-{args.task}"))
@@ -90,6 +91,7 @@ def command_demo(args: argparse.Namespace) -> None:
     check_output_folder(folder)
     write_sheet(config.world, config.dynamics, folder / "contact_sheet.png", seed=config.seed)
     outcome = run_demo(config, folder, device=device)
+    write_report_images(folder)
     print()
     print(outcome["table"])
     for title, body in outcome["sections"].items():
@@ -188,7 +190,9 @@ def command_attack(args: argparse.Namespace) -> None:
 
 
 def command_evaluate(args: argparse.Namespace) -> None:
+    from reinead.distributed import on_main
     from reinead.eval.evaluation import load_evaluate_config, run_evaluation
+    from reinead.events import write_report_images
 
     other = args.task != "classification"
     folder = Path(args.out or ("reports/evaluate" + (f"-{args.task}" if other else "")))
@@ -197,6 +201,7 @@ def command_evaluate(args: argparse.Namespace) -> None:
     device, log = _join(_device(args.device))
     demo = Path(args.demo or (f"{DEMO_DIR}-{args.task}" if other else DEMO_DIR))
     outcome = run_evaluation(config, folder, args.resume, device, log, demo_folder=demo)
+    on_main(lambda: write_report_images(folder))
     log("")
     log(outcome["table"])
     files = "results.json, results.md, accuracy_per_step.png" + (", figures/" if config.kind == "benchmark" else "")

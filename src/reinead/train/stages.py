@@ -21,6 +21,7 @@ from reinead.config import from_dict, to_dict
 from reinead.defenses.registry import DefenseParts
 from reinead.distributed import gather, on_main, ranks
 from reinead.errors import ConfigError, warn
+from reinead.events import write_scalars
 from reinead.io import load_checkpoint, load_state, write_atomically
 from reinead.models.backbone import Backbone, create_backbone, freeze
 from reinead.models.defender import ActiveDefender
@@ -171,6 +172,12 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
             with (folder / "metrics.jsonl").open("a") as handle:
                 handle.write(json.dumps(entry) + "\n")
 
+    def done(line: str) -> None:
+        """Say a stage is done, and show its curves in TensorBoard (`events`)."""
+        log(line)
+        if ranks().main:
+            write_scalars(folder / "metrics.jsonl", folder / "tensorboard" / "training")
+
     torch.manual_seed(config.seed)
     world = World(config.world, config.cache_capacity)
     pretraining = create_task(config.task, world)
@@ -183,14 +190,14 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     saved = checkpoints.made_once("backbone", "backbone", make_backbone)
     seconds["backbone"] = saved_seconds(saved)
     task, backbone, backbone_metrics = restore_backbone(saved, config, world, device)
-    log(f"backbone: clean single-view {pretraining.held_out_split} accuracy "
+    done(f"backbone: clean single-view {pretraining.held_out_split} accuracy "
         f"{100 * backbone_metrics['clean_test_accuracy']:.1f} % "
         f"({seconds['backbone']:.0f} s)")
     saved = checkpoints.made_once("patch_bank", "patch_bank", lambda: {"bank": build_patch_bank(
         world, backbone, task, config.dynamics, config.oapa).state()})
     bank = PatchBank(**saved["bank"])
     seconds["oapa"] = saved_seconds(saved)
-    log(f"OAPA: {len(bank.patches)} {bank.attack} patches, mean backbone loss {bank.losses.mean():.2f} "
+    done(f"OAPA: {len(bank.patches)} {bank.attack} patches, mean backbone loss {bank.losses.mean():.2f} "
         f"({seconds['oapa']:.0f} s)")
 
     rank = ranks().rank
@@ -218,7 +225,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
             rng.bit_generator.state = _own(saved["rng"])
             generator.set_state(_own(saved["generator"]))
             seconds[phase] = saved_seconds(saved)
-        log(f"{phase} phase done ({seconds[phase]:.0f} s)")
+        done(f"{phase} phase done ({seconds[phase]:.0f} s)")
     defender.eval()
     return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds)
 
