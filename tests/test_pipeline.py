@@ -53,7 +53,7 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stage
     assert "## Patch 20% of the box (4 held-out scenes)" in text
     assert "Patch 20% of the box" in result.stdout
     for name in ("results.md", "accuracy_per_step.png", "visited_states.png", "episode.png", "contact_sheet.png",
-                 "view_map.png", "metrics.jsonl"):
+                 "view_map.png", "metrics.jsonl", "report.html"):
         assert (out / name).is_file(), name
     views = report["view_map"]  # the paper region: from the front the patch shows, from the side it is edge-on
     assert views["yaws"] == [-90, -45, 0, 45, 90] and set(views["accuracy"]) == {"undefended", "rein_ead_single_view"}
@@ -379,3 +379,48 @@ def test_ablation_trains_every_variant_once_and_shares_the_backbone(tmp_path):
     offline = [torch.load(tmp_path / name / "checkpoints" / "defender_offline.pt", weights_only=True)["seconds"]
                for name in ("oapa_pgd", "reward_entropy", "reward_binary", "no_entropy")]
     assert offline[0] == offline[1] == offline[2] != offline[3]  # the rewards' offline phase is oapa_pgd's
+
+
+def test_the_html_report_holds_every_table_and_picture_on_one_page(tmp_path):
+    """From a report's results.md and PNGs: every heading and table cell (escaped) and every
+    picture, embedded, so the page needs no other file. Parsed back with the standard library's
+    HTML parser (no browser on this machine)."""
+    import base64
+    from html.parser import HTMLParser
+
+    from PIL import Image
+
+    from reinead.eval.html import write_html_report
+
+    (tmp_path / "results.md").write_text(
+        "| defender | Acc | EoT |\n| --- | ---: | ---: |\n| undefended | 93.1 | 80.6 |\n| rein_ead | 91.7 | 6.1 <x> |\n"
+        "\n## Views of the region\n\nSome words\non two lines.\n\n| pitch | yaw 0 |\n| ---: | ---: |\n| 0 | 100 |\n")
+    (tmp_path / "figures").mkdir()
+    for path in (tmp_path / "episode.png", tmp_path / "figures" / "asr_iterations.png"):
+        Image.new("RGB", (4, 3), (200, 10, 10)).save(path)
+
+    class Page(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.cells, self.headings, self.images, self.paragraphs, self.where = [], [], [], [], None
+
+        def handle_starttag(self, tag, attrs):
+            self.where = tag
+            if tag == "img":
+                self.images.append(dict(attrs))
+
+        def handle_data(self, data):
+            target = {"td": self.cells, "th": self.cells, "h1": self.headings, "h2": self.headings,
+                      "p": self.paragraphs}.get(self.where)
+            if target is not None and data.strip():
+                target.append(data.strip())
+
+    page = Page()
+    page.feed(write_html_report(tmp_path, "reinead demo").read_text())
+    assert page.headings == ["reinead demo", "Views of the region", "Pictures"]
+    assert page.cells == ["defender", "Acc", "EoT", "undefended", "93.1", "80.6", "rein_ead", "91.7", "6.1 <x>",
+                          "pitch", "yaw 0", "0", "100"]
+    assert page.paragraphs == ["Some words on two lines."]
+    assert [image["alt"] for image in page.images] == ["episode", "asr_iterations"]
+    embedded = page.images[0]["src"].removeprefix("data:image/png;base64,")
+    assert base64.b64decode(embedded) == (tmp_path / "episode.png").read_bytes()

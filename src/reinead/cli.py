@@ -82,7 +82,6 @@ def command_render(args: argparse.Namespace) -> None:
 
 def command_demo(args: argparse.Namespace) -> None:
     from reinead.eval.demo import load_demo_config, run_demo
-    from reinead.events import write_report_images
 
     start = time.perf_counter()
     folder = Path(args.out or (DEMO_DIR if args.task == "classification" else f"{DEMO_DIR}-{args.task}"))
@@ -91,13 +90,22 @@ def command_demo(args: argparse.Namespace) -> None:
     check_output_folder(folder)
     write_sheet(config.world, config.dynamics, folder / "contact_sheet.png", seed=config.seed)
     outcome = run_demo(config, folder, device=device)
-    write_report_images(folder)
+    finish_report(folder, f"reinead demo --preset {args.preset} --task {args.task}")
     print()
     print(outcome["table"])
     for title, body in outcome["sections"].items():
         print(f"{title}\n\n{body}")
     files = ", ".join(sorted(path.name for path in folder.iterdir() if path.is_file() and path.suffix != ".jsonl"))
     print(f"demo: report written to {folder} ({files}) in {time.perf_counter() - start:.0f} s")
+
+
+def finish_report(folder: Path, title: str) -> None:
+    """The report's one page (`report.html`) and its pictures in TensorBoard (`tensorboard/report`)."""
+    from reinead.eval.html import pictures, write_html_report
+    from reinead.events import write_images
+
+    write_html_report(folder, title)
+    write_images({path.stem: path for path in pictures(folder)}, folder / "tensorboard" / "report")
 
 
 def check_output_folder(folder: Path) -> None:
@@ -192,7 +200,6 @@ def command_attack(args: argparse.Namespace) -> None:
 def command_evaluate(args: argparse.Namespace) -> None:
     from reinead.distributed import on_main
     from reinead.eval.evaluation import load_evaluate_config, run_evaluation
-    from reinead.events import write_report_images
 
     other = args.task != "classification"
     folder = Path(args.out or ("reports/evaluate" + (f"-{args.task}" if other else "")))
@@ -201,10 +208,11 @@ def command_evaluate(args: argparse.Namespace) -> None:
     device, log = _join(_device(args.device))
     demo = Path(args.demo or (f"{DEMO_DIR}-{args.task}" if other else DEMO_DIR))
     outcome = run_evaluation(config, folder, args.resume, device, log, demo_folder=demo)
-    on_main(lambda: write_report_images(folder))
+    on_main(lambda: finish_report(folder, f"reinead evaluate --preset {args.preset} --task {args.task}"))
     log("")
     log(outcome["table"])
-    files = "results.json, results.md, accuracy_per_step.png" + (", figures/" if config.kind == "benchmark" else "")
+    files = "results.json, results.md, report.html, accuracy_per_step.png"
+    files += ", figures/" if config.kind == "benchmark" else ""
     log(f"evaluate: report written to {folder} ({files}) in {outcome['seconds']['total']:.0f} s")
 
 

@@ -55,13 +55,6 @@ def write_scalars(log: Path, folder: Path) -> Path | None:
     return folder
 
 
-def write_report_images(report: Path) -> Path | None:
-    """The pictures of a report folder (its PNGs and its figures'), tagged by name, as images of
-    one event file in `report/tensorboard/report`; None when TensorBoard is not installed."""
-    pictures = [*sorted(report.glob("*.png")), *sorted((report / "figures").glob("*.png"))]
-    return write_images({path.stem: path for path in pictures}, report / "tensorboard" / "report")
-
-
 def write_images(images: dict[str, Path], folder: Path) -> Path | None:
     """Pictures (tag -> PNG) as images of one event file in `folder`, which is emptied first;
     the folder, or None when TensorBoard is not installed."""
