@@ -160,3 +160,32 @@ def test_bad_axes_are_refused_by_name(tmp_path, settings, metadata, message):
         World(WorldConfig(source=str(tmp_path), **settings))
     with pytest.raises(ConfigError, match="turn a mesh folder's files"):
         WorldConfig(up_axis="+z")
+    with pytest.raises(ConfigError, match="classes pick embedded classes"):
+        WorldConfig(source=str(tmp_path), classes=("mug",))
+
+
+@pytest.mark.slow
+def test_a_tiny_training_on_a_z_up_mesh_folder_completes_from_the_command_line(tmp_path):
+    """Two classes of Z-up meshes as a robotics set ships them (lamps with a red front, balls),
+    four of each, their axes in a reinead.yaml: `reinead train` trains every stage on them."""
+    import json
+    import subprocess
+    import sys
+
+    folder = tmp_path / "meshes"
+    for index in range(4):
+        (folder / "lamp").mkdir(parents=True, exist_ok=True)
+        (folder / "ball").mkdir(exist_ok=True)
+        lamp = robotics_lamp()
+        lamp.apply_scale((1.0, 1.0, 1.0 + 0.1 * index))
+        lamp.export(folder / "lamp" / f"lamp_{index}.ply")
+        coloured_sphere((20, 20, 120 + 30 * index)).export(folder / "ball" / f"ball_{index}.ply")
+    (folder / "reinead.yaml").write_text("up_axis: +z\nfront_axis: +x\n")
+    settings = [f"world.source={folder}", "world.classes=null", "world.image_size=32", "online.iterations=2"]
+    command = [sys.executable, "-m", "reinead", "train", "--preset", "tiny", "--out", str(tmp_path / "run"),
+               *(arg for setting in settings for arg in ("--set", setting))]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert (tmp_path / "run" / "checkpoints" / "defender_online.pt").is_file()
+    phases = {json.loads(line)["phase"] for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()}
+    assert phases == {"backbone", "offline", "online"}

@@ -79,6 +79,9 @@ class WorldConfig:
         check_surroundings(self.distractors, self.ground)
         if self.shades != 1 and self.source != EMBEDDED:
             raise ConfigError("shades split the embedded classes; a mesh folder's classes are its own")
+        if self.classes is not None and self.source != EMBEDDED:
+            raise ConfigError("classes pick embedded classes; a mesh folder's classes are its subfolders "
+                              "(set world.classes=null)")
         if (self.up_axis or self.front_axis) and self.source == EMBEDDED:
             raise ConfigError("up_axis and front_axis turn a mesh folder's files; the embedded objects stand upright")
         if self.up_axis and self.front_axis:
