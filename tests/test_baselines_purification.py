@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from reinead.defenses.base import Undefended
+from reinead.defenses.base import Embodiment, Undefended
 from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG, jpeg_roundtrip
 from reinead.defenses.lgs import LGS, smooth
@@ -91,8 +91,8 @@ def test_bpda_gradient_is_the_identity(small_world, noise_patch, purifier):
     task, dynamics = Classification(3), OrbitDynamics()
     scenes = [small_world.scene("test", i) for i in range(3)]
     patches = noise_patch.expand(3, -1, -1, -1)
-    undefended, defense = Undefended(small_world, backbone, task, dynamics), purifier(small_world, backbone, task,
-                                                                                       dynamics)
+    body = Embodiment(small_world, backbone, task, dynamics)
+    undefended, defense = Undefended(body), purifier(body)
     with torch.no_grad():
         assert not torch.allclose(defense.predict(scenes, patches, np.zeros((3, 2))),
                                   undefended.predict(scenes, patches, np.zeros((3, 2))))
@@ -130,7 +130,7 @@ def test_pad_locates_a_planted_patch_far_better_than_chance():
     chance = truth.float().mean()
     assert recall > 0.7 and precision > 3 * chance
     with pytest.raises(ConfigError, match="percentile"):
-        PAD(world, None, Classification(3), OrbitDynamics(), percentile=100)
+        PAD(Embodiment(world, None, Classification(3), OrbitDynamics()), percentile=100)
 
 
 def test_lgs_leaves_a_linear_ramp_alone():
@@ -144,7 +144,7 @@ def test_lgs_suppresses_a_noise_square(small_world):
     inside[..., 20:36, 24:40] = True
     noise = torch.rand(image.shape, generator=torch.Generator().manual_seed(0))
     noisy = torch.where(inside, noise, image)
-    lgs = LGS(small_world, SmallCNN(3), Classification(3), OrbitDynamics())
+    lgs = LGS(Embodiment(small_world, SmallCNN(3), Classification(3), OrbitDynamics()))
     assert (lgs.window, lgs.overlap) == (3, 1)  # 15 and 5 of 299 pixels, at 64
     change = (lgs.preprocess(noisy) - noisy).abs().mean(1, keepdim=True)
     border = torch.nn.functional.max_pool2d(inside.float(), 7, 1, 3).bool() & ~inside  # windows straddle the edge
@@ -155,9 +155,9 @@ def test_lgs_suppresses_a_noise_square(small_world):
 
 def test_lgs_refuses_bad_settings(small_world):
     with pytest.raises(ConfigError):
-        LGS(small_world, SmallCNN(3), Classification(3), OrbitDynamics(), window=3, overlap=3)
+        LGS(Embodiment(small_world, SmallCNN(3), Classification(3), OrbitDynamics()), window=3, overlap=3)
     with pytest.raises(ConfigError):
-        JPEG(small_world, SmallCNN(3), Classification(3), OrbitDynamics(), quality=0)
+        JPEG(Embodiment(small_world, SmallCNN(3), Classification(3), OrbitDynamics()), quality=0)
     with pytest.raises(ConfigError):
         DOAConfig(rectangle=1.5)
 
@@ -198,9 +198,8 @@ def test_doa_resists_roa_better_than_the_clean_backbone(clean, doa, test_views):
 def test_every_defense_answers_and_passes_gradients(small_world, clean, doa, noise_patch):
     task, backbone = clean
     dynamics = OrbitDynamics()
-    defenses = [JPEG(small_world, backbone, task, dynamics), LGS(small_world, backbone, task, dynamics),
-                PAD(small_world, backbone, task, dynamics),
-                DOA(small_world, doa[0], task, dynamics)]
+    body = Embodiment(small_world, backbone, task, dynamics)
+    defenses = [JPEG(body), LGS(body), PAD(body), DOA(Embodiment(small_world, doa[0], task, dynamics))]
     scenes = [small_world.scene("test", i) for i in range(4)]
     patches = noise_patch.expand(4, -1, -1, -1)
     for defense in defenses:

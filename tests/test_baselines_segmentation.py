@@ -7,6 +7,7 @@ import torch
 from torch import nn
 
 from reinead.autograd import straight_through
+from reinead.defenses.base import Embodiment
 from reinead.defenses.patchzero import PatchZero
 from reinead.defenses.sac import SAC, complete_to_boxes
 from reinead.errors import ConfigError
@@ -118,11 +119,11 @@ def test_oracle_masks_remove_exactly_the_patch(small_world, parts, rendered):
     images, truth = output.image, output.patch_mask > 0.5
     assert truth.flatten(1).any(1).all()
     oracle = OracleSegmenter(output.patch_mask)
-    zero = PatchZero(small_world, backbone, task, dynamics, oracle, "pz_dagger").preprocess(images)
+    zero = PatchZero(Embodiment(small_world, backbone, task, dynamics), oracle, "pz_dagger").preprocess(images)
     mean = images.mean(dim=(2, 3), keepdim=True).expand_as(images)
     patch = truth.expand_as(images)
     assert torch.allclose(zero[patch], mean[patch]) and torch.equal(zero[~patch], images[~patch])
-    sac = SAC(small_world, backbone, task, dynamics, oracle, margin=0).preprocess(images)
+    sac = SAC(Embodiment(small_world, backbone, task, dynamics), oracle, margin=0).preprocess(images)
     box = torch.zeros_like(truth)
     for b in range(len(scenes)):
         rows, cols = torch.nonzero(truth[b, 0], as_tuple=True)
@@ -137,7 +138,8 @@ def test_straight_through_gradient_reaches_the_patch(small_world, parts, rendere
     backbone, task, dynamics = parts
     scenes, _ = rendered
     torch.manual_seed(1)
-    defense = defense_class(small_world, backbone, task, dynamics, freeze_segmenter(PatchSegmenter(width=4)))
+    body = Embodiment(small_world, backbone, task, dynamics)
+    defense = defense_class(body, freeze_segmenter(PatchSegmenter(width=4)))
     patches = patches.clone().requires_grad_(True)
     response = defense.respond(scenes, patches, STATES)
     assert response.outputs.shape == (1, 3, 3) and response.actions.shape == (0, 3, 2)
@@ -155,7 +157,7 @@ def test_straight_through_gradient_is_the_chain_rule_with_a_soft_mask(small_worl
     where m's gradient is that of the segmenter's probabilities p:
     dL/dx = dL/dz (1 - m) + dL/dz m + (fill's path) + dp/dx^T sum_c (fill - x) dL/dz."""
     backbone, task, dynamics = parts
-    defense = defense_class(small_world, backbone, task, dynamics, RednessSegmenter(), threshold=0.7)
+    defense = defense_class(Embodiment(small_world, backbone, task, dynamics), RednessSegmenter(), threshold=0.7)
     images = rendered[1].image.detach()
     weights = torch.randn(3, 3, generator=torch.Generator().manual_seed(2))
 
@@ -191,8 +193,8 @@ def test_straight_through_is_hard_forward_and_soft_backward():
 def test_names_and_threshold_are_validated(small_world, parts):
     backbone, task, dynamics = parts
     segmenter = freeze_segmenter(PatchSegmenter(width=4))
-    assert SAC(small_world, backbone, task, dynamics, segmenter, "sac_dagger").name == "sac_dagger"
+    assert SAC(Embodiment(small_world, backbone, task, dynamics), segmenter, "sac_dagger").name == "sac_dagger"
     with pytest.raises(ConfigError, match="sac or sac_dagger"):
-        SAC(small_world, backbone, task, dynamics, segmenter, "pz")
+        SAC(Embodiment(small_world, backbone, task, dynamics), segmenter, "pz")
     with pytest.raises(ConfigError, match="threshold"):
-        PatchZero(small_world, backbone, task, dynamics, segmenter, threshold=1.0)
+        PatchZero(Embodiment(small_world, backbone, task, dynamics), segmenter, threshold=1.0)

@@ -5,6 +5,7 @@ from dataclasses import replace
 
 import pytest
 
+from reinead.defenses.base import Embodiment
 from reinead.defenses.registry import DEFENSES, DEMO_DEFENSES, DefenseParts, build_defenses
 from reinead.errors import ConfigError
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
@@ -14,8 +15,9 @@ from reinead.world.dynamics import OrbitDynamics
 @pytest.fixture(scope="module")
 def parts(trained_run):
     trained, _ = trained_run
-    return DefenseParts(trained.world, trained.backbone, trained.task, OrbitDynamics(horizon=3), trained.defender,
-                        freeze_segmenter(PatchSegmenter(8)), freeze_segmenter(PatchSegmenter(8)), trained.backbone)
+    body = Embodiment(trained.world, trained.backbone, trained.task, OrbitDynamics(horizon=3))
+    return DefenseParts(body, trained.defender, freeze_segmenter(PatchSegmenter(8)),
+                        freeze_segmenter(PatchSegmenter(8)), trained.backbone)
 
 
 def test_every_registered_defender_builds_under_its_name(parts):

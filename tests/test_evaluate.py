@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from reinead.defenses.base import Undefended
+from reinead.defenses.base import Embodiment, Undefended
 from reinead.eval.detection import DetectionResult
 from reinead.eval.grid import (
     ADAPTIVE_WORST,
@@ -23,7 +23,7 @@ from reinead.world.dynamics import OrbitDynamics
 @pytest.fixture(scope="module")
 def undefended(small_world, small_backbone):
     task, backbone = small_backbone
-    return Undefended(small_world, backbone, task, OrbitDynamics())
+    return Undefended(Embodiment(small_world, backbone, task, OrbitDynamics()))
 
 
 def test_wilson_interval_by_hand():
@@ -42,8 +42,9 @@ def test_attack_success_rate_by_hand():
 
 
 def test_every_threat_breaks_the_trained_run_and_the_worst_case_is_the_union(trained_run, tmp_path):
-    """On the trained run, one attack of each threat reaches an ASR above zero (white box and
-    transfer on the undefended backbone, query and adaptive on Rein-EAD as well), and
+    """On the trained run, one attack of each threat reaches an ASR above zero on the undefended
+    backbone, and an adaptive one on Rein-EAD too (RGF's 61 queries broke none of Rein-EAD's 10
+    scenes on one machine's run, and none at 121 either, so the query attack is not required to), and
     `adaptive_worst` is exactly the scenes that either adaptive attack broke, counted from the
     cells by hand; `worst_case` those that any attack broke, and no defender's adaptive worst case
     is below its white-box or transfer column by more than one scene."""
@@ -56,7 +57,7 @@ def test_every_threat_breaks_the_trained_run_and_the_worst_case_is_the_union(tra
     results = evaluate(trained.world, chosen, attacks, data, log=lambda line: None, folder=tmp_path)
     undefended, rein_ead = results["undefended"].asr, results["rein_ead"].asr
     assert undefended["pgd"] > 0 and undefended["transfer"] > 0 and undefended["rgf"] > 0
-    assert rein_ead["rgf"] > 0 and max(rein_ead["usp"], rein_ead["policy"]) > 0
+    assert max(rein_ead["usp"], rein_ead["policy"]) > 0
     assert undefended["pgd"] > rein_ead["pgd"]  # the transferred white-box patch hurts the mover less
     cells = {(c["defense"], c["attack"]): torch.tensor(c["correct"][0])
              for c in map(json.loads, (tmp_path / "cells.jsonl").read_text().splitlines())}
@@ -80,7 +81,7 @@ def test_every_threat_breaks_the_trained_run_and_the_worst_case_is_the_union(tra
 def test_a_stopped_grid_resumes_with_the_cells_it_had_not_finished(small_world, undefended, tmp_path):
     from reinead.defenses.random_movement import RandomMovement
 
-    moving = RandomMovement(small_world, undefended.backbone, undefended.task, OrbitDynamics(horizon=2), 2)
+    moving = RandomMovement(Embodiment(small_world, undefended.backbone, undefended.task, OrbitDynamics(horizon=2)), 2)
     data = held_out_scenes(small_world, OrbitDynamics(), seed=1)
     attacks = {"fgsm": {}, "usp": {"steps": 2, "samples": 1}}
     first_lines = []

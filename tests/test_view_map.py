@@ -4,7 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from reinead.defenses.base import Undefended
+from reinead.defenses.base import Embodiment, Undefended
 from reinead.eval.grid import correct_per_step
 from reinead.eval.scenes import held_out_scenes
 from reinead.eval.view_map import plot_view_map, view_map, view_map_table
@@ -15,7 +15,7 @@ def test_the_patch_is_in_sight_from_the_front_and_edge_on_from_the_side(small_wo
     task, backbone = small_backbone
     dynamics = with_geometry(OrbitDynamics(), "classification")  # yaw [-90, 90], pitch [0, 90]
     data = held_out_scenes(small_world, dynamics, seed=0, limit=4)
-    defense = Undefended(small_world, backbone, task, dynamics)
+    defense = Undefended(Embodiment(small_world, backbone, task, dynamics))
     view = view_map([defense], data, dynamics)
     assert view.yaws == [-90, -45, 0, 45, 90] and view.pitches == [0, 45, 90]
     visible = np.array(view.patch_visible)  # pitches x yaws

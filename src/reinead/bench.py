@@ -149,6 +149,7 @@ def _bench_target(batch: int, horizon: int):
     """An untrained Rein-EAD (speed and memory do not depend on the weights) on `batch` test
     scenes of a small world of all classes, and its attack target."""
     from reinead.attacks import AttackTarget
+    from reinead.defenses.base import Embodiment
     from reinead.defenses.rein_ead import ReinEAD
     from reinead.models.backbone import SmallCNN, freeze
     from reinead.models.defender import ActiveDefender
@@ -162,7 +163,7 @@ def _bench_target(batch: int, horizon: int):
     backbone = freeze(SmallCNN(task.num_outputs))
     defender = ActiveDefender(backbone.num_features, task.num_outputs, dynamics.max_step, tuple(dynamics.low),
                               tuple(dynamics.high)).eval().requires_grad_(False)
-    defense = ReinEAD(world, backbone, task, dynamics, defender, horizon)
+    defense = ReinEAD(Embodiment(world, backbone, task, dynamics), defender, horizon)
     scenes = [world.scene("test", i) for i in range(batch)]
     labels = torch.from_numpy(world.library.labels("test")[:batch])
     states = dynamics.initial_states(np.random.default_rng(0), batch)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -41,6 +42,18 @@ class Response(NamedTuple):
     states: torch.Tensor
 
 
+@dataclass(frozen=True)
+class Embodiment:
+    """What a defender perceives with and in, the bundle every defender and its trainers share:
+    the world, the frozen backbone bound to the task (`Task.bind`), the task, and how the camera
+    may move (its horizon is every moving defender's)."""
+
+    world: World
+    backbone: Backbone
+    task: Task
+    dynamics: OrbitDynamics
+
+
 class Defense(ABC):
     """A defended perception system in the world.
 
@@ -54,8 +67,24 @@ class Defense(ABC):
     horizon: int
     stochastic: bool = False
 
-    def __init__(self, world: World, backbone: Backbone, task: Task, dynamics: OrbitDynamics) -> None:
-        self.world, self.backbone, self.task, self.dynamics = world, backbone, task, dynamics
+    def __init__(self, body: Embodiment) -> None:
+        self.body = body
+
+    @property
+    def world(self) -> World:
+        return self.body.world
+
+    @property
+    def backbone(self) -> Backbone:
+        return self.body.backbone
+
+    @property
+    def task(self) -> Task:
+        return self.body.task
+
+    @property
+    def dynamics(self) -> OrbitDynamics:
+        return self.body.dynamics
 
     @abstractmethod
     def respond(self, scenes: Sequence[Scene], patches: torch.Tensor | None, initial_states: np.ndarray,

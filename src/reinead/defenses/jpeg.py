@@ -16,7 +16,7 @@ import torch
 from PIL import Image
 
 from reinead.autograd import straight_through
-from reinead.defenses.base import Undefended
+from reinead.defenses.base import Embodiment, Undefended
 from reinead.errors import ConfigError
 from reinead.world.render import to_uint8
 
@@ -41,8 +41,8 @@ class JPEG(Undefended):
 
     name = "jpeg"
 
-    def __init__(self, world, backbone, task, dynamics, quality: int = 75) -> None:
-        super().__init__(world, backbone, task, dynamics)
+    def __init__(self, body: Embodiment, quality: int = 75) -> None:
+        super().__init__(body)
         if not 1 <= quality <= 95:
             raise ConfigError(f"JPEG quality must lie in [1, 95], got {quality}")
         self.quality = quality

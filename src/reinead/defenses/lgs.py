@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from reinead.autograd import straight_through
-from reinead.defenses.base import Undefended
+from reinead.defenses.base import Embodiment, Undefended
 from reinead.errors import ConfigError
 
 PUBLISHED_SIDE = 299
@@ -87,10 +87,10 @@ class LGS(Undefended):
 
     name = "lgs"
 
-    def __init__(self, world, backbone, task, dynamics, window: int | None = None, overlap: int | None = None,
+    def __init__(self, body: Embodiment, window: int | None = None, overlap: int | None = None,
                  threshold: float = 0.1, factor: float = 2.3) -> None:
-        super().__init__(world, backbone, task, dynamics)
-        scale = world.config.image_size / PUBLISHED_SIDE
+        super().__init__(body)
+        scale = self.world.config.image_size / PUBLISHED_SIDE
         self.window = max(2, round(15 * scale)) if window is None else window
         self.overlap = min(self.window - 1, round(5 * scale)) if overlap is None else overlap
         if self.window < 1 or not 0 <= self.overlap < self.window:

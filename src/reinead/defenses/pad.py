@@ -34,7 +34,7 @@ import torch
 import torch.nn.functional as F
 
 from reinead.autograd import straight_through
-from reinead.defenses.base import Undefended
+from reinead.defenses.base import Embodiment, Undefended
 from reinead.defenses.jpeg import jpeg_roundtrip
 from reinead.defenses.lgs import LUMA
 from reinead.errors import ConfigError
@@ -126,8 +126,8 @@ class PAD(Undefended):
 
     name = "pad"
 
-    def __init__(self, world, backbone, task, dynamics, percentile: float = 80.0) -> None:
-        super().__init__(world, backbone, task, dynamics)
+    def __init__(self, body: Embodiment, percentile: float = 80.0) -> None:
+        super().__init__(body)
         if not 0.0 < percentile < 100.0:
             raise ConfigError(f"PAD's percentile must lie in (0, 100), got {percentile}")
         self.percentile = percentile

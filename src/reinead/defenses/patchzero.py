@@ -12,12 +12,9 @@ from __future__ import annotations
 
 import torch
 
+from reinead.defenses.base import Embodiment
 from reinead.defenses.segmentation import SegmentAndRemove
-from reinead.models.backbone import Backbone
 from reinead.models.segmenter import PatchSegmenter
-from reinead.tasks.base import Task
-from reinead.world.dynamics import OrbitDynamics
-from reinead.world.world import World
 
 
 class PatchZero(SegmentAndRemove):
@@ -26,9 +23,9 @@ class PatchZero(SegmentAndRemove):
 
     names = ("pz", "pz_dagger")
 
-    def __init__(self, world: World, backbone: Backbone, task: Task, dynamics: OrbitDynamics,
+    def __init__(self, body: Embodiment,
                  segmenter: PatchSegmenter, name: str = "pz", threshold: float = 0.5) -> None:
-        super().__init__(world, backbone, task, dynamics, segmenter, name, threshold)
+        super().__init__(body, segmenter, name, threshold)
 
     def fill(self, images: torch.Tensor) -> torch.Tensor:
         """B x 3 x 1 x 1 mean colour of each image."""

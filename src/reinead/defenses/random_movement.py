@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from reinead.defenses.base import Defense, Response
+from reinead.defenses.base import Defense, Embodiment, Response
 from reinead.rollout import observe, uniform_actions
 
 
@@ -16,8 +16,8 @@ class RandomMovement(Defense):
     name = "random_movement"
     stochastic = True
 
-    def __init__(self, world, backbone, task, dynamics, horizon: int) -> None:
-        super().__init__(world, backbone, task, dynamics)
+    def __init__(self, body: Embodiment, horizon: int) -> None:
+        super().__init__(body)
         self.horizon = horizon
 
     def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False,

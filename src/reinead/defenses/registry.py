@@ -9,9 +9,9 @@ table's training time). The order of `DEFENSES` is the order of the paper's tabl
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-from reinead.defenses.base import Defense, Undefended
+from reinead.defenses.base import Defense, Embodiment, Undefended
 from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG
 from reinead.defenses.lgs import LGS
@@ -24,21 +24,15 @@ from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
 from reinead.models.segmenter import PatchSegmenter
-from reinead.tasks.base import Task
-from reinead.world.dynamics import OrbitDynamics
-from reinead.world.world import World
 
 
 @dataclass(frozen=True)
 class DefenseParts:
-    """What the defenders are made of: the world, the frozen backbone bound to the task, the task,
-    the dynamics (its horizon is every moving defender's), the trained Rein-EAD defender, and the
-    passive baselines' trained models (None where nothing trained them)."""
+    """What the defenders are made of: the embodiment they share (world, backbone bound to the
+    task, task, dynamics), the trained Rein-EAD defender, and the passive baselines' trained
+    models (None where nothing trained them)."""
 
-    world: World
-    backbone: Backbone
-    task: Task
-    dynamics: OrbitDynamics
+    body: Embodiment
     defender: ActiveDefender
     segmenter: PatchSegmenter | None = None
     segmenter_dagger: PatchSegmenter | None = None
@@ -61,25 +55,23 @@ class Registered:
 
 
 def _plain(kind: type[Defense]) -> Registered:
-    return Registered(lambda p: kind(p.world, p.backbone, p.task, p.dynamics))
+    return Registered(lambda p: kind(p.body))
 
 
 def _segmenting(kind: type[Defense], name: str, part: str) -> Registered:
-    return Registered(lambda p: kind(p.world, p.backbone, p.task, p.dynamics, p.needs(name, part), name), (part,))
+    return Registered(lambda p: kind(p.body, p.needs(name, part), name), (part,))
 
 
 def _rein_ead(name: str, moves: bool, policy: str = "mean") -> Registered:
     def build(p: DefenseParts) -> Defense:
-        return ReinEAD(p.world, p.backbone, p.task, p.dynamics, p.defender, p.dynamics.horizon if moves else 0,
-                       name, policy)
+        return ReinEAD(p.body, p.defender, p.body.dynamics.horizon if moves else 0, name, policy)
 
     return Registered(build, ("oapa", "offline", "online"))
 
 
 DEFENSES: dict[str, Registered] = {
     "undefended": _plain(Undefended),
-    "random_movement": Registered(lambda p: RandomMovement(p.world, p.backbone, p.task, p.dynamics,
-                                                           p.dynamics.horizon)),
+    "random_movement": Registered(lambda p: RandomMovement(p.body, p.body.dynamics.horizon)),
     "jpeg": _plain(JPEG),
     "lgs": _plain(LGS),
     "pad": _plain(PAD),
@@ -87,7 +79,7 @@ DEFENSES: dict[str, Registered] = {
     "sac_dagger": _segmenting(SAC, "sac_dagger", "segmenter_dagger"),
     "pz": _segmenting(PatchZero, "pz", "segmenter"),
     "pz_dagger": _segmenting(PatchZero, "pz_dagger", "segmenter_dagger"),
-    "doa": Registered(lambda p: DOA(p.world, p.needs("doa", "doa_backbone"), p.task, p.dynamics), ("doa",)),
+    "doa": Registered(lambda p: DOA(replace(p.body, backbone=p.needs("doa", "doa_backbone"))), ("doa",)),
     "rein_ead_single_view": _rein_ead("rein_ead_single_view", moves=False),
     "rein_ead_random": _rein_ead("rein_ead_random", moves=True, policy="uniform"),
     "rein_ead_sweep": _rein_ead("rein_ead_sweep", moves=True, policy="sweep"),

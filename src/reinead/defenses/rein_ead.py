@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from reinead.defenses.base import Defense, Response
+from reinead.defenses.base import Defense, Embodiment, Response
 from reinead.models.defender import ActiveDefender
 from reinead.rollout import rollout
 
@@ -17,9 +17,9 @@ class ReinEAD(Defense):
     region's edge at full speed (`rollout.sweep_actions`). Both are the policy-free controls that
     tell what the learned policy adds to the same perception model."""
 
-    def __init__(self, world, backbone, task, dynamics, defender: ActiveDefender, horizon: int,
+    def __init__(self, body: Embodiment, defender: ActiveDefender, horizon: int,
                  name: str = "rein_ead", policy: str = "mean") -> None:
-        super().__init__(world, backbone, task, dynamics)
+        super().__init__(body)
         if policy not in TEST_POLICIES:
             raise ValueError(f"unknown test policy {policy!r}; choose from {TEST_POLICIES}")
         self.defender, self.horizon, self.name, self.policy = defender, horizon, name, policy

@@ -17,13 +17,10 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from reinead.defenses.base import Embodiment
 from reinead.defenses.segmentation import SegmentAndRemove
 from reinead.errors import ConfigError
-from reinead.models.backbone import Backbone
 from reinead.models.segmenter import PatchSegmenter
-from reinead.tasks.base import Task
-from reinead.world.dynamics import OrbitDynamics
-from reinead.world.world import World
 
 
 def label_regions(mask: torch.Tensor) -> torch.Tensor:
@@ -81,10 +78,10 @@ class SAC(SegmentAndRemove):
 
     names = ("sac", "sac_dagger")
 
-    def __init__(self, world: World, backbone: Backbone, task: Task, dynamics: OrbitDynamics,
+    def __init__(self, body: Embodiment,
                  segmenter: PatchSegmenter, name: str = "sac", threshold: float = 0.5, min_area: int = 8,
                  margin: int = 1) -> None:
-        super().__init__(world, backbone, task, dynamics, segmenter, name, threshold)
+        super().__init__(body, segmenter, name, threshold)
         if min_area < 1 or margin < 0:
             raise ConfigError(f"SAC needs min_area >= 1 and margin >= 0, got {min_area} and {margin}")
         self.min_area, self.margin = min_area, margin

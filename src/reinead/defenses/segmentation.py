@@ -21,13 +21,9 @@ from abc import abstractmethod
 import torch
 
 from reinead.autograd import straight_through
-from reinead.defenses.base import Undefended
+from reinead.defenses.base import Embodiment, Undefended
 from reinead.errors import ConfigError
-from reinead.models.backbone import Backbone
 from reinead.models.segmenter import PatchSegmenter
-from reinead.tasks.base import Task
-from reinead.world.dynamics import OrbitDynamics
-from reinead.world.world import World
 
 
 def fill_masked(images: torch.Tensor, mask: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
@@ -51,9 +47,9 @@ class SegmentAndRemove(Undefended):
 
     names: tuple[str, ...]
 
-    def __init__(self, world: World, backbone: Backbone, task: Task, dynamics: OrbitDynamics,
+    def __init__(self, body: Embodiment,
                  segmenter: PatchSegmenter, name: str, threshold: float = 0.5) -> None:
-        super().__init__(world, backbone, task, dynamics)
+        super().__init__(body)
         if name not in self.names:
             raise ConfigError(f"{type(self).__name__} is reported as {' or '.join(self.names)}, not {name!r}")
         if not 0.0 < threshold < 1.0:

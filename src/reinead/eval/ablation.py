@@ -71,8 +71,8 @@ def run_ablation(base: RunConfig, folder: Path, attacks: dict[str, dict], test_l
         trained = train_stages(config, folder / name, log, device)
         if not defenses:
             defenses = list(build_defenses(("undefended", "random_movement"), defense_parts(trained, base)).values())
-        defenses.append(ReinEAD(trained.world, trained.backbone, trained.task, config.dynamics, trained.defender,
-                                config.dynamics.horizon, name, variant.policy))
+        defenses.append(ReinEAD(defense_parts(trained, config).body, trained.defender, config.dynamics.horizon, name,
+                                variant.policy))
     data = evaluation_scenes(defenses[0].world, base, test_limit)
     results = evaluate(defenses[0].world, defenses, attacks, data, base.seed, log, seeds, folder / "grid")
     meta = {"variants": {name: list(v.overrides) for name, v in VARIANTS.items()}, "config": to_dict(base),

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from reinead.attacks import AttackTarget, create_attack
-from reinead.defenses.base import Defense, Undefended
+from reinead.defenses.base import Defense, Embodiment, Undefended
 from reinead.errors import ConfigError, check_at_least, check_positive, check_within
 from reinead.io import load_checkpoint, write_atomically
 from reinead.models.backbone import Backbone
@@ -113,7 +113,7 @@ def build_patch_bank(world: World, backbone: Backbone, task: Task, dynamics: Orb
     rng = np.random.default_rng(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
     attack = create_attack(config.attack, **config.attack_params())
-    defense = Undefended(world, backbone, task, dynamics)
+    defense = Undefended(Embodiment(world, backbone, task, dynamics))
     scenes = np.tile(np.arange(world.num_scenes("train")), config.patches_per_instance)
     draw = dynamics.initial_states if config.views == "first" else dynamics.sample_states
     states = draw(rng, len(scenes))

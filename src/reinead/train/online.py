@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from reinead.defenses.base import Embodiment
 from reinead.defenses.rein_ead import ReinEAD
 from reinead.distributed import average_gradients, share
 from reinead.errors import ConfigError, check_at_least, check_positive, check_within
@@ -130,7 +131,7 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
     start = resume_state(resumable, defender, optimizer, rng, generator)
     for iteration in progress(range(start, config.iterations), "online phase"):
         if bank is not None and config.refresh_every and iteration % config.refresh_every == 0:
-            defense = ReinEAD(world, backbone, task, dynamics, defender, horizon)
+            defense = ReinEAD(Embodiment(world, backbone, task, dynamics), defender, horizon)
             bank = refresh_patch_bank(bank, world, defense, config.refresh_count, config.refresh_steps, rng,
                                       generator)
         episodes = sample_episodes(world, task, bank, share(config.batch), config.r_patch, dynamics, rng)

@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 
 from reinead.attacks import AttackTarget, create_attack
-from reinead.defenses.base import Undefended
+from reinead.defenses.base import Embodiment, Undefended
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
@@ -95,7 +95,7 @@ def eot_patches(world: World, backbone: Backbone, task: Task, dynamics: OrbitDyn
                 config: SegmenterConfig, generator: torch.Generator) -> torch.Tensor:
     """N x 3 x h x w EoT patches against the backbone, one per scene of the split, in batches."""
     attack = create_attack("eot", steps=config.eot_steps, samples=config.eot_samples)
-    defense = Undefended(world, backbone, task, dynamics)
+    defense = Undefended(Embodiment(world, backbone, task, dynamics))
     labels = task.labels(world, split)
     count, patches = world.num_scenes(split), []
     for start in progress(range(0, count, config.eot_batch_size), f"EoT patches ({split})"):

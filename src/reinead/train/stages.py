@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from reinead.config import from_dict, to_dict
+from reinead.defenses.base import Embodiment
 from reinead.defenses.registry import DefenseParts
 from reinead.distributed import gather, on_main, ranks
 from reinead.errors import ConfigError, warn
@@ -53,7 +54,8 @@ class Trained:
 def defense_parts(trained: Trained, config: RunConfig, **baselines: object) -> DefenseParts:
     """What the defenders of a trained run are made of (`defenses.registry`), with the passive
     baselines' models when they were trained (segmenter, segmenter_dagger, doa_backbone)."""
-    return DefenseParts(trained.world, trained.backbone, trained.task, config.dynamics, trained.defender, **baselines)
+    return DefenseParts(Embodiment(trained.world, trained.backbone, trained.task, config.dynamics), trained.defender,
+                        **baselines)
 
 
 def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) -> ActiveDefender:
