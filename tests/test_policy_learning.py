@@ -41,7 +41,7 @@ class PeepholeWorld(World):
     the true one from the side and for a clean scene; from the front a patched scene shows the
     true class shifted by k (1..K-1), k read from the patch texture's mean (k / K)."""
 
-    def render(self, scenes, states, patch_textures=None, object_textures=None):
+    def render(self, scenes, states, patch_textures=None, object_textures=None, camera_gradient=False):
         states = torch.as_tensor(np.asarray(states), dtype=torch.float32)
         count, classes = len(scenes), len(CLASSES)
         labels = torch.tensor([scene.label for scene in scenes])
