@@ -135,3 +135,16 @@ def test_warm_start_takes_each_scenes_best_candidate(trained_run):
     assert 0 < use_shared.sum() < len(shared)  # both kinds of start are chosen somewhere
     assert torch.equal(start, torch.where(use_shared.view(-1, 1, 1, 1), shared, noise))
     assert grid.warm_start(create_attack("rgf"), target, 32) is None
+
+
+def test_the_overhead_counts_every_network_a_defender_runs(undefended, trained_run):
+    """The backbone's parameters for a single-view defender (held in its Embodiment), the
+    backbone's and the active defender's for Rein-EAD, each network once."""
+    from reinead.eval.evaluation import parameter_count
+
+    def count(module):
+        return sum(p.numel() for p in module.parameters())
+
+    assert parameter_count(undefended) == count(undefended.backbone) > 0
+    trained, defenses = trained_run
+    assert parameter_count(defenses["rein_ead"]) == count(trained.backbone) + count(trained.defender)

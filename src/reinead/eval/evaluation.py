@@ -156,7 +156,7 @@ def all_defenses(trained: Trained, baselines: Baselines, config: EvaluateConfig)
 
 def parameter_count(defense: Defense) -> int:
     """Parameters of every network the defender runs (backbone, transformer, segmenter)."""
-    modules = [value for value in vars(defense).values() if isinstance(value, nn.Module)]
+    modules = [value for value in (defense.backbone, *vars(defense).values()) if isinstance(value, nn.Module)]
     return sum(p.numel() for p in {id(p): p for m in modules for p in m.parameters()}.values())
 
 
