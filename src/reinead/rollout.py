@@ -83,7 +83,7 @@ def observe(world: World, backbone: Backbone, scenes: Sequence[Scene], states: n
     return features(patch_textures, states)
 
 
-def follow(camera: torch.Tensor, action: torch.Tensor, dynamics: OrbitDynamics, reached: np.ndarray
+def move_camera(camera: torch.Tensor, action: torch.Tensor, dynamics: OrbitDynamics, reached: np.ndarray
            ) -> tuple[torch.Tensor, torch.Tensor]:
     """T(s, a) = clip(s + clip(a)) in torch: the next B x 2 states (float64) and the applied
     action clip(a) (float32), differentiable in the action and in the states `camera`; their
@@ -120,7 +120,7 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
         generator: the random source of "sample" and "uniform".
         checkpointing: recompute each observation in the backward pass instead of storing it
             (`observe`); the outputs and gradients are the same.
-        follow_camera: the camera moves in torch (`follow`) and every render follows it
+        follow_camera: the camera moves in torch (`move_camera`) and every render follows it
             (`camera_gradient`), so the outputs are differentiable in where the actions take
             the camera, and the actions and states the defender reads carry their gradient;
             the outputs are the same.
@@ -162,7 +162,7 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
         states = dynamics.transition(states, applied)
         previous = torch.as_tensor(applied, dtype=torch.float32)
         if camera is not None:
-            camera, moved = follow(camera, action, dynamics, states)
+            camera, moved = move_camera(camera, action, dynamics, states)
             previous = straight_through(previous, moved).to(previous.device)
     empty = torch.zeros(0, batch, 2, device=features.device)
     return Trajectory(

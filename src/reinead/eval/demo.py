@@ -67,10 +67,6 @@ class DemoConfig(RunConfig):
         check_at_least(1, **{k: v for k, v in (("test_limit", self.test_limit), ("block_limit", self.block_limit))
                              if v is not None})
 
-    def training(self) -> RunConfig:
-        """The run's training settings alone."""
-        return RunConfig(**run_settings(self))
-
 
 def run_settings(config: RunConfig) -> dict:
     """The fields of `RunConfig` in `config` (one that extends it, or not), by name."""
