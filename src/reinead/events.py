@@ -25,11 +25,12 @@ STEP_KEYS = ("iteration", "epoch")
 
 
 def _writer(folder: Path):
-    """A SummaryWriter into `folder`, or None when TensorBoard is not installed."""
+    """A SummaryWriter into `folder`, emptied first, or None when TensorBoard is not installed."""
     try:
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:
         return None
+    shutil.rmtree(folder, ignore_errors=True)
     return SummaryWriter(str(folder))
 
 
@@ -38,7 +39,6 @@ def write_scalars(log: Path, folder: Path) -> Path | None:
     first; the folder, or None when TensorBoard is not installed or there is no log."""
     if not log.is_file():
         return None
-    shutil.rmtree(folder, ignore_errors=True)
     writer = _writer(folder)
     if writer is None:
         return None
@@ -58,7 +58,6 @@ def write_scalars(log: Path, folder: Path) -> Path | None:
 def write_images(images: dict[str, Path], folder: Path) -> Path | None:
     """Pictures (tag -> PNG) as images of one event file in `folder`, which is emptied first;
     the folder, or None when TensorBoard is not installed."""
-    shutil.rmtree(folder, ignore_errors=True)
     writer = _writer(folder)
     if writer is None:
         return None
