@@ -18,6 +18,7 @@ import torch
 from reinead.autograd import straight_through
 from reinead.errors import ConfigError
 from reinead.world.camera import Camera, pixel_directions, rotations_torch
+from reinead.world.scene import at_barycentrics
 
 if TYPE_CHECKING:
     from reinead.world.render import Fragments, RenderSettings
@@ -65,13 +66,12 @@ def follow_camera(fragments: Fragments, states: torch.Tensor, camera: Camera,
     u = (offset * p).sum(1, keepdim=True) * inverse
     v = (direction * torch.cross(offset, edge1, dim=1)).sum(1, keepdim=True) * inverse
     planes = torch.from_numpy(tables.planes)
-    grid = planes[:, 0:2] + u * planes[:, 2:4] + v * planes[:, 4:6]
+    grid = at_barycentrics(planes, u, v)
     light = torch.tensor(settings.light, dtype=torch.float32)
     lights = torch.einsum("sij,j->si", rotation, light / light.norm())
     lambert = (torch.from_numpy(tables.normals) * lights).sum(1, keepdim=True).clamp_min(0.0)
     shading = settings.ambient + (1.0 - settings.ambient) * lambert
     if tables.tints is not None:
-        tints = torch.from_numpy(tables.tints)
-        shading = shading * (tints[:, 0:3] + u * tints[:, 3:6] + v * tints[:, 6:9])
+        shading = shading * at_barycentrics(torch.from_numpy(tables.tints), u, v)
     return (straight_through(torch.from_numpy(fragments.grid), grid),
             straight_through(torch.from_numpy(fragments.shading), shading))

@@ -35,7 +35,7 @@ from reinead.errors import ConfigError
 from reinead.world.camera import Camera, pixel_directions
 from reinead.world.follow import HitTables, follow_camera
 from reinead.world.raycast import Hits, worker_pool
-from reinead.world.scene import Scene, SceneGeometry, corner_planes
+from reinead.world.scene import Scene, SceneGeometry, at_barycentrics, corner_planes
 
 
 @dataclass(frozen=True)
@@ -163,13 +163,13 @@ def interpolate(geometries: Sequence[SceneGeometry], hits: Sequence[Hits], camer
     lambert = np.clip(np.where(facing, 1.0, -1.0) * np.einsum("ij,ij->i", normals, lights[scene]), 0.0, None)
     shading = (ambient + (1.0 - ambient) * lambert)[:, None]
     planes = np.concatenate([g.grid_planes for g in geometries])[face]
-    grid = planes[:, 0:2] + u * planes[:, 2:4] + v * planes[:, 4:6]
+    grid = at_barycentrics(planes, u, v)
     tints = None
     if any(g.tint_planes is not None for g in geometries):
         white = corner_planes(np.ones((1, 3, 3), np.float32))
         tints = np.concatenate([np.broadcast_to(white, (n, 9)) if g.tint_planes is None else g.tint_planes
                                 for g, n in zip(geometries, counts, strict=True)])[face]
-        shading = shading * (tints[:, 0:3] + u * tints[:, 3:6] + v * tints[:, 6:9])
+        shading = shading * at_barycentrics(tints, u, v)
     object_faces = np.array([g.object_faces for g in geometries])
     layer = np.concatenate([g.face_layers for g in geometries])[face]
     patch = (local_face >= object_faces[scene]) & (layer < 0) & facing

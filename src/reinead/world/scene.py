@@ -49,8 +49,16 @@ def absent_asset(asset: ObjectAsset) -> ObjectAsset:
 
 def corner_planes(corners: np.ndarray) -> np.ndarray:
     """F x 3 x C per-corner values as F x 3C (corner 0, corner 1 - corner 0, corner 2 - corner 0),
-    so a value at Embree barycentrics (u, v) is plane[:C] + u plane[C:2C] + v plane[2C:]."""
+    so a value at Embree barycentrics (u, v) is plane[:C] + u plane[C:2C] + v plane[2C:]
+    (`at_barycentrics`)."""
     return np.concatenate([corners[:, 0], corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]], axis=1)
+
+
+def at_barycentrics(planes, u, v):
+    """The S x C values at barycentrics (u, v), each S x 1, of S x 3C `corner_planes` rows, in
+    numpy or in torch (differentiable in u and v there)."""
+    channels = planes.shape[1] // 3
+    return planes[:, :channels] + u * planes[:, channels:2 * channels] + v * planes[:, 2 * channels:]
 
 
 @dataclass(frozen=True)
