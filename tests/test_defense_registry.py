@@ -1,6 +1,7 @@
 """The defender registry: every name builds the defender of that name from a run's parts, in the
 paper's order, the moving ones at the dynamics' horizon, and a missing trained model is refused."""
 
+import copy
 from dataclasses import replace
 
 import pytest
@@ -17,7 +18,7 @@ def parts(trained_run):
     trained, _ = trained_run
     body = Embodiment(trained.world, trained.backbone, trained.task, OrbitDynamics(horizon=3))
     return DefenseParts(body, trained.defender, freeze_segmenter(PatchSegmenter(8)),
-                        freeze_segmenter(PatchSegmenter(8)), trained.backbone)
+                        freeze_segmenter(PatchSegmenter(8)), trained.backbone, copy.deepcopy(trained.defender))
 
 
 def test_every_registered_defender_builds_under_its_name(parts):
@@ -31,6 +32,8 @@ def test_every_registered_defender_builds_under_its_name(parts):
         ["uniform", "sweep", "mean"]
     assert built["sac"].segmenter is parts.segmenter and built["pz_dagger"].segmenter is parts.segmenter_dagger
     assert DEFENSES["sac_dagger"].stages == ("segmenter_dagger",) and DEFENSES["jpeg"].stages == ()
+    assert built["ead"].defender is parts.ead_defender and built["ead"].horizon == 3
+    assert DEFENSES["ead"].stages == ("oapa", "offline", "ead")
 
 
 def test_a_defender_without_its_trained_model_or_name_is_refused(parts):
@@ -38,6 +41,8 @@ def test_a_defender_without_its_trained_model_or_name_is_refused(parts):
         build_defenses(("undefended", "pz"), replace(parts, segmenter=None))
     with pytest.raises(ConfigError, match="defender doa needs the trained doa_backbone"):
         build_defenses(("doa",), replace(parts, doa_backbone=None))
+    with pytest.raises(ConfigError, match="defender ead needs the trained ead_defender"):
+        build_defenses(("ead",), replace(parts, ead_defender=None))
     with pytest.raises(ConfigError, match="unknown defenders jpg"):
         build_defenses(("jpg",), parts)
     assert list(build_defenses(DEMO_DEFENSES, replace(parts, segmenter=None, doa_backbone=None))) == \

@@ -314,8 +314,8 @@ def test_attack_refuses_bad_input_and_writes_nothing(tiny_run, tmp_path, capsys,
 def test_evaluate_writes_every_defender_and_resumes(tiny_evaluation):
     report = json.loads((tiny_evaluation / "results.json").read_text())
     assert list(report["defenders"]) == ["undefended", "random_movement", "jpeg", "lgs", "pad", "sac", "sac_dagger",
-                                         "pz", "pz_dagger", "doa", "rein_ead_single_view", "rein_ead_random",
-                                         "rein_ead_sweep", "rein_ead"]
+                                         "pz", "pz_dagger", "doa", "ead", "rein_ead_single_view",
+                                         "rein_ead_random", "rein_ead_sweep", "rein_ead"]
     for figures in report["defenders"].values():
         assert set(figures["asr"]) == {"eot", "usp", "policy", "adaptive_worst", "worst_case"}
         assert figures["asr"]["adaptive_worst"] >= max(figures["asr"]["usp"], figures["asr"]["policy"])
@@ -348,7 +348,7 @@ def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, seed_stages, 
                      "--set", "test_limit=6", *settings, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((folder / "results.json").read_text())
-    assert report["task"] == task and len(report["defenders"]) == 14
+    assert report["task"] == task and len(report["defenders"]) == 15
     columns = ({f"{mode}_{a}" for mode in ("impersonation", "dodging") for a in ("eot", "usp", "worst_case")}
                if task == "verification" else {"eot", "usp"})
     for figures in report["defenders"].values():

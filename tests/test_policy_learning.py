@@ -1,11 +1,14 @@
 """The online phase's policy really learns where to look, on a world whose best policy is known,
-and a phase stopped in the middle resumes exactly where it stopped.
+so does EAD's by backpropagation through the camera, and a phase stopped in the middle resumes
+exactly where it stopped.
 
 In the peephole world an observation shows the object's class only from the side (|yaw| > 30
 degrees); from the front, a patched scene shows the code of another class, exactly what a clean
 scene of that class shows, so no perception model can be right there. Rein-EAD's best policy is
 therefore to turn past 30 degrees of yaw, either way, within its horizon. The offline phase's
-random policy rarely gets there; the online phase (PPO on the dense reward) must learn to.
+random policy rarely gets there; the online phase (PPO on the dense reward) must learn to. The
+smooth peephole world blends the two codes by a sigmoid of |yaw| and is differentiable in the camera
+state, so EAD (`train.ead`) can learn the same from the gradient of the loss through the camera.
 """
 
 import copy
@@ -23,6 +26,7 @@ from reinead.rollout import rollout
 from reinead.tasks import Classification
 from reinead.train.artefacts import Artefacts
 from reinead.train.checkpoint import Resumable
+from reinead.train.ead import EADConfig, train_ead
 from reinead.train.oapa import PatchBank
 from reinead.train.offline import OfflineConfig, train_offline
 from reinead.train.online import OnlineConfig, train_online
@@ -56,6 +60,29 @@ class PeepholeWorld(World):
         return RenderOutput(image, empty, empty, empty)
 
 
+class SmoothPeepholeWorld(World):
+    """The peephole's codes blended: a patched scene shows w one-hot(true) + (1 - w) one-hot(decoy)
+    with w = sigmoid((|yaw| - SIDE) / 10), in torch, so the observation carries the gradient of a
+    camera state that requires it (`camera_gradient`); a clean scene shows the true class."""
+
+    def render(self, scenes, states, patch_textures=None, object_textures=None, camera_gradient=False):
+        yaw = (states if isinstance(states, torch.Tensor) else torch.as_tensor(np.asarray(states)))[:, 0].float()
+        count, classes = len(scenes), len(CLASSES)
+        labels = torch.tensor([scene.label for scene in scenes])
+        truth = nn.functional.one_hot(labels, classes).float()
+        if patch_textures is None:
+            code = truth
+        else:
+            shift = (patch_textures.flatten(1).mean(1) * classes).round().long()
+            decoy = nn.functional.one_hot((labels + shift) % classes, classes).float()
+            seen = torch.sigmoid((yaw.abs() - SIDE) / 10)[:, None]
+            code = torch.where((shift > 0)[:, None], seen * truth + (1 - seen) * decoy, truth)
+        noise = torch.rand(count, classes, generator=torch.Generator().manual_seed(int(yaw.detach().abs().sum())))
+        image = (code + 0.5 * noise)[:, :3, None, None].expand(count, 3, 2, 2)
+        empty = torch.zeros(count, 1, 2, 2)
+        return RenderOutput(image, empty, empty, empty)
+
+
 class Flatten(Backbone):
     """The observation itself as the feature."""
 
@@ -75,9 +102,8 @@ def decoy_patches(count: int) -> torch.Tensor:
     return (shifts.float() / len(CLASSES))[:, None, None, None].expand(count, 3, 4, 4).contiguous()
 
 
-@pytest.fixture(scope="module")
-def peephole():
-    world = PeepholeWorld(WorldConfig(classes=CLASSES, train_instances=8, test_instances=25, patch_texture_size=4))
+def offline_trained(world: World) -> tuple:
+    """The world, its backbone, task and decoy bank, and a defender after the offline phase."""
     count = world.num_scenes("train")
     bank = PatchBank(decoy_patches(count), torch.arange(count), torch.zeros(count, 2), torch.zeros(count), "pgd")
     torch.manual_seed(0)
@@ -91,30 +117,56 @@ def peephole():
     return world, backbone, task, bank, defender, rng, generator
 
 
-def test_ppo_learns_to_turn_where_the_class_shows(peephole):
-    world, backbone, task, bank, defender, rng, generator = peephole
+WORLD = WorldConfig(classes=CLASSES, train_instances=8, test_instances=25, patch_texture_size=4)
+
+
+@pytest.fixture(scope="module")
+def peephole():
+    return offline_trained(PeepholeWorld(WORLD))
+
+
+def judge(world: World, backbone: Backbone, task: Classification, defender: ActiveDefender) -> tuple[float, float]:
+    """Share of the patched test episodes that end beyond SIDE, and accuracy at t = H, with mean actions."""
     test = [world.scene("test", i) for i in range(world.num_scenes("test"))]
     labels = torch.from_numpy(world.library.labels("test"))
     start = DYNAMICS.initial_states(np.random.default_rng(5), len(test))
+    with torch.no_grad():
+        trajectory = rollout(world, backbone, defender, test, decoy_patches(len(test)), start, DYNAMICS, HORIZON,
+                             "mean")
+    beyond = (trajectory.states[-1, :, 0].abs() > SIDE).float().mean().item()
+    return beyond, task.correct(trajectory.outputs[-1], labels).float().mean().item()
 
-    def judge() -> tuple[float, float]:
-        """Share of test episodes that end beyond SIDE, and accuracy at t = H, with mean actions."""
-        with torch.no_grad():
-            trajectory = rollout(world, backbone, defender, test, decoy_patches(len(test)), start, DYNAMICS,
-                                 HORIZON, "mean")
-        beyond = (trajectory.states[-1, :, 0].abs() > SIDE).float().mean().item()
-        return beyond, task.correct(trajectory.outputs[-1], labels).float().mean().item()
 
-    offline_beyond, offline_accuracy = judge()
+def test_ppo_learns_to_turn_where_the_class_shows(peephole):
+    world, backbone, task, bank, defender, rng, generator = peephole
+
+    def judge_now() -> tuple[float, float]:
+        return judge(world, backbone, task, defender)
+
+    offline_beyond, offline_accuracy = judge_now()
     assert offline_beyond < 0.2 and offline_accuracy < 0.5  # the untrained policy stays in front
     logs = []
     train_online(world, backbone, defender, task, bank, DYNAMICS, HORIZON, OnlineConfig(iterations=20), rng,
                  generator, logs.append)
-    beyond, accuracy = judge()
+    beyond, accuracy = judge_now()
     assert beyond >= 0.9, f"{beyond:.0%} of the episodes turned past {SIDE} degrees"
     assert accuracy >= 0.6 and accuracy > offline_accuracy + 0.25
     rewards = [entry["charts/mean_reward"] for entry in logs]
     assert np.mean(rewards[-5:]) > np.mean(rewards[:5])
+
+
+def test_ead_learns_to_turn_from_the_gradient_through_the_camera():
+    world, backbone, task, bank, defender, rng, generator = offline_trained(SmoothPeepholeWorld(WORLD))
+    offline_beyond, offline_accuracy = judge(world, backbone, task, defender)
+    assert offline_beyond < 0.2 and offline_accuracy < 0.5
+    logs = []
+    config = EADConfig(iterations=80, batch=32, lr=1e-3)
+    train_ead(world, backbone, defender, task, bank, DYNAMICS, HORIZON, config, rng, generator, logs.append)
+    beyond, accuracy = judge(world, backbone, task, defender)
+    assert beyond >= 0.9, f"{beyond:.0%} of the episodes turned past {SIDE} degrees"
+    assert accuracy >= 0.6 and accuracy > offline_accuracy + 0.25
+    objective = [entry["losses/perception"] for entry in logs]
+    assert np.mean(objective[-5:]) < np.mean(objective[:5])
 
 
 @pytest.mark.parametrize("phase", ["offline", "online"])

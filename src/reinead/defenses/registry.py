@@ -29,14 +29,15 @@ from reinead.models.segmenter import PatchSegmenter
 @dataclass(frozen=True)
 class DefenseParts:
     """What the defenders are made of: the embodiment they share (world, backbone bound to the
-    task, task, dynamics), the trained Rein-EAD defender, and the passive baselines' trained
-    models (None where nothing trained them)."""
+    task, task, dynamics), the trained Rein-EAD defender, and the baselines' trained models
+    (None where nothing trained them): the segmenters, DOA's backbone, EAD's defender."""
 
     body: Embodiment
     defender: ActiveDefender
     segmenter: PatchSegmenter | None = None
     segmenter_dagger: PatchSegmenter | None = None
     doa_backbone: Backbone | None = None
+    ead_defender: ActiveDefender | None = None
 
     def needs(self, name: str, part: str) -> object:
         """The part, or a ConfigError saying which defender wanted it."""
@@ -80,13 +81,16 @@ DEFENSES: dict[str, Registered] = {
     "pz": _segmenting(PatchZero, "pz", "segmenter"),
     "pz_dagger": _segmenting(PatchZero, "pz_dagger", "segmenter_dagger"),
     "doa": Registered(lambda p: DOA(replace(p.body, backbone=p.needs("doa", "doa_backbone"))), ("doa",)),
+    "ead": Registered(lambda p: ReinEAD(p.body, p.needs("ead", "ead_defender"), p.body.dynamics.horizon, "ead"),
+                      ("oapa", "offline", "ead")),
     "rein_ead_single_view": _rein_ead("rein_ead_single_view", moves=False),
     "rein_ead_random": _rein_ead("rein_ead_random", moves=True, policy="uniform"),
     "rein_ead_sweep": _rein_ead("rein_ead_sweep", moves=True, policy="sweep"),
     "rein_ead": _rein_ead("rein_ead", moves=True),
 }
 """The defenders of the paper's tables, in their order: undefended, random movement, the passive
-baselines, and Rein-EAD with the controls of its policy (the same perception model standing
+baselines, EAD (the same architecture trained by backpropagation through the camera,
+`train.ead`), and Rein-EAD with the controls of its policy (the same perception model standing
 still, moving by uniform random actions, sweeping to the region's edge)."""
 
 DEMO_DEFENSES = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",

@@ -1,4 +1,5 @@
-"""Rein-EAD as a defense: the trained active defender, moving with its policy's mean actions."""
+"""Rein-EAD as a defense: the trained active defender, moving with its policy's mean actions
+(also EAD's, the same architecture trained by `train.ead`)."""
 
 from __future__ import annotations
 

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -35,25 +36,37 @@ from reinead.eval.scenes import HeldOutScenes
 from reinead.eval.tasks import task_evaluation
 from reinead.io import load_checkpoint, load_state, write_json
 from reinead.models.backbone import freeze
+from reinead.models.defender import ActiveDefender
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 from reinead.train.artefacts import Artefacts
 from reinead.train.doa import DOAConfig, train_doa
+from reinead.train.ead import EADConfig, train_ead
 from reinead.train.run_config import RunConfig
 from reinead.train.run_config import for_task as for_run_task
 from reinead.train.run_config import preset as run_preset
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
-from reinead.train.stages import STAGE_SECTIONS, Trained, defense_parts, perception_backbone, reusable, train_stages
+from reinead.train.stages import (
+    STAGE_SECTIONS,
+    Trained,
+    build_defender,
+    defense_parts,
+    perception_backbone,
+    reusable,
+    train_stages,
+)
 from reinead.world.patch import SHAPES
 
 
 @dataclass(frozen=True)
 class BaselinesConfig:
-    """Training of the passive baselines: the segmenter of SAC and PZ on Gaussian-noise patches,
-    the segmenter of SAC-dagger and PZ-dagger on EoT patches, and DOA's fine-tuning."""
+    """Training of the baselines: the segmenter of SAC and PZ on Gaussian-noise patches, the
+    segmenter of SAC-dagger and PZ-dagger on EoT patches, DOA's fine-tuning, and EAD's phase
+    (from the run's offline-phase perception model)."""
 
     segmenter: SegmenterConfig = field(default_factory=SegmenterConfig)
     segmenter_dagger: SegmenterConfig = field(default_factory=lambda: SegmenterConfig(patches="eot"))
     doa: DOAConfig = field(default_factory=DOAConfig)
+    ead: EADConfig = field(default_factory=EADConfig)
 
 
 @dataclass(frozen=True)
@@ -104,11 +117,12 @@ class EvaluateConfig:
 
 @dataclass
 class Baselines:
-    """The trained passive baselines' models and the seconds each took to train."""
+    """The trained baselines' models and the seconds each took to train."""
 
     segmenter: PatchSegmenter
     segmenter_dagger: PatchSegmenter
     doa_backbone: nn.Module
+    ead_defender: ActiveDefender
     metrics: dict[str, dict]
     seconds: dict[str, float]
 
@@ -127,8 +141,22 @@ def trained_once(store: Artefacts, name: str, config: dict, train: Callable[[], 
     return model, saved["metrics"], saved["seconds"]
 
 
+def ead_defender(trained: Trained, run: RunConfig, settings: EADConfig, device: str) -> tuple[ActiveDefender, dict]:
+    """EAD's defender: the run's offline-phase defender trained further by `train.ead`, with the
+    run's bank, horizon and seed."""
+    if trained.offline_state is None or trained.bank is None:
+        raise ConfigError("EAD trains from the run's offline phase and OAPA bank, which a loaded run lacks")
+    defender = build_defender(trained.world, trained.backbone, run, trained.task.num_outputs).to(device)
+    defender.load_state_dict(trained.offline_state)
+    rng, generator = np.random.default_rng(run.seed), torch.Generator().manual_seed(run.seed)
+    metrics = train_ead(trained.world, trained.backbone, defender, trained.task, trained.bank, run.dynamics,
+                        run.dynamics.horizon, settings, rng, generator)
+    return defender, metrics
+
+
 def train_baselines(trained: Trained, config: EvaluateConfig, folder: Path, device: str) -> Baselines:
-    """The segmenters and DOA's backbone, trained on the run's world against its frozen backbone."""
+    """The segmenters, DOA's backbone and EAD's defender, trained on the run's world against its
+    frozen backbone."""
     run, world, task, backbone = config.run, trained.world, trained.task, trained.backbone
     sections = to_dict(run)
     base = {section: sections[section] for section in STAGE_SECTIONS["backbone"]}  # they build on the backbone
@@ -144,13 +172,20 @@ def train_baselines(trained: Trained, config: EvaluateConfig, folder: Path, devi
         store, "doa", {**base, "doa": to_dict(config.baselines.doa)},
         lambda: train_doa(world, backbone, task, run.dynamics, config.baselines.doa, device=device),
         lambda: perception_backbone(run, world))
-    return Baselines(models["segmenter"], models["segmenter_dagger"], freeze(doa.to(device)), metrics, seconds)
+    offline = {section: sections[section] for section in STAGE_SECTIONS["offline"]}
+    ead, metrics["ead"], seconds["ead"] = trained_once(
+        store, "ead", {**offline, "ead": to_dict(config.baselines.ead)},
+        lambda: ead_defender(trained, run, config.baselines.ead, device),
+        lambda: build_defender(world, backbone, run, task.num_outputs))
+    return Baselines(models["segmenter"], models["segmenter_dagger"], freeze(doa.to(device)), ead.to(device).eval(),
+                     metrics, seconds)
 
 
 def all_defenses(trained: Trained, baselines: Baselines, config: EvaluateConfig) -> dict[str, Defense]:
     """Every defender of the benchmark by name, in `config.defenders`' order."""
     parts = defense_parts(trained, config.run, segmenter=baselines.segmenter,
-                          segmenter_dagger=baselines.segmenter_dagger, doa_backbone=baselines.doa_backbone)
+                          segmenter_dagger=baselines.segmenter_dagger, doa_backbone=baselines.doa_backbone,
+                          ead_defender=baselines.ead_defender)
     return build_defenses(config.defenders, parts)
 
 

@@ -8,6 +8,7 @@ finished. `load_trained` reads a finished run back without training.
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 from collections.abc import Callable
@@ -40,7 +41,8 @@ from reinead.world.world import World
 @dataclass
 class Trained:
     """The artefacts of the training stages and the seconds each stage took to train (also when
-    it was loaded from its checkpoint); the bank is None when a run is loaded for evaluation only."""
+    it was loaded from its checkpoint); the bank and the offline phase's defender weights (what
+    EAD starts from, `train.ead`) are None when a run is loaded for evaluation only."""
 
     world: World
     task: Task
@@ -49,6 +51,7 @@ class Trained:
     defender: ActiveDefender
     backbone_metrics: dict
     seconds: dict[str, float]
+    offline_state: dict | None = None
 
 
 def defense_parts(trained: Trained, config: RunConfig, **baselines: object) -> DefenseParts:
@@ -207,6 +210,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     generator = torch.Generator().manual_seed(config.seed + RANK_SEED_STRIDE * rank)
     torch.manual_seed(config.seed)  # the same initial defender on every rank, trained or resumed
     defender = build_defender(world, backbone, config, task.num_outputs).to(device)
+    offline_state = None
     for phase, train, phase_config in (("offline", train_offline, config.offline),
                                        ("online", train_online, config.online)):
         stage = time.perf_counter()
@@ -228,8 +232,10 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
             generator.set_state(_own(saved["generator"]))
             seconds[phase] = saved_seconds(saved)
         done(f"{phase} phase done ({seconds[phase]:.0f} s)")
+        if phase == "offline":
+            offline_state = copy.deepcopy(defender.state_dict())
     defender.eval()
-    return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds)
+    return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds, offline_state)
 
 
 

@@ -5,6 +5,7 @@ baselines:
   segmenter: {epochs: 1, views_per_instance: 2}
   segmenter_dagger: {epochs: 1, views_per_instance: 2, eot_steps: 1, eot_samples: 1}
   doa: {epochs: 1, views_per_instance: 2, pgd_steps: 1, test_views: 1}
+  ead: {iterations: 2, batch: 8}
 attacks:
   mim: {steps: 2}
   eot: {steps: 2, samples: 1}
