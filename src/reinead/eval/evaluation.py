@@ -117,12 +117,10 @@ class EvaluateConfig:
 
 @dataclass
 class Baselines:
-    """The trained baselines' models and the seconds each took to train."""
+    """The trained baselines' models, by the `DefenseParts` field each fills (those the evaluated
+    defenders need), and each one's metrics and training seconds, by its training stage."""
 
-    segmenter: PatchSegmenter
-    segmenter_dagger: PatchSegmenter
-    doa_backbone: nn.Module
-    ead_defender: ActiveDefender
+    models: dict[str, nn.Module]
     metrics: dict[str, dict]
     seconds: dict[str, float]
 
@@ -155,37 +153,42 @@ def ead_defender(trained: Trained, run: RunConfig, settings: EADConfig, device: 
 
 
 def train_baselines(trained: Trained, config: EvaluateConfig, folder: Path, device: str) -> Baselines:
-    """The segmenters, DOA's backbone and EAD's defender, trained on the run's world against its
-    frozen backbone."""
+    """The models of the baselines among `config.defenders` (the segmenters, DOA's backbone, EAD's
+    defender), trained on the run's world against its frozen backbone; each is saved with the run
+    sections it builds on (the backbone's, or the offline phase's for EAD) and its own settings."""
     run, world, task, backbone = config.run, trained.world, trained.task, trained.backbone
     sections = to_dict(run)
-    base = {section: sections[section] for section in STAGE_SECTIONS["backbone"]}  # they build on the backbone
+    after = {stage: {section: sections[section] for section in STAGE_SECTIONS[stage]}
+             for stage in ("backbone", "offline")}
+    settings = config.baselines
+
+    def segmenter(key: str) -> tuple:
+        chosen: SegmenterConfig = getattr(settings, key)
+        return (key, "backbone", lambda: train_segmenter(world, backbone, task, run.dynamics, chosen, device=device),
+                lambda: PatchSegmenter(chosen.width, chosen.levels), freeze_segmenter)
+
+    recipes = {  # stage: (the DefenseParts field, the run stage it builds on, train, build an empty one, finish)
+        "segmenter": segmenter("segmenter"),
+        "segmenter_dagger": segmenter("segmenter_dagger"),
+        "doa": ("doa_backbone", "backbone",
+                lambda: train_doa(world, backbone, task, run.dynamics, settings.doa, device=device),
+                lambda: perception_backbone(run, world), freeze),
+        "ead": ("ead_defender", "offline", lambda: ead_defender(trained, run, settings.ead, device),
+                lambda: build_defender(world, backbone, run, task.num_outputs), lambda model: model.eval()),
+    }
+    needed = {stage for name in config.defenders for stage in DEFENSES[name].stages}
     models, metrics, seconds, store = {}, {}, {}, Artefacts(folder)
-    for key in ("segmenter", "segmenter_dagger"):
-        settings: SegmenterConfig = getattr(config.baselines, key)
-        model, metrics[key], seconds[key] = trained_once(
-            store, key, {**base, key: to_dict(settings)},
-            lambda s=settings: train_segmenter(world, backbone, task, run.dynamics, s, device=device),
-            lambda s=settings: PatchSegmenter(s.width, s.levels))
-        models[key] = freeze_segmenter(model.to(device))
-    doa, metrics["doa"], seconds["doa"] = trained_once(
-        store, "doa", {**base, "doa": to_dict(config.baselines.doa)},
-        lambda: train_doa(world, backbone, task, run.dynamics, config.baselines.doa, device=device),
-        lambda: perception_backbone(run, world))
-    offline = {section: sections[section] for section in STAGE_SECTIONS["offline"]}
-    ead, metrics["ead"], seconds["ead"] = trained_once(
-        store, "ead", {**offline, "ead": to_dict(config.baselines.ead)},
-        lambda: ead_defender(trained, run, config.baselines.ead, device),
-        lambda: build_defender(world, backbone, run, task.num_outputs))
-    return Baselines(models["segmenter"], models["segmenter_dagger"], freeze(doa.to(device)), ead.to(device).eval(),
-                     metrics, seconds)
+    for stage, (part, builds_on, train, build, finish) in recipes.items():
+        if stage in needed:
+            model, metrics[stage], seconds[stage] = trained_once(
+                store, stage, {**after[builds_on], stage: to_dict(getattr(settings, stage))}, train, build)
+            models[part] = finish(model.to(device))
+    return Baselines(models, metrics, seconds)
 
 
 def all_defenses(trained: Trained, baselines: Baselines, config: EvaluateConfig) -> dict[str, Defense]:
     """Every defender of the benchmark by name, in `config.defenders`' order."""
-    parts = defense_parts(trained, config.run, segmenter=baselines.segmenter,
-                          segmenter_dagger=baselines.segmenter_dagger, doa_backbone=baselines.doa_backbone,
-                          ead_defender=baselines.ead_defender)
+    parts = defense_parts(trained, config.run, **baselines.models)
     return build_defenses(config.defenders, parts)
 
 
