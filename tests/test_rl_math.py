@@ -8,7 +8,9 @@ import pytest
 import torch
 
 from reinead.errors import ConfigError
+from reinead.tasks import Classification
 from reinead.train.gae import generalized_advantage_estimate
+from reinead.train.perception import perception_objective
 from reinead.train.ppo import normalize_advantages, policy_loss, value_loss
 from reinead.train.rewards import (
     REWARDS,
@@ -219,3 +221,18 @@ def test_normalize_advantages_by_hand():
     normalized = normalize_advantages(torch.tensor([1.0, 2.0, 3.0], dtype=D))
     torch.testing.assert_close(normalized, torch.tensor([-1.0, 0.0, 1.0], dtype=D))
     assert torch.isfinite(normalize_advantages(torch.ones(4))).all()
+
+
+def test_perception_objective_by_hand_at_every_step_and_at_the_last():
+    """Two steps, one episode, two classes: cross-entropy plus lambda times entropy, averaged over
+    the steps (algorithm 1) or taken at the last step (eq. 7)."""
+    outputs = torch.tensor([[[0.0, 0.0]], [[2.0, 0.0]]])  # T = 2 x B = 1 x K = 2
+    labels = torch.tensor([0])
+    p = 1 / (1 + math.exp(-2.0))  # softmax of (2, 0) at the label
+    last = -math.log(p) + 0.1 * -(p * math.log(p) + (1 - p) * math.log(1 - p))
+    first = math.log(2) + 0.1 * math.log(2)
+    task = Classification(2)
+    assert perception_objective(task, outputs, labels, 0.1).item() == pytest.approx((first + last) / 2, rel=1e-6)
+    assert perception_objective(task, outputs, labels, 0.1, "last").item() == pytest.approx(last, rel=1e-6)
+    with pytest.raises(ValueError, match="unknown perception steps"):
+        perception_objective(task, outputs, labels, 0.1, "first")

@@ -28,7 +28,7 @@ from reinead.train.checkpoint import Resumable, check_finite, resume_state, snap
 from reinead.train.episodes import sample_episodes
 from reinead.train.gae import generalized_advantage_estimate
 from reinead.train.oapa import PatchBank, refresh_patch_bank
-from reinead.train.perception import perception_objective
+from reinead.train.perception import PERCEPTION_STEPS, perception_objective
 from reinead.train.ppo import normalize_advantages, policy_loss, value_loss
 from reinead.train.rewards import REWARDS, compute_rewards
 from reinead.world.dynamics import OrbitDynamics
@@ -55,6 +55,8 @@ class OnlineConfig:
         clip: PPO's epsilon.
         value_weight: weight of the value loss.
         entropy_weight: lambda of J_percep.
+        perception_steps: where J_percep is taken (`train.perception`): "every" step, as
+            algorithm 1 writes it, or the "last" alone, as eq. (7) does.
         r_patch: share of episodes carrying an OAPA bank patch.
         reward: "dense" (eq. 11), "entropy" or "binary" (appendix C.10).
         kappa: the binary reward's confidence threshold.
@@ -75,6 +77,7 @@ class OnlineConfig:
     clip: float = 0.2
     value_weight: float = 0.5
     entropy_weight: float = 0.1
+    perception_steps: str = "every"
     r_patch: float = 0.8
     reward: str = "dense"
     kappa: float = 0.95
@@ -91,6 +94,9 @@ class OnlineConfig:
         check_positive(**{k: named[k] for k in ("online.lr", "online.policy_lr", "online.clip")})
         check_within(0, 1, **{k: named[k] for k in ("online.gamma", "online.gae_lambda", "online.r_patch",
                                                     "online.kappa")})
+        if self.perception_steps not in PERCEPTION_STEPS:
+            raise ConfigError(f"unknown online.perception_steps {self.perception_steps!r}; choose from "
+                              f"{', '.join(PERCEPTION_STEPS)}")
         if self.reward not in REWARDS:
             raise ConfigError(f"unknown online.reward {self.reward!r}; choose from {', '.join(REWARDS)}")
         if self.minibatches > self.batch:
@@ -153,7 +159,7 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
                                          config.clip)
                 critic = value_loss(out.value[:, :horizon], returns[:, rows].T)
                 percep = perception_objective(task, out.outputs.transpose(0, 1), episodes.labels[rows],
-                                              config.entropy_weight)
+                                              config.entropy_weight, config.perception_steps)
                 optimizer.zero_grad()
                 _apply(perception, percep)
                 _apply(policy, ppo + config.value_weight * critic)
