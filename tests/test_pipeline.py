@@ -77,7 +77,8 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stage
     # TensorBoard: the training curves of the phases the command trained, and the report's pictures
     curves, pictures = (read_events(out / "tensorboard" / kind) for kind in ("training", "report"))
     assert [step for step, _ in curves["scalars"]["online/losses/policy"]] == list(range(4))
-    assert {"episode", "view_map", "accuracy_per_step"} <= set(pictures["images"])
+    assert {"episode", "view_map", "accuracy_per_step", "visible/episode"} <= set(pictures["images"])
+    assert "<figcaption>visible/view_map</figcaption>" in (out / "report.html").read_text()
 
 
 def read_events(folder) -> dict:
@@ -396,7 +397,11 @@ def test_the_html_report_holds_every_table_and_picture_on_one_page(tmp_path):
         "| defender | Acc | EoT |\n| --- | ---: | ---: |\n| undefended | 93.1 | 80.6 |\n| rein_ead | 91.7 | 6.1 <x> |\n"
         "\n## Views of the region\n\nSome words\non two lines.\n\n| pitch | yaw 0 |\n| ---: | ---: |\n| 0 | 100 |\n")
     (tmp_path / "figures").mkdir()
-    for path in (tmp_path / "episode.png", tmp_path / "figures" / "asr_iterations.png"):
+    (tmp_path / "visible").mkdir()  # a further geometry's report: its pictures come too
+    (tmp_path / "visible" / "results.md").write_text("| defender |\n| --- |\n")
+    (tmp_path / "checkpoints").mkdir()  # no report there: nothing of it is shown
+    for path in (tmp_path / "episode.png", tmp_path / "figures" / "asr_iterations.png",
+                 tmp_path / "visible" / "view_map.png", tmp_path / "checkpoints" / "stray.png"):
         Image.new("RGB", (4, 3), (200, 10, 10)).save(path)
 
     class Page(HTMLParser):
@@ -421,6 +426,6 @@ def test_the_html_report_holds_every_table_and_picture_on_one_page(tmp_path):
     assert page.cells == ["defender", "Acc", "EoT", "undefended", "93.1", "80.6", "rein_ead", "91.7", "6.1 <x>",
                           "pitch", "yaw 0", "0", "100"]
     assert page.paragraphs == ["Some words on two lines."]
-    assert [image["alt"] for image in page.images] == ["episode", "asr_iterations"]
+    assert [image["alt"] for image in page.images] == ["episode", "asr_iterations", "visible/view_map"]
     embedded = page.images[0]["src"].removeprefix("data:image/png;base64,")
     assert base64.b64decode(embedded) == (tmp_path / "episode.png").read_bytes()

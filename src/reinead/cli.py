@@ -105,7 +105,7 @@ def finish_report(folder: Path, title: str) -> None:
     from reinead.events import write_images
 
     write_html_report(folder, title)
-    write_images({path.stem: path for path in pictures(folder)}, folder / "tensorboard" / "report")
+    write_images(pictures(folder), folder / "tensorboard" / "report")
 
 
 def check_output_folder(folder: Path) -> None:

@@ -1,8 +1,9 @@
 """`report.html`: a run's report on one self-contained page, to open offline and send to a colleague.
 
 The page holds every table and section of `results.md` (its Markdown as the report writes it:
-`##` headings, pipe tables, paragraphs) and every picture of the folder and of its `figures/`,
-embedded as data URIs, so the file stands alone. It is written beside the report by `reinead demo`
+`##` headings, pipe tables, paragraphs) and every picture of the folder, of its `figures/` and of
+the reports in its sub-folders (a demo's further geometries), embedded as data URIs, so the file
+stands alone. It is written beside the report by `reinead demo`
 and `reinead evaluate`.
 """
 
@@ -59,18 +60,23 @@ def markdown_html(text: str) -> str:
     return "\n".join(parts)
 
 
-def pictures(folder: Path) -> list[Path]:
-    """The report's pictures: its PNGs, then its figures'."""
-    return [*sorted(folder.glob("*.png")), *sorted((folder / "figures").glob("*.png"))]
+def pictures(folder: Path) -> dict[str, Path]:
+    """The report's pictures by caption: its PNGs and its figures' by name, then those of every
+    sub-folder holding a report of its own (a `results.md`: a demo's further geometry), by the
+    sub-folder and name (`visible/episode`)."""
+    own = {path.stem: path for path in [*sorted(folder.glob("*.png")), *sorted((folder / "figures").glob("*.png"))]}
+    nested = {f"{sub.name}/{caption}": path for sub in sorted(folder.iterdir())
+              if sub.is_dir() and (sub / "results.md").is_file() for caption, path in pictures(sub).items()}
+    return {**own, **nested}
 
 
 def write_html_report(folder: Path, title: str) -> Path:
     """`folder/report.html` from `folder/results.md` and the folder's pictures."""
     body = markdown_html((folder / "results.md").read_text())
     figures = "\n".join(
-        f'<figure><img alt="{html.escape(path.stem)}" src="data:image/png;base64,'
-        f'{base64.b64encode(path.read_bytes()).decode()}"><figcaption>{html.escape(path.stem)}</figcaption></figure>'
-        for path in pictures(folder))
+        f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,'
+        f'{base64.b64encode(path.read_bytes()).decode()}"><figcaption>{html.escape(caption)}</figcaption></figure>'
+        for caption, path in pictures(folder).items())
     page = (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{html.escape(title)}</title>"
             f"<style>{STYLE}</style></head>\n<body><h1>{html.escape(title)}</h1>\n{body}\n<h2>Pictures</h2>\n"
             f"{figures}\n</body></html>\n")
