@@ -73,3 +73,14 @@ def test_bench_render_prints_json_on_the_last_line():
                                                         / figures["raycast_seconds_per_batch"])
     assert figures["camera_gradient_ratio"] == pytest.approx(figures["camera_gradient_seconds_per_batch"]
                                                              / figures["texture_gradient_seconds_per_batch"])
+
+
+def test_bench_training_compares_a_ppo_round_with_an_ead_step():
+    result = reinead("bench", "training", "--json", "--batch", "4", "--runs", "1")
+    assert result.returncode == 0, result.stderr
+    figures = json.loads(result.stdout.strip().splitlines()[-1])
+    assert set(figures["seconds_per_step"]) == set(figures["peak_mib"]) == {"rein_ead", "ead"}
+    assert all(seconds > 0 for seconds in figures["seconds_per_step"].values())
+    assert figures["ead_to_rein_ead_seconds"] == pytest.approx(figures["seconds_per_step"]["ead"]
+                                                               / figures["seconds_per_step"]["rein_ead"])
+    assert "EAD step (through the camera)" in result.stdout

@@ -1,4 +1,4 @@
-"""Benchmarks that print figures: `reinead bench render | defender | attacks | scale | memory`.
+"""Benchmarks that print figures: `reinead bench render | defender | attacks | training | scale | memory`.
 
 Speed targets live here, not in the tests: a benchmark reports medians of repeated runs
 measured in one process, and the ratio of two costs measured side by side.
@@ -211,6 +211,68 @@ def bench_attacks(batch: int = 16, horizon: int = 8, iterations: int = 2) -> Att
         result = attack.run(target)
         seconds[name] = result.cost.seconds / max(1, result.cost.iterations)
     return AttackBenchmark(batch, horizon, plain[0], checkpointed[0], plain[1], checkpointed[1], seconds)
+
+
+@dataclass(frozen=True)
+class TrainingBenchmark:
+    """Figures of `bench training`: one training step of Rein-EAD's online phase (a roll-out
+    without gradients, then PPO and J_percep on the recorded episodes) against one of EAD's
+    (a roll-out that keeps the graph through every render, backpropagated through the camera):
+    the paper's comparison of their training cost and memory (appendix C.6)."""
+
+    batch: int
+    horizon: int
+    runs: int
+    seconds_per_step: dict[str, float]
+    peak_mib: dict[str, float]
+    ead_to_rein_ead_seconds: float
+
+
+def training_step(kind: str, batch: int, horizon: int, runs: int) -> tuple[float, float]:
+    """Peak MiB above the start and median seconds of one step of `kind` ("rein_ead": an online
+    round, "ead": an EAD step) on untrained networks (speed and memory do not depend on the
+    weights) of the default world; run it in a fresh process so that no earlier work has raised
+    the memory the measurement starts from."""
+    from reinead.memory import PeakMemory
+    from reinead.models.backbone import SmallCNN, freeze
+    from reinead.models.defender import ActiveDefender
+    from reinead.tasks import Classification
+    from reinead.train.ead import EADConfig, train_ead
+    from reinead.train.online import OnlineConfig, train_online
+    from reinead.world.dynamics import OrbitDynamics
+
+    torch.manual_seed(0)
+    world = World(WorldConfig(train_instances=max(1, -(-batch // 12)), test_instances=1))
+    dynamics = OrbitDynamics(horizon=horizon)
+    task = Classification(len(world.class_names))
+    backbone = freeze(SmallCNN(task.num_outputs))
+    defender = ActiveDefender(backbone.num_features, task.num_outputs, dynamics.max_step, tuple(dynamics.low),
+                              tuple(dynamics.high))
+    rng, generator = np.random.default_rng(0), torch.Generator().manual_seed(0)
+    train, config = {"rein_ead": (train_online, OnlineConfig(iterations=1, batch=batch)),
+                     "ead": (train_ead, EADConfig(iterations=1, batch=batch))}[kind]
+
+    def step() -> None:
+        train(world, backbone, defender, task, None, dynamics, horizon, config, rng, generator)
+
+    step()  # builds the scenes' ray casters before measuring
+    with PeakMemory() as memory:
+        seconds = median_seconds(step, runs)
+    return memory.mib, seconds
+
+
+def bench_training(batch: int = 64, horizon: int = 4, runs: int = 5) -> TrainingBenchmark:
+    """Seconds (median of `runs`) and peak memory of a Rein-EAD online round and of an EAD step,
+    each in its own process, at the demo's batch and horizon."""
+    import multiprocessing
+
+    figures = {}
+    with multiprocessing.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
+        for kind in ("rein_ead", "ead"):
+            figures[kind] = pool.apply(training_step, (kind, batch, horizon, runs))
+    seconds = {kind: value[1] for kind, value in figures.items()}
+    return TrainingBenchmark(batch, horizon, runs, seconds, {kind: value[0] for kind, value in figures.items()},
+                             seconds["ead"] / seconds["rein_ead"])
 
 
 @dataclass(frozen=True)

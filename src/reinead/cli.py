@@ -217,7 +217,7 @@ def command_evaluate(args: argparse.Namespace) -> None:
 
 
 def command_bench(args: argparse.Namespace) -> None:
-    from reinead.bench import bench_attacks, bench_defender, bench_memory, bench_render, bench_scale
+    from reinead.bench import bench_attacks, bench_defender, bench_memory, bench_render, bench_scale, bench_training
 
     if args.what == "defender":
         figures = bench_defender(runs=args.runs)
@@ -254,6 +254,16 @@ def command_bench(args: argparse.Namespace) -> None:
         if args.json:
             print(json.dumps(asdict(figures)))
         return
+    if args.what == "training":
+        figures = bench_training(batch=args.batch, runs=args.runs)
+        print(f"training benchmark: batch {figures.batch}, H = {figures.horizon}, median of {figures.runs} steps, "
+              "untrained networks, each in its own process")
+        for kind, label in (("rein_ead", "Rein-EAD online round (PPO)"), ("ead", "EAD step (through the camera)")):
+            print(f"  {label:32s} {figures.seconds_per_step[kind]:7.2f} s  peak {figures.peak_mib[kind]:7.0f} MiB")
+        print(f"  EAD / Rein-EAD seconds: {figures.ead_to_rein_ead_seconds:.2f}")
+        if args.json:
+            print(json.dumps(asdict(figures)))
+        return
     if args.what == "memory":
         figures = bench_memory()
         print(f"memory benchmark: {figures.scenes} distinct scenes of the demo's world rendered once each; "
@@ -265,7 +275,8 @@ def command_bench(args: argparse.Namespace) -> None:
             print(json.dumps(asdict(figures)))
         return
     if args.what != "render":
-        raise ConfigError(f"unknown benchmark {args.what!r}; choose from: render, defender, attacks, scale, memory")
+        raise ConfigError(f"unknown benchmark {args.what!r}; choose from: render, defender, attacks, training, scale, "
+                          "memory")
     result = bench_render(batch=args.batch, image_size=args.size, runs=args.runs)
     print(f"render benchmark: batch {result.batch}, {result.image_size} x {result.image_size}, "
           f"median of {result.runs} runs, {result.threads} worker threads")
@@ -349,7 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
     attack.set_defaults(run=command_attack)
 
     bench = commands.add_parser("bench", help="benchmarks that print figures")
-    bench.add_argument("what", help="what to measure: render, defender, attacks, scale or memory")
+    bench.add_argument("what", help="what to measure: render, defender, attacks, training, scale or memory")
     bench.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
     bench.add_argument("--batch", type=int, default=64)
     bench.add_argument("--size", type=int, default=64)
