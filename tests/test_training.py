@@ -88,3 +88,28 @@ def test_view_dataset_without_negatives_draws_what_it_always_drew(trained):
     view_dataset(world, task, "test", 1, dynamics, rng)
     dynamics.sample_states(reference, world.num_scenes("test"))
     assert rng.random() == reference.random()
+
+
+def test_a_checkpoint_older_than_a_setting_matches_while_the_setting_keeps_its_default(tmp_path):
+    """A stage saved before `online.perception_steps` existed is the same stage while the setting
+    is at its default ("every", what the code did before), and another config once it is not; a
+    setting the saved config has and the code lacks is another config too."""
+    from dataclasses import replace
+
+    from reinead.config import to_dict
+    from reinead.errors import ConfigError
+    from reinead.train.stages import Checkpoints
+
+    config = preset("tiny")
+    checkpoints = Checkpoints(tmp_path, config)
+    older = checkpoints.stage_config("online")
+    del older["online"]["perception_steps"]
+    checkpoints.store.save("defender_online", older, {"state": {}})
+    assert checkpoints.load("defender_online", "online") == {"state": {}, "config": older}
+    last = replace(config, online=replace(config.online, perception_steps="last"))
+    with pytest.raises(ConfigError, match="another config"):
+        Checkpoints(tmp_path, last).load("defender_online", "online")
+    removed = {**to_dict(config)["online"], "retired_setting": 1}
+    checkpoints.store.save("defender_online", {**older, "online": removed}, {"state": {}})
+    with pytest.raises(ConfigError, match="another config"):
+        checkpoints.load("defender_online", "online")

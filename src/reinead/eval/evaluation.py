@@ -46,6 +46,7 @@ from reinead.train.run_config import for_task as for_run_task
 from reinead.train.run_config import preset as run_preset
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
 from reinead.train.stages import (
+    RUN_DEFAULTS,
     STAGE_SECTIONS,
     Trained,
     build_defender,
@@ -177,7 +178,8 @@ def train_baselines(trained: Trained, config: EvaluateConfig, folder: Path, devi
                 lambda: build_defender(world, backbone, run, task.num_outputs), lambda model: model.eval()),
     }
     needed = {stage for name in config.defenders for stage in DEFENSES[name].stages}
-    models, metrics, seconds, store = {}, {}, {}, Artefacts(folder)
+    models, metrics, seconds = {}, {}, {}
+    store = Artefacts(folder, {**RUN_DEFAULTS, **to_dict(BaselinesConfig())})
     for stage, (part, builds_on, train, build, finish) in recipes.items():
         if stage in needed:
             model, metrics[stage], seconds[stage] = trained_once(

@@ -4,8 +4,10 @@ baselines' models and anything else made once and reused.
 Each artefact is a file `NAME.pt` in the store's folder holding its state, the config it was made
 with and the seconds it took; it is written atomically, so a killed run leaves it whole or absent,
 and loading one made with another config is refused, so a run never silently reuses what another
-setting made. A phase's partial checkpoints, which a resumed run restarts from, are artefacts of
-the run's store too (`train.checkpoint.Resumable`).
+setting made. A setting added to the package since an artefact was made is no other config while
+it keeps its default (`same_config`): a new setting's default is the behaviour that was there
+before it, so upgrading the package does not orphan a finished run. A phase's partial checkpoints,
+which a resumed run restarts from, are artefacts of the run's store too (`train.checkpoint.Resumable`).
 """
 
 from __future__ import annotations
@@ -20,12 +22,29 @@ from reinead.distributed import on_main
 from reinead.errors import ConfigError
 from reinead.io import load_checkpoint, write_atomically
 
+_UNKNOWN = object()
+
+
+def same_config(saved: object, current: object, defaults: object) -> bool:
+    """Whether an artefact saved with config `saved` was made with `current`: equal, except that a
+    field `saved` lacks matches when its current value is its default in `defaults` (the config's
+    structure with every default; a field it does not know matches nothing). A field `saved` has
+    and `current` lacks (a setting since removed) is a mismatch."""
+    if saved == current:
+        return True
+    if not isinstance(saved, dict) or not isinstance(current, dict) or set(saved) - set(current):
+        return False
+    known = defaults if isinstance(defaults, dict) else {}
+    return all(same_config(saved[key], value, known.get(key)) if key in saved else value == known.get(key, _UNKNOWN)
+               for key, value in current.items())
+
 
 class Artefacts:
-    """A folder of artefacts, each saved with the config it depends on."""
+    """A folder of artefacts, each saved with the config it depends on; `defaults` is that config's
+    structure with every default (`same_config`), or None to require equal configs."""
 
-    def __init__(self, folder: Path) -> None:
-        self.folder = folder
+    def __init__(self, folder: Path, defaults: dict | None = None) -> None:
+        self.folder, self.defaults = folder, defaults or {}
 
     def path(self, name: str) -> Path:
         return self.folder / f"{name}.pt"
@@ -33,7 +52,7 @@ class Artefacts:
     def matches(self, name: str, config: dict) -> bool:
         """Whether the artefact is saved and was made with this config: `load`'s check, answered
         instead of refused (what a run asks before it copies another run's artefact)."""
-        return self.path(name).is_file() and self.read(name)["config"] == config
+        return self.path(name).is_file() and same_config(self.read(name)["config"], config, self.defaults)
 
     def read(self, name: str, keys: tuple[str, ...] = ()) -> dict:
         """The saved artefact, whatever config made it (with `keys` and its config required), or a
@@ -42,7 +61,7 @@ class Artefacts:
 
     def checked(self, name: str, state: dict, config: dict) -> dict:
         """The artefact's state read by `read`, refused when another config made it."""
-        if state["config"] != config:
+        if not same_config(state["config"], config, self.defaults):
             raise ConfigError(f"{self.path(name)} was made with another config: use another output folder or delete it")
         return state
 

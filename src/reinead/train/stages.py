@@ -75,13 +75,18 @@ STAGE_SECTIONS = {
 }
 
 
+RUN_DEFAULTS = to_dict(RunConfig())
+"""Every section of `RunConfig` at its defaults: what a setting a checkpoint predates is taken to
+have been (`train.artefacts.same_config`)."""
+
+
 class Checkpoints:
     """The run's checkpoint folder, an artefact store (`train.artefacts`) whose artefacts are the
     stages, each saved with the parts of the config it depends on (`STAGE_SECTIONS`), so a run
     with other settings for later stages reuses the earlier ones."""
 
     def __init__(self, folder: Path, config: RunConfig) -> None:
-        self.store, self.config = Artefacts(folder), to_dict(config)
+        self.store, self.config = Artefacts(folder, RUN_DEFAULTS), to_dict(config)
 
     def path(self, name: str) -> Path:
         return self.store.path(name)
@@ -244,7 +249,7 @@ def share_stages(source: Path, target: Path, config: RunConfig) -> None:
     run in `target` when they were made with the settings `config` gives those stages, so runs
     that differ only in later stages (the ablation's variants) train them once. A copied offline
     stage carries its random generators, so the online phase continues exactly as after training."""
-    mine, theirs = Checkpoints(target / "checkpoints", config), Artefacts(source / "checkpoints")
+    mine, theirs = Checkpoints(target / "checkpoints", config), Artefacts(source / "checkpoints", RUN_DEFAULTS)
     for name, stage in (("backbone", "backbone"), ("patch_bank", "patch_bank"), ("defender_offline", "offline")):
         path = theirs.path(name)
         if not mine.path(name).is_file() and theirs.matches(name, mine.stage_config(stage)):
