@@ -113,3 +113,29 @@ def test_a_checkpoint_older_than_a_setting_matches_while_the_setting_keeps_its_d
     checkpoints.store.save("defender_online", {**older, "online": removed}, {"state": {}})
     with pytest.raises(ConfigError, match="another config"):
         checkpoints.load("defender_online", "online")
+
+
+@pytest.mark.parametrize("attack", ["usp", "full_pipeline"])
+def test_the_bank_refresh_remakes_count_patches_that_the_defender_finds_harder(trained_run, attack):
+    """`count` patches are re-made against the defender, the rest and every scene index kept, and
+    the defender's loss at its last step (from the front, its own policy) is higher on the new
+    patches than on plain grey ones of the same scenes."""
+    from reinead.train.oapa import refresh_patch_bank
+
+    trained, defenses = trained_run
+    bank, defense = trained.bank, defenses["rein_ead"]
+    refreshed = refresh_patch_bank(bank, trained.world, defense, 6, 5, np.random.default_rng(0),
+                                   torch.Generator().manual_seed(0), attack)
+    changed = (refreshed.patches != bank.patches).flatten(1).any(1)
+    assert int(changed.sum()) == 6 and torch.equal(refreshed.scenes, bank.scenes)
+    rows = changed.nonzero()[:, 0]
+    scenes = [trained.world.scene("train", int(i)) for i in bank.scenes[rows]]
+    labels = defense.task.labels(trained.world, "train")[bank.scenes[rows]]
+    front = np.zeros((len(rows), 2))
+
+    def final_loss(patches: torch.Tensor) -> float:
+        with torch.no_grad():
+            outputs = defense.predict(scenes, patches, front)[-1]
+        return defense.task.loss(outputs, labels).mean().item()
+
+    assert final_loss(refreshed.patches[rows]) > final_loss(torch.full_like(refreshed.patches[rows], 0.5))

@@ -131,16 +131,18 @@ def build_patch_bank(world: World, backbone: Backbone, task: Task, dynamics: Orb
 
 
 def refresh_patch_bank(bank: PatchBank, world: World, defense: Defense, count: int, steps: int,
-                       rng: np.random.Generator, generator: torch.Generator) -> PatchBank:
-    """Re-make `count` random bank patches by USP against the current defender (an option
-    beyond the paper: the bank follows the defender instead of staying what the backbone
-    alone is weak to). Each patch is attacked from its scene's first views near the front."""
+                       rng: np.random.Generator, generator: torch.Generator, attack: str = "usp") -> PatchBank:
+    """Re-make `count` random bank patches against the current defender (an option beyond the
+    paper: the bank follows the defender instead of staying what the backbone alone is weak to),
+    by `attack`: "usp" (the final loss over uniform random trajectories) or "full_pipeline"
+    (along the defender's own trajectory, so the patches learn to steer its policy). Each patch
+    is attacked from its scene's first views near the front."""
     rows = rng.choice(len(bank.patches), size=min(count, len(bank.patches)), replace=False)
     indices = bank.scenes[rows].numpy()
     target = AttackTarget(defense, [world.scene("train", int(i)) for i in indices],
                           defense.task.labels(world, "train")[torch.from_numpy(indices)],
                           defense.dynamics.initial_states(rng, len(rows)), world.patch_mask(), generator)
-    result = create_attack("usp", steps=steps, samples=1).run(target, world.config.patch_texture_size)
+    result = create_attack(attack, steps=steps, samples=1).run(target, world.config.patch_texture_size)
     patches, losses = bank.patches.clone(), bank.losses.clone()
     patches[torch.from_numpy(rows)] = result.patches
     losses[torch.from_numpy(rows)] = result.objective

@@ -34,6 +34,9 @@ from reinead.train.rewards import REWARDS, compute_rewards
 from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
+REFRESH_ATTACKS = ("usp", "full_pipeline")
+"""The attacks the bank refresh may make its patches with (`train.oapa.refresh_patch_bank`)."""
+
 
 @dataclass(frozen=True)
 class OnlineConfig:
@@ -64,6 +67,9 @@ class OnlineConfig:
             `refresh_count` bank patches by USP (`refresh_steps` steps) against the current
             defender. Refreshed patches live in this phase only (a resumed run starts again
             from the OAPA bank).
+        refresh_attack: how the refresh makes its patches (`REFRESH_ATTACKS`): "usp" over
+            uniform random trajectories, or "full_pipeline" along the defender's own, which
+            steers its policy.
     """
 
     iterations: int = 100
@@ -84,6 +90,7 @@ class OnlineConfig:
     refresh_every: int = 0
     refresh_count: int = 128
     refresh_steps: int = 10
+    refresh_attack: str = "usp"
 
     def __post_init__(self) -> None:
         named = {f"online.{key}": value for key, value in vars(self).items()}
@@ -94,6 +101,9 @@ class OnlineConfig:
         check_positive(**{k: named[k] for k in ("online.lr", "online.policy_lr", "online.clip")})
         check_within(0, 1, **{k: named[k] for k in ("online.gamma", "online.gae_lambda", "online.r_patch",
                                                     "online.kappa")})
+        if self.refresh_attack not in REFRESH_ATTACKS:
+            raise ConfigError(f"unknown online.refresh_attack {self.refresh_attack!r}; choose from "
+                              f"{', '.join(REFRESH_ATTACKS)}")
         if self.perception_steps not in PERCEPTION_STEPS:
             raise ConfigError(f"unknown online.perception_steps {self.perception_steps!r}; choose from "
                               f"{', '.join(PERCEPTION_STEPS)}")
@@ -139,7 +149,7 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
         if bank is not None and config.refresh_every and iteration % config.refresh_every == 0:
             defense = ReinEAD(Embodiment(world, backbone, task, dynamics), defender, horizon)
             bank = refresh_patch_bank(bank, world, defense, config.refresh_count, config.refresh_steps, rng,
-                                      generator)
+                                      generator, config.refresh_attack)
         episodes = sample_episodes(world, task, bank, share(config.batch), config.r_patch, dynamics, rng)
         with torch.no_grad():
             trajectory = rollout(world, backbone, defender, episodes.scenes, episodes.patches,
