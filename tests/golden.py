@@ -4,9 +4,9 @@ A structural change (moving modules, splitting files) must not change a number. 
 the tiny demo of every task and the tiny evaluation twice, once from a copy of `--base` (its
 committed files, `git archive`) and once from the working tree, each with its own `src` first on
 the import path and the same seeds, then compares their `results.json` field by field. Timings
-and memory (seconds, attack_seconds, inference_ms, training_seconds, peak_memory_mb) differ from run to run and
-are left out. It prints the
-first differences and exits non-zero when there are any:
+and memory (seconds, attack_seconds, inference_ms, training_seconds, training_peak_mib,
+peak_memory_mb) differ from run to run and are left out. It prints the first differences and exits
+non-zero when there are any:
 
     .venv/bin/python tests/golden.py --base HEAD~1      # about 7 minutes on 2 cores
 
@@ -35,7 +35,7 @@ RUNS = {
 }
 """The runs compared, by the name of their output folder, as `reinead` arguments run in the folder
 of the outputs (the evaluation reuses the tiny demo's stages, as a user's would)."""
-TIMINGS = ("seconds", "attack_seconds", "inference_ms", "training_seconds", "peak_memory_mb")
+TIMINGS = ("seconds", "attack_seconds", "inference_ms", "training_seconds", "training_peak_mib", "peak_memory_mb")
 
 
 def run_all(source: Path, out: Path) -> dict[str, dict]:

@@ -321,7 +321,9 @@ def test_evaluate_writes_every_defender_and_resumes(tiny_evaluation):
         assert set(figures["asr"]) == {"eot", "usp", "policy", "adaptive_worst", "worst_case"}
         assert figures["asr"]["adaptive_worst"] >= max(figures["asr"]["usp"], figures["asr"]["policy"])
     assert report["defenders"]["random_movement"]["asr_std"]["eot"] >= 0
-    assert set(report["overhead"]["rein_ead"]) == {"parameters", "training_seconds", "inference_ms"}
+    assert set(report["overhead"]["rein_ead"]) == {"parameters", "training_seconds", "training_peak_mib",
+                                                   "inference_ms"}
+    assert all(0 <= row["training_peak_mib"] < 1e5 for row in report["overhead"].values())  # measured, not NaN
     assert report["sweeps"]["patch_shape"]["settings"] == ["star"]
     for name in ("loss_landscape", "asr_patch_fraction", "asr_patch_shape", "asr_iterations"):
         assert (tiny_evaluation / "figures" / f"{name}.png").is_file(), name

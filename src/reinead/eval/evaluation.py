@@ -53,6 +53,7 @@ from reinead.train.stages import (
     defense_parts,
     perception_backbone,
     reusable,
+    saved_peak,
     train_stages,
 )
 from reinead.world.patch import SHAPES
@@ -119,17 +120,18 @@ class EvaluateConfig:
 @dataclass
 class Baselines:
     """The trained baselines' models, by the `DefenseParts` field each fills (those the evaluated
-    defenders need), and each one's metrics and training seconds, by its training stage."""
+    defenders need), and each one's metrics, training seconds and peak MiB, by its training stage."""
 
     models: dict[str, nn.Module]
     metrics: dict[str, dict]
     seconds: dict[str, float]
+    peak_mib: dict[str, float]
 
 
 def trained_once(store: Artefacts, name: str, config: dict, train: Callable[[], tuple[nn.Module, dict]],
-                 build: Callable[[], nn.Module]) -> tuple[nn.Module, dict, float]:
-    """A baseline's model, its metrics and its training seconds, from the store when it was made
-    with `config`, else trained (by rank 0 of a distributed run) and saved there first."""
+                 build: Callable[[], nn.Module]) -> tuple[nn.Module, dict, float, float]:
+    """A baseline's model, its metrics, its training seconds and peak MiB, from the store when it
+    was made with `config`, else trained (by rank 0 of a distributed run) and saved there first."""
     def make() -> dict:
         model, metrics = train()
         return {"state": model.state_dict(), "metrics": metrics}
@@ -137,7 +139,7 @@ def trained_once(store: Artefacts, name: str, config: dict, train: Callable[[], 
     saved = store.made_once(name, config, make, ("state", "metrics", "seconds"))
     model = build()
     load_state(model, saved["state"], store.path(name), f"{name} checkpoint")
-    return model, saved["metrics"], saved["seconds"]
+    return model, saved["metrics"], saved["seconds"], saved_peak(saved)
 
 
 def ead_defender(trained: Trained, run: RunConfig, settings: EADConfig, device: str) -> tuple[ActiveDefender, dict]:
@@ -178,14 +180,14 @@ def train_baselines(trained: Trained, config: EvaluateConfig, folder: Path, devi
                 lambda: build_defender(world, backbone, run, task.num_outputs), lambda model: model.eval()),
     }
     needed = {stage for name in config.defenders for stage in DEFENSES[name].stages}
-    models, metrics, seconds = {}, {}, {}
+    models, metrics, seconds, peaks = {}, {}, {}, {}
     store = Artefacts(folder, {**RUN_DEFAULTS, **to_dict(BaselinesConfig())})
     for stage, (part, builds_on, train, build, finish) in recipes.items():
         if stage in needed:
-            model, metrics[stage], seconds[stage] = trained_once(
+            model, metrics[stage], seconds[stage], peaks[stage] = trained_once(
                 store, stage, {**after[builds_on], stage: to_dict(getattr(settings, stage))}, train, build)
             models[part] = finish(model.to(device))
-    return Baselines(models, metrics, seconds)
+    return Baselines(models, metrics, seconds, peaks)
 
 
 def all_defenses(trained: Trained, baselines: Baselines, config: EvaluateConfig) -> dict[str, Defense]:
@@ -212,17 +214,21 @@ def inference_ms(defense: Defense, data: HeldOutScenes, runs: int = 3) -> float:
     return 1000 * statistics.median(times[1:]) / len(data.labels)
 
 
-def training_seconds(name: str, trained: Trained, baselines: Baselines) -> float:
-    """What the defender took to train: the shared backbone plus its own stages."""
-    seconds = {**trained.seconds, **baselines.seconds}
-    return seconds["backbone"] + sum(seconds[stage] for stage in DEFENSES[name].stages)
+def training_cost(name: str, trained: Trained, baselines: Baselines) -> dict[str, float]:
+    """What the defender took to train: the seconds of the shared backbone and its own stages, and
+    the largest peak memory among them (MiB above each stage's start, `reinead.memory`)."""
+    seconds, peaks = {**trained.seconds, **baselines.seconds}, {**trained.peak_mib, **baselines.peak_mib}
+    stages = ("backbone", *DEFENSES[name].stages)
+    return {"training_seconds": sum(seconds[stage] for stage in stages),
+            "training_peak_mib": max(peaks.get(stage, float("nan")) for stage in stages)}
 
 
 def overhead_table(rows: dict[str, dict[str, float]]) -> str:
     """The computational overhead table of appendix C.6, measured here."""
-    lines = ["| defender | parameters | training (s) | inference (ms / instance) |", "| --- | ---: | ---: | ---: |"]
-    lines += [f"| {name} | {row['parameters']:,} | {row['training_seconds']:.0f} | {row['inference_ms']:.2f} |"
-              for name, row in rows.items()]
+    lines = ["| defender | parameters | training (s) | training peak (MiB) | inference (ms / instance) |",
+             "| --- | ---: | ---: | ---: | ---: |"]
+    lines += [f"| {name} | {row['parameters']:,} | {row['training_seconds']:.0f} | {row['training_peak_mib']:.0f} | "
+              f"{row['inference_ms']:.2f} |" for name, row in rows.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -309,7 +315,7 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
         extra["sweeps"] = sweeps(list(defenses.values()), data, config, folder / "sweeps", log)
     if not ranks().main:  # rank 0 writes the report
         return {"table": "", "results": results, "seconds": {"total": time.perf_counter() - start}}
-    overhead = {name: {"parameters": parameter_count(d), "training_seconds": training_seconds(name, trained, baselines),
+    overhead = {name: {"parameters": parameter_count(d), **training_cost(name, trained, baselines),
                        "inference_ms": inference_ms(d, data)} for name, d in defenses.items()}
     seconds = {"total": time.perf_counter() - start, "training": {**trained.seconds, **baselines.seconds}}
     meta = {"task": config.run.task, **extra, "overhead": overhead, "baselines": baselines.metrics,

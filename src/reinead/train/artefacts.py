@@ -2,12 +2,14 @@
 baselines' models and anything else made once and reused.
 
 Each artefact is a file `NAME.pt` in the store's folder holding its state, the config it was made
-with and the seconds it took; it is written atomically, so a killed run leaves it whole or absent,
-and loading one made with another config is refused, so a run never silently reuses what another
-setting made. A setting added to the package since an artefact was made is no other config while
-it keeps its default (`same_config`): a new setting's default is the behaviour that was there
-before it, so upgrading the package does not orphan a finished run. A phase's partial checkpoints,
-which a resumed run restarts from, are artefacts of the run's store too (`train.checkpoint.Resumable`).
+with, the seconds it took and the peak memory it took (`reinead.memory.PeakMemory`, the process's
+resident memory above what it held before: the CPU's); it is written atomically, so a killed run
+leaves it whole or absent, and loading one made with another config is refused, so a run never
+silently reuses what another setting made. A setting added to the package since an artefact was
+made is no other config while it keeps its default (`same_config`): a new setting's default is
+the behaviour that was there before it, so upgrading the package does not orphan a finished run.
+A phase's partial checkpoints, which a resumed run restarts from, are artefacts of the run's
+store too (`train.checkpoint.Resumable`).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import torch
 from reinead.distributed import on_main
 from reinead.errors import ConfigError
 from reinead.io import load_checkpoint, write_atomically
+from reinead.memory import PeakMemory
 
 _UNKNOWN = object()
 
@@ -70,10 +73,12 @@ class Artefacts:
         one made with another config."""
         return self.checked(name, self.read(name, keys), config) if self.path(name).is_file() else None
 
-    def save(self, name: str, config: dict, state: dict, seconds: float | None = None) -> None:
-        """Save the state with the config it was made with and the seconds it took to make (when
-        they are known: a phase's partial state has none)."""
-        data = {**state, "config": config, **({} if seconds is None else {"seconds": seconds})}
+    def save(self, name: str, config: dict, state: dict, seconds: float | None = None,
+             peak_mib: float | None = None) -> None:
+        """Save the state with the config it was made with and the seconds and peak MiB it took to
+        make (when they are known: a phase's partial state has neither)."""
+        costs = {key: value for key, value in (("seconds", seconds), ("peak_mib", peak_mib)) if value is not None}
+        data = {**state, "config": config, **costs}
         write_atomically(self.path(name), lambda target: torch.save(data, target))
 
     def made_once(self, name: str, config: dict, make: Callable[[], dict], keys: tuple[str, ...] = ()) -> dict:
@@ -81,7 +86,12 @@ class Artefacts:
         saves it first (`make` returns the state), and every rank reads the saved one."""
         saved = self.load(name, config, keys)
         if saved is None:
-            start = time.perf_counter()
-            on_main(lambda: self.save(name, config, make(), time.perf_counter() - start))
+            def make_and_save() -> None:
+                start = time.perf_counter()
+                with PeakMemory() as memory:
+                    state = make()
+                self.save(name, config, state, time.perf_counter() - start, memory.mib)
+
+            on_main(make_and_save)
             saved = self.load(name, config, keys)
         return saved

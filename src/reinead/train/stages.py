@@ -12,7 +12,7 @@ import copy
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,7 @@ from reinead.distributed import gather, on_main, ranks
 from reinead.errors import ConfigError, warn
 from reinead.events import write_scalars
 from reinead.io import load_checkpoint, load_state, write_atomically
+from reinead.memory import PeakMemory
 from reinead.models.backbone import Backbone, create_backbone, freeze
 from reinead.models.defender import ActiveDefender
 from reinead.tasks import Task, create_task
@@ -40,9 +41,10 @@ from reinead.world.world import World
 
 @dataclass
 class Trained:
-    """The artefacts of the training stages and the seconds each stage took to train (also when
-    it was loaded from its checkpoint); the bank and the offline phase's defender weights (what
-    EAD starts from, `train.ead`) are None when a run is loaded for evaluation only."""
+    """The artefacts of the training stages and the seconds and peak MiB each stage took to train
+    (also when it was loaded from its checkpoint; NaN for checkpoints older than that record); the
+    bank and the offline phase's defender weights (what EAD starts from, `train.ead`) are None when
+    a run is loaded for evaluation only."""
 
     world: World
     task: Task
@@ -52,6 +54,7 @@ class Trained:
     backbone_metrics: dict
     seconds: dict[str, float]
     offline_state: dict | None = None
+    peak_mib: dict[str, float] = field(default_factory=dict)
 
 
 def defense_parts(trained: Trained, config: RunConfig, **baselines: object) -> DefenseParts:
@@ -99,9 +102,9 @@ class Checkpoints:
         """The stage's saved state, or None; refuses one made with other settings."""
         return self.store.load(name, self.stage_config(stage))
 
-    def save(self, name: str, stage: str, state: dict, seconds: float) -> None:
-        """Save a stage's state with its config and the seconds it took to make."""
-        self.store.save(name, self.stage_config(stage), state, seconds)
+    def save(self, name: str, stage: str, state: dict, seconds: float, peak_mib: float) -> None:
+        """Save a stage's state with its config and the seconds and peak MiB it took to make."""
+        self.store.save(name, self.stage_config(stage), state, seconds, peak_mib)
 
     def made_once(self, name: str, stage: str, make: Callable[[], dict]) -> dict:
         """The stage's saved state, made (by rank 0) and saved first when it is missing."""
@@ -122,6 +125,11 @@ def _own(saved: object) -> object:
 def saved_seconds(saved: dict) -> float:
     """How long a checkpointed stage took to train (NaN for checkpoints older than that record)."""
     return float(saved.get("seconds", float("nan")))
+
+
+def saved_peak(saved: dict) -> float:
+    """The peak MiB a checkpointed stage took to train (NaN for checkpoints older than that record)."""
+    return float(saved.get("peak_mib", float("nan")))
 
 
 def restore_backbone(saved: dict, config: RunConfig, world: World, device: str) -> tuple[Task, Backbone, dict]:
@@ -192,13 +200,14 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     world = World(config.world, config.cache_capacity)
     pretraining = create_task(config.task, world)
     seconds: dict[str, float] = {}
+    peaks: dict[str, float] = {}
 
     def make_backbone() -> dict:
         made, metrics = train_backbone(world, pretraining, config.dynamics, config.backbone, record, device)
         return {"state": made.state_dict(), "metrics": metrics}
 
     saved = checkpoints.made_once("backbone", "backbone", make_backbone)
-    seconds["backbone"] = saved_seconds(saved)
+    seconds["backbone"], peaks["backbone"] = saved_seconds(saved), saved_peak(saved)
     task, backbone, backbone_metrics = restore_backbone(saved, config, world, device)
     done(f"backbone: clean single-view {pretraining.held_out_split} accuracy "
         f"{100 * backbone_metrics['clean_test_accuracy']:.1f} % "
@@ -206,7 +215,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     saved = checkpoints.made_once("patch_bank", "patch_bank", lambda: {"bank": build_patch_bank(
         world, backbone, task, config.dynamics, config.oapa).state()})
     bank = PatchBank(**saved["bank"])
-    seconds["oapa"] = saved_seconds(saved)
+    seconds["oapa"], peaks["oapa"] = saved_seconds(saved), saved_peak(saved)
     done(f"OAPA: {len(bank.patches)} {bank.attack} patches, mean backbone loss {bank.losses.mean():.2f} "
         f"({seconds['oapa']:.0f} s)")
 
@@ -223,24 +232,25 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
         if saved is None:
             partial = Resumable(checkpoints.store, f"{phase}_partial", partial_every(phase_config.iterations),
                                 checkpoints.stage_config(phase))
-            train(world, backbone, defender, task, bank, config.dynamics, config.dynamics.horizon, phase_config,
-                  rng, generator, record, partial)
-            seconds[phase] = time.perf_counter() - stage
+            with PeakMemory() as memory:
+                train(world, backbone, defender, task, bank, config.dynamics, config.dynamics.horizon, phase_config,
+                      rng, generator, record, partial)
+            seconds[phase], peaks[phase] = time.perf_counter() - stage, memory.mib
             state = {"state": defender.state_dict(), "rng": gather([rng.bit_generator.state]),
                      "generator": gather([generator.get_state()])}
             on_main(lambda state=state, phase=phase, partial=partial: (
-                checkpoints.save(f"defender_{phase}", phase, state, seconds[phase]),
+                checkpoints.save(f"defender_{phase}", phase, state, seconds[phase], peaks[phase]),
                 partial.path.unlink(missing_ok=True)))
         else:
             defender.load_state_dict(saved["state"])
             rng.bit_generator.state = _own(saved["rng"])
             generator.set_state(_own(saved["generator"]))
-            seconds[phase] = saved_seconds(saved)
+            seconds[phase], peaks[phase] = saved_seconds(saved), saved_peak(saved)
         done(f"{phase} phase done ({seconds[phase]:.0f} s)")
         if phase == "offline":
             offline_state = copy.deepcopy(defender.state_dict())
     defender.eval()
-    return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds, offline_state)
+    return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds, offline_state, peaks)
 
 
 
