@@ -12,6 +12,7 @@ import torch
 
 from conftest import DETECTION_RUN
 from reinead.config import from_dict
+from reinead.defenses.registry import DEMO_DEFENSES
 from reinead.tasks import Detection, create_task
 from reinead.tasks.detection import average_precision, box_iou, decode
 from reinead.world.world import World, WorldConfig
@@ -90,8 +91,7 @@ def test_demo_detection_runs_and_beats_a_box_in_the_middle(tmp_path, seed_stages
                  "--set", "online.iterations=2"]) == 0
     results = json.loads((out / "results.json").read_text())
     defenders = results["defenders"]
-    assert set(defenders) == {"undefended", "random_movement", "rein_ead_single_view", "rein_ead_random",
-                             "rein_ead_sweep", "rein_ead"}
+    assert set(defenders) == set(DEMO_DEFENSES)
     for entry in defenders.values():
         assert set(entry["ap"]) == {"eot", "uap", "sib", "advcat", "usp"}
         assert 0.0 <= entry["clean_ap"] <= 1.0

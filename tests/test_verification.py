@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from reinead.defenses.registry import DEMO_DEFENSES
 from reinead.errors import ConfigError
 from reinead.eval.scenes import held_out_scenes
 from reinead.eval.verification import impostors
@@ -138,8 +139,7 @@ def test_demo_verification_runs_and_learns_above_chance(tmp_path, seed_stages):
     results = json.loads((out / "results.json").read_text())
     assert results["task"] == "verification"
     defenders = results["defenders"]
-    assert set(defenders) == {"undefended", "random_movement", "rein_ead_single_view", "rein_ead_random",
-                             "rein_ead_sweep", "rein_ead"}
+    assert set(defenders) == set(DEMO_DEFENSES)
     for entry in defenders.values():
         assert set(entry["asr"]) == {f"{mode}_{attack}" for mode in ("impersonation", "dodging")
                                      for attack in ("mim", "eot", "usp", "worst_case")}

@@ -86,15 +86,17 @@ DEFENSES: dict[str, Registered] = {
     "rein_ead_single_view": _rein_ead("rein_ead_single_view", moves=False),
     "rein_ead_random": _rein_ead("rein_ead_random", moves=True, policy="uniform"),
     "rein_ead_sweep": _rein_ead("rein_ead_sweep", moves=True, policy="sweep"),
+    "rein_ead_sampled": _rein_ead("rein_ead_sampled", moves=True, policy="sample"),
     "rein_ead": _rein_ead("rein_ead", moves=True),
 }
 """The defenders of the paper's tables, in their order: undefended, random movement, the passive
 baselines, EAD (the same architecture trained by backpropagation through the camera,
 `train.ead`), and Rein-EAD with the controls of its policy (the same perception model standing
-still, moving by uniform random actions, sweeping to the region's edge)."""
+still, moving by uniform random actions, sweeping to the region's edge, and the learned policy
+sampling its actions instead of taking their mean)."""
 
 DEMO_DEFENSES = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
-                 "rein_ead")
+                 "rein_ead_sampled", "rein_ead")
 """The defenders a run alone can build (no baseline trained): the demo's and `reinead attack`'s."""
 
 

@@ -7,7 +7,7 @@ from reinead.defenses.base import Defense, Embodiment, Response
 from reinead.models.defender import ActiveDefender
 from reinead.rollout import rollout
 
-TEST_POLICIES = ("mean", "uniform", "sweep")
+TEST_POLICIES = ("mean", "sample", "uniform", "sweep")
 
 
 class ReinEAD(Defense):
@@ -16,7 +16,9 @@ class ReinEAD(Defense):
     the perception model moves at random instead (the "perception model only" row of the
     ablation), which makes the defender stochastic; with `policy="sweep"` it turns to the
     region's edge at full speed (`rollout.sweep_actions`). Both are the policy-free controls that
-    tell what the learned policy adds to the same perception model."""
+    tell what the learned policy adds to the same perception model. With `policy="sample"` the
+    learned policy draws its actions around its mean with its fixed std, a_t ~ pi(b_t), as the
+    paper writes the policy: a trajectory an attacker cannot know in advance."""
 
     def __init__(self, body: Embodiment, defender: ActiveDefender, horizon: int,
                  name: str = "rein_ead", policy: str = "mean") -> None:
@@ -24,7 +26,7 @@ class ReinEAD(Defense):
         if policy not in TEST_POLICIES:
             raise ValueError(f"unknown test policy {policy!r}; choose from {TEST_POLICIES}")
         self.defender, self.horizon, self.name, self.policy = defender, horizon, name, policy
-        self.stochastic = policy == "uniform"
+        self.stochastic = policy in ("uniform", "sample")
 
     @property
     def perception_key(self) -> object:
