@@ -160,3 +160,22 @@ def test_shape_errors() -> None:
         model(features[..., :-1], states, actions)
     with pytest.raises(ValueError, match="states"):
         model.step(features[:, 0], states[:, 0, :1], actions[:, 0])
+
+
+def test_a_learned_std_starts_at_action_std_is_a_policy_parameter_and_learns() -> None:
+    """With `learn_std` the std is a parameter of the policy group, starting where the fixed one
+    is; raising the log-probability of actions far from the mean widens it."""
+    torch.manual_seed(0)
+    config = DefenderConfig(transformer=TransformerConfig(d_model=32, layers=2, heads=4), learn_std=True)
+    model = ActiveDefender(D, K, MAX_STEP, LOW, HIGH, config)
+    mean = torch.zeros(1, 2)
+    torch.testing.assert_close(model.action_distribution(mean).stddev, torch.tensor([[3.0, 1.5]]))
+    assert any(p is model.log_std for p in model.policy_parameters())
+    groups = [model.policy_parameters(), model.perception_parameters(), model.value_parameters()]
+    assert sum(len(g) for g in groups) == len(list(model.parameters()))
+    optimizer = torch.optim.SGD([model.log_std], lr=0.1)
+    for _ in range(5):
+        optimizer.zero_grad()
+        (-model.log_prob(mean, torch.tensor([[9.0, 4.5]]))).sum().backward()  # 3 stds out
+        optimizer.step()
+    assert torch.all(model.action_distribution(mean).stddev > torch.tensor([[3.0, 1.5]]))

@@ -10,6 +10,7 @@ runs the backbone and passes features.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -28,7 +29,12 @@ class DefenderConfig:
     transformer: TransformerConfig = field(default_factory=TransformerConfig)
     """Size of the causal transformer that fuses the steps."""
     action_std: float = 0.3
-    """Fixed exploration std of the action distribution, as a fraction of the per-step bound."""
+    """Exploration std of the action distribution, as a fraction of the per-step bound: fixed, as
+    the paper's Gaussian policy, or where `learn_std` is set, the learned std's start."""
+    learn_std: bool = False
+    """Beyond the paper: the std (one per action dimension) is a parameter of the policy that PPO
+    learns with the mean, so the policy may keep the randomness an attacker who knows its
+    trajectory cannot plan for (`rein_ead_sampled`)."""
     head_hidden: int = 128
     """Hidden width of the action and value MLP heads."""
 
@@ -99,6 +105,8 @@ class ActiveDefender(nn.Module):
         self.task_head = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, num_outputs))
         self.action_head = nn.Sequential(nn.Linear(d, h), nn.GELU(), nn.Linear(h, 2))
         self.value_head = nn.Sequential(nn.Linear(d, h), nn.GELU(), nn.Linear(h, 1))
+        if config.learn_std:  # log of the std as a fraction of max_step
+            self.log_std = nn.Parameter(torch.full((2,), math.log(config.action_std)))
 
     def embed(self, features: Tensor, states: Tensor, previous_actions: Tensor) -> Tensor:
         """Tokens from features ... x D, states ... x 2 and previous actions ... x 2 (degrees) -> ... x d."""
@@ -147,11 +155,13 @@ class ActiveDefender(nn.Module):
         return self._heads(h), cache
 
     def action_distribution(self, action_mean: Tensor) -> Normal:
-        """Normal over actions (degrees) around action_mean (... x 2), std = action_std * max_step (fixed).
+        """Normal over actions (degrees) around action_mean (... x 2), std = action_std * max_step
+        (fixed, or learned from there: `DefenderConfig.learn_std`).
 
         Sampled actions may exceed the bound; the environment clips them.
         """
-        std = (self.config.action_std * self.max_step).expand_as(action_mean)
+        fraction = self.log_std.exp() if self.config.learn_std else self.config.action_std
+        std = (fraction * self.max_step).expand_as(action_mean)
         return Normal(action_mean, std, validate_args=False)  # a NaN flows on to the loss, which stops the phase
 
     def log_prob(self, action_mean: Tensor, actions: Tensor) -> Tensor:
@@ -159,8 +169,8 @@ class ActiveDefender(nn.Module):
         return self.action_distribution(action_mean).log_prob(actions).sum(-1)
 
     def policy_parameters(self) -> list[nn.Parameter]:
-        """The action head's parameters."""
-        return list(self.action_head.parameters())
+        """The action head's parameters (and the learned std's, `DefenderConfig.learn_std`)."""
+        return list(self.action_head.parameters()) + ([self.log_std] if self.config.learn_std else [])
 
     def value_parameters(self) -> list[nn.Parameter]:
         """The value head's parameters."""

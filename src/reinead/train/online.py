@@ -68,8 +68,8 @@ class OnlineConfig:
             defender. Refreshed patches live in this phase only (a resumed run starts again
             from the OAPA bank).
         refresh_attack: how the refresh makes its patches (`REFRESH_ATTACKS`): "usp" over
-            uniform random trajectories, or "full_pipeline" along the defender's own, which
-            steers its policy.
+            uniform random trajectories, or "full_pipeline" along the defender's own as this
+            phase samples them, which learns to steer its policy.
     """
 
     iterations: int = 100
@@ -147,7 +147,8 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
     start = resume_state(resumable, defender, optimizer, rng, generator)
     for iteration in progress(range(start, config.iterations), "online phase"):
         if bank is not None and config.refresh_every and iteration % config.refresh_every == 0:
-            defense = ReinEAD(Embodiment(world, backbone, task, dynamics), defender, horizon)
+            # the defender as this phase rolls it out, sampling its actions (USP draws its own)
+            defense = ReinEAD(Embodiment(world, backbone, task, dynamics), defender, horizon, policy="sample")
             bank = refresh_patch_bank(bank, world, defense, config.refresh_count, config.refresh_steps, rng,
                                       generator, config.refresh_attack)
         episodes = sample_episodes(world, task, bank, share(config.batch), config.r_patch, dynamics, rng)
