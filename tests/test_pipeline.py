@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import shutil
 import subprocess
 import sys
 
@@ -384,16 +385,11 @@ def test_ablation_trains_every_variant_once_and_shares_the_backbone(tmp_path):
     assert offline[0] == offline[1] == offline[2] != offline[3]  # the rewards' offline phase is oapa_pgd's
 
 
-def test_the_html_report_holds_every_table_and_picture_on_one_page(tmp_path):
-    """From a report's results.md and PNGs: every heading and table cell (escaped) and every
-    picture, embedded, so the page needs no other file. Parsed back with the standard library's
-    HTML parser (no browser on this machine)."""
-    import base64
-    from html.parser import HTMLParser
-
+@pytest.fixture
+def report_folder(tmp_path):
+    """A report folder as the demo writes one: results.md with two tables and a section, a picture,
+    a figure, a further geometry's report with its picture, and a checkpoints folder's stray PNG."""
     from PIL import Image
-
-    from reinead.eval.html import write_html_report
 
     (tmp_path / "results.md").write_text(
         "| defender | Acc | EoT |\n| --- | ---: | ---: |\n| undefended | 93.1 | 80.6 |\n| rein_ead | 91.7 | 6.1 <x> |\n"
@@ -405,6 +401,19 @@ def test_the_html_report_holds_every_table_and_picture_on_one_page(tmp_path):
     for path in (tmp_path / "episode.png", tmp_path / "figures" / "asr_iterations.png",
                  tmp_path / "visible" / "view_map.png", tmp_path / "checkpoints" / "stray.png"):
         Image.new("RGB", (4, 3), (200, 10, 10)).save(path)
+    return tmp_path
+
+
+def test_the_html_report_holds_every_table_and_picture_on_one_page(report_folder):
+    """From a report's results.md and PNGs: every heading and table cell (escaped) and every
+    picture, embedded, so the page needs no other file. Parsed back with the standard library's
+    HTML parser."""
+    import base64
+    from html.parser import HTMLParser
+
+    from reinead.eval.html import write_html_report
+
+    tmp_path = report_folder
 
     class Page(HTMLParser):
         def __init__(self):
@@ -431,3 +440,21 @@ def test_the_html_report_holds_every_table_and_picture_on_one_page(tmp_path):
     assert [image["alt"] for image in page.images] == ["episode", "asr_iterations", "visible/view_map"]
     embedded = page.images[0]["src"].removeprefix("data:image/png;base64,")
     assert base64.b64decode(embedded) == (tmp_path / "episode.png").read_bytes()
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="no headless Chromium (Debian: apt-get install chromium)")
+def test_the_html_report_shows_its_tables_and_pictures_in_headless_chromium(report_folder):
+    """The page as a browser renders it: a copy with a script that, once the page has loaded,
+    counts the tables and the pictures Chromium decoded (a picture that failed has no natural
+    width), read back from the DOM Chromium dumps."""
+    from reinead.eval.html import write_html_report
+
+    page = write_html_report(report_folder, "reinead demo").read_text()
+    probe = ("<script>window.addEventListener('load', () => { const shown = [...document.images]"
+             ".filter(i => i.complete && i.naturalWidth > 0).length; document.body.insertAdjacentHTML('beforeend',"
+             " `<div id=probe>${document.querySelectorAll('table').length} ${shown}</div>`); });</script>")
+    checked = report_folder / "checked.html"
+    checked.write_text(page.replace("</body>", probe + "</body>"))
+    dom = subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=5000",
+                          "--dump-dom", checked.as_uri()], capture_output=True, text=True, timeout=120).stdout
+    assert '<div id="probe">2 3</div>' in dom, dom[-500:]
