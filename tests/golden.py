@@ -83,12 +83,13 @@ def base_results(commit: str) -> dict[str, dict]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--base", default="HEAD", help="the commit whose results the working tree must give")
+    parser.add_argument("--most", type=int, default=20, help="how many differences to print")
     args = parser.parse_args()
     before = base_results(args.base)
     with tempfile.TemporaryDirectory() as scratch:
         after = run_all(ROOT, Path(scratch) / "out")
     found = [line for name in RUNS for line in differences(before[name], after[name], name)]
-    for line in found[:20]:
+    for line in found[:args.most]:
         print(line)
     print(f"{len(found)} differences between {args.base} and the working tree over {', '.join(RUNS)}")
     return 1 if found else 0
