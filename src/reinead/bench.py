@@ -131,6 +131,24 @@ def bench_defender(runs: int = 21, steps: int = 32, image_size: int = 64) -> Def
     return DefenderBenchmark(*figures[1], *figures[64], step_ms, prefix_ms)
 
 
+def untrained(train_instances: int, test_instances: int, horizon: int) -> tuple:
+    """World, dynamics, task, frozen backbone and defender, untrained and seeded (speed and memory
+    do not depend on the weights), on a world of all classes: what the benchmarks time."""
+    from reinead.models.backbone import SmallCNN, freeze
+    from reinead.models.defender import ActiveDefender
+    from reinead.tasks import Classification
+    from reinead.world.dynamics import OrbitDynamics
+
+    torch.manual_seed(0)
+    world = World(WorldConfig(train_instances=train_instances, test_instances=test_instances))
+    dynamics = OrbitDynamics(horizon=horizon)
+    task = Classification(len(world.class_names))
+    backbone = freeze(SmallCNN(task.num_outputs))
+    defender = ActiveDefender(backbone.num_features, task.num_outputs, dynamics.max_step, tuple(dynamics.low),
+                              tuple(dynamics.high))
+    return world, dynamics, task, backbone, defender
+
+
 @dataclass(frozen=True)
 class AttackBenchmark:
     """Figures of `bench attacks`: the full-pipeline attack's memory with and without gradient
@@ -151,18 +169,9 @@ def _bench_target(batch: int, horizon: int):
     from reinead.attacks import AttackTarget
     from reinead.defenses.base import Embodiment
     from reinead.defenses.rein_ead import ReinEAD
-    from reinead.models.backbone import SmallCNN, freeze
-    from reinead.models.defender import ActiveDefender
-    from reinead.tasks import Classification
-    from reinead.world.dynamics import OrbitDynamics
 
-    torch.manual_seed(0)
-    world = World(WorldConfig(train_instances=4, test_instances=max(1, -(-batch // 12))))
-    dynamics = OrbitDynamics(horizon=horizon)
-    task = Classification(len(world.class_names))
-    backbone = freeze(SmallCNN(task.num_outputs))
-    defender = ActiveDefender(backbone.num_features, task.num_outputs, dynamics.max_step, tuple(dynamics.low),
-                              tuple(dynamics.high)).eval().requires_grad_(False)
+    world, dynamics, task, backbone, defender = untrained(4, max(1, -(-batch // 12)), horizon)
+    defender = defender.eval().requires_grad_(False)
     defense = ReinEAD(Embodiment(world, backbone, task, dynamics), defender, horizon)
     scenes = [world.scene("test", i) for i in range(batch)]
     labels = torch.from_numpy(world.library.labels("test")[:batch])
@@ -234,20 +243,10 @@ def training_step(kind: str, batch: int, horizon: int, runs: int) -> tuple[float
     weights) of the default world; run it in a fresh process so that no earlier work has raised
     the memory the measurement starts from."""
     from reinead.memory import PeakMemory
-    from reinead.models.backbone import SmallCNN, freeze
-    from reinead.models.defender import ActiveDefender
-    from reinead.tasks import Classification
     from reinead.train.ead import EADConfig, train_ead
     from reinead.train.online import OnlineConfig, train_online
-    from reinead.world.dynamics import OrbitDynamics
 
-    torch.manual_seed(0)
-    world = World(WorldConfig(train_instances=max(1, -(-batch // 12)), test_instances=1))
-    dynamics = OrbitDynamics(horizon=horizon)
-    task = Classification(len(world.class_names))
-    backbone = freeze(SmallCNN(task.num_outputs))
-    defender = ActiveDefender(backbone.num_features, task.num_outputs, dynamics.max_step, tuple(dynamics.low),
-                              tuple(dynamics.high))
+    world, dynamics, task, backbone, defender = untrained(max(1, -(-batch // 12)), 1, horizon)
     rng, generator = np.random.default_rng(0), torch.Generator().manual_seed(0)
     train, config = {"rein_ead": (train_online, OnlineConfig(iterations=1, batch=batch)),
                      "ead": (train_ead, EADConfig(iterations=1, batch=batch))}[kind]
@@ -292,23 +291,13 @@ def _scale_worker(rank: int, size: int, port: int, iterations: int, batch: int, 
 
     import torch.distributed as dist
 
-    from reinead.models.backbone import SmallCNN, freeze
-    from reinead.models.defender import ActiveDefender
-    from reinead.tasks import Classification
     from reinead.train.offline import OfflineConfig, train_offline
-    from reinead.world.dynamics import OrbitDynamics
 
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), LOCAL_WORLD_SIZE=str(size))
     torch.set_num_threads(max(1, (os.cpu_count() or 1) // size))  # as torchrun does: the cores shared out
     if size > 1:
         dist.init_process_group("gloo", rank=rank, world_size=size)
-    torch.manual_seed(0)
-    world = World(WorldConfig(train_instances=4, test_instances=1))
-    dynamics = OrbitDynamics(horizon=horizon)
-    task = Classification(len(world.class_names))
-    backbone = freeze(SmallCNN(task.num_outputs))
-    defender = ActiveDefender(backbone.num_features, task.num_outputs, dynamics.max_step, tuple(dynamics.low),
-                              tuple(dynamics.high))
+    world, dynamics, task, backbone, defender = untrained(4, 1, horizon)
     config = OfflineConfig(iterations=iterations, batch=batch, r_patch=0.0)
 
     def run(count: int) -> None:
