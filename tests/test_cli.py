@@ -71,6 +71,8 @@ def test_bench_render_prints_json_on_the_last_line():
     assert figures["observations_per_second"] == pytest.approx(8 / figures["seconds_per_batch"])
     assert figures["ratio_to_raycast"] == pytest.approx(figures["seconds_per_batch"]
                                                         / figures["raycast_seconds_per_batch"])
+    assert figures["ratio_to_raycast_processes"] == pytest.approx(figures["seconds_per_batch"]
+                                                                  / figures["raycast_processes_seconds_per_batch"])
     assert figures["camera_gradient_ratio"] == pytest.approx(figures["camera_gradient_seconds_per_batch"]
                                                              / figures["texture_gradient_seconds_per_batch"])
 

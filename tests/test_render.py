@@ -143,6 +143,28 @@ def test_bilinear_lookup_matches_grid_sample_values_and_gradients():
     assert torch.allclose(got, expected, atol=1e-5)
 
 
+@pytest.mark.parametrize("surroundings", [False, True])
+def test_the_compiled_interpolation_draws_what_torch_computes(small_world, surroundings):
+    """The objects' hits drawn by the compiled `interpolate` stage equal torch's lookups of the
+    same textures (passed as object textures, which sends every hit through `sample_bilinear`),
+    in a room too (the surroundings' layers and vertex colours), patch seen from behind included."""
+    from dataclasses import replace
+
+    from reinead.world.world import World
+
+    world = World(replace(small_world.config, ground=True, distractors=2)) if surroundings else small_world
+    scenes = [world.scene("train", i) for i in range(6)]
+    states = np.array([[0, 0], [30, 10], [-60, 40], [90, 0], [150, 20], [-170, 5]], np.float64)
+    patches = torch.rand(6, 3, 32, 32, generator=torch.Generator().manual_seed(1))
+    drawn = world.render(scenes, states, patches)
+    own = torch.stack([scene.texture.permute(2, 0, 1) for scene in scenes])
+    painted = world.render(scenes, states, patches, object_textures=own)
+    for name in ("image", "object_mask", "patch_mask", "depth"):
+        assert torch.equal(getattr(drawn, name), getattr(painted, name)), name
+    seen = drawn.patch_mask.sum((1, 2, 3))
+    assert (seen[:2] > 0).all() and (seen[4:] == 0).all()  # the patch in front, and only its back behind
+
+
 def test_thousands_of_scenes_share_one_embree_device():
     # A device per scene crashed the process after about a thousand scenes.
     from reinead.world.raycast import RayCaster

@@ -281,9 +281,12 @@ def command_bench(args: argparse.Namespace) -> None:
     print(f"render benchmark: batch {result.batch}, {result.image_size} x {result.image_size}, "
           f"median of {result.runs} runs, {result.threads} worker threads")
     print(f"  full observation      {result.seconds_per_batch * 1000:8.1f} ms per batch")
-    print(f"  raw Embree ray cast   {result.raycast_seconds_per_batch * 1000:8.1f} ms per batch")
+    print(f"  raw Embree ray cast   {result.raycast_seconds_per_batch * 1000:8.1f} ms per batch (same threads, "
+          "in turn with the renders)")
     print(f"  observations/second   {result.observations_per_second:8.0f}")
     print(f"  ratio to ray casting  {result.ratio_to_raycast:8.2f}")
+    print(f"  raw Embree, one process a core  {result.raycast_processes_seconds_per_batch * 1000:8.1f} ms per batch "
+          f"(ratio {result.ratio_to_raycast_processes:.2f})")
     print(f"  with the patch's gradient  {result.texture_gradient_seconds_per_batch * 1000:8.1f} ms per batch")
     print(f"  and the camera's too       {result.camera_gradient_seconds_per_batch * 1000:8.1f} ms per batch "
           f"({result.camera_gradient_ratio:.2f} times)")

@@ -1,8 +1,11 @@
 """Visibility by ray casting with Intel Embree (through embreex), the renderer's first stage.
 
 Embree finds, for every ray, the first triangle it hits and the barycentric coordinates of
-the hit. It releases the GIL, so the renderer casts the rays of the scenes of a batch on a
-small thread pool, one task per scene, and the CPU's cores work together.
+the hit. embreex releases the GIL while it traces, so the renderer casts the rays of the scenes
+of a batch on a small thread pool, one task per scene (followed by that scene's compiled
+`interpolate` stage, which releases it too), and the CPU's cores work together. Two threads cast
+a batch about 1.4 times as fast as one on the 2-core development machine, as fast as they sort
+two arrays with numpy (`np.sort`, which holds no lock): the machine's limit, not the GIL's.
 """
 
 from __future__ import annotations

@@ -1,12 +1,13 @@
 """The batched renderer: rasterize by ray casting, interpolate, texture, shade, resolve.
 
-The split is nvdiffrast's. Visibility is found by Embree (`raycast`, one task per scene on
-the worker threads), which is exact and fast on the CPU but has no gradient; interpolation
-of the hit triangles' tables is plain numpy, vectorised over the whole batch and only over
-the samples that hit something (the background costs nothing). Only the last stages run
-in torch, where the gradient is needed: bilinear texture lookup of the object and patch
-textures (`sample_bilinear`, grid_sample's arithmetic on the hit samples only), shading,
-compositing over the background and the supersampling average. So the image is
+The split is nvdiffrast's. Visibility is found by Embree (`raycast`), which is exact and fast
+on the CPU but has no gradient; interpolation of the hit triangles' tables, their shading and the
+object texture's lookups are a compiled loop per scene (`interpolate`), run with the ray casting
+on the worker threads, over only the samples that hit something. Only the last stages run in
+torch, where the gradient is needed: bilinear texture lookup of the patch textures (and of the
+surroundings' layers; of everything when the object texture or the camera is differentiated:
+`sample_bilinear`, grid_sample's arithmetic on the hit samples only), shading, painting over the
+objects' drawn hits and the background, and the supersampling average. So the image is
 differentiable with respect to both textures. Asked to (`camera_gradient`), it is also
 differentiable in the camera state, as nvdiffrast's `interpolate` is: visibility (which triangle
 each sample sees) stays the ray caster's constant, and the hit's barycentrics and the light fixed
@@ -34,8 +35,9 @@ import torch.nn.functional as F
 from reinead.errors import ConfigError
 from reinead.world.camera import Camera, pixel_directions
 from reinead.world.follow import HitTables, follow_camera
-from reinead.world.raycast import Hits, worker_pool
-from reinead.world.scene import Scene, SceneGeometry, at_barycentrics, corner_planes
+from reinead.world.interpolate import SceneFragments, scene_fragments
+from reinead.world.raycast import worker_pool
+from reinead.world.scene import Scene, corner_planes
 
 
 @dataclass(frozen=True)
@@ -79,6 +81,8 @@ class Fragments:
             scene has one (C = 3; else C = 1).
         depth: S float32 depth along the optical axis.
         tables: the hits' tables for the camera's gradient, when they were asked for.
+        masks: 3 x B x N float32 per sample: the target's (object's and patch's) coverage, the
+            visible patch's, the target's depth; 0 elsewhere (surroundings do not count).
     """
 
     batch: int
@@ -90,14 +94,8 @@ class Fragments:
     layer: np.ndarray
     shading: np.ndarray
     depth: np.ndarray
+    masks: np.ndarray
     tables: HitTables | None = None
-
-    def plane(self, values: np.ndarray | None = None) -> torch.Tensor:
-        """B x 1 x R x R float32 image of per-hit values (1 where None), 0 on the background."""
-        canvas = np.zeros(self.batch * self.samples, np.float32)
-        canvas[self.index] = 1.0 if values is None else values
-        side = round(self.samples**0.5)
-        return torch.from_numpy(canvas).view(self.batch, 1, side, side)
 
 
 @dataclass(frozen=True)
@@ -119,79 +117,64 @@ class RenderOutput:
     depth: torch.Tensor
 
 
-def cast_rays(geometries: Sequence[SceneGeometry], rotations: np.ndarray, cameras: np.ndarray,
-              local: np.ndarray) -> list[Hits]:
-    """Embree hits of every scene's rays, one task per scene on the worker threads."""
+def cast_rays(scenes: Sequence[Scene], rotations: np.ndarray, cameras: np.ndarray, lights: np.ndarray,
+              local: np.ndarray, settings: RenderSettings, masks: np.ndarray,
+              canvas: np.ndarray | None) -> list[SceneFragments]:
+    """Every scene's hits, interpolated and shaded, and their 3 x B x N `masks`: one task per scene
+    on the worker threads, Embree's ray casting then the compiled `interpolate` stage, neither of
+    which holds the GIL. With a `canvas` (B x 3 x N float32), each scene also draws its object's
+    hits there."""
+    background = np.asarray(settings.background, np.float32)
 
-    def cast(row: int) -> Hits:
+    def cast(row: int) -> SceneFragments:
         directions = local @ rotations[row].T.astype(np.float32)
         origins = np.broadcast_to(cameras[row].astype(np.float32), directions.shape)
-        return geometries[row].caster.cast(origins, directions)
+        geometry = scenes[row].geometry
+        hits = geometry.caster.cast(origins, directions)
+        if canvas is None:
+            return scene_fragments(geometry, hits, cameras[row], lights[row], settings.ambient, masks[:, row])
+        return scene_fragments(geometry, hits, cameras[row], lights[row], settings.ambient, masks[:, row],
+                               scenes[row].texture.numpy(), canvas[row], background)
 
-    return list(worker_pool().map(cast, range(len(geometries))))
+    return list(worker_pool().map(cast, range(len(scenes))))
 
 
-def interpolate(geometries: Sequence[SceneGeometry], hits: Sequence[Hits], cameras: np.ndarray,
-                lights: np.ndarray, ambient: float, tables: bool = False) -> Fragments:
-    """Barycentric interpolation and shading of the batch's hits from the per-face tables.
-
-    The scenes' tables are concatenated, so the batch is a handful of vectorised gathers
-    over the rays that hit. A face is lit on the side the camera sees (for a planar
-    triangle one side for all its points), so open meshes are lit on both sides; the patch
-    is printed on its front only: where a sticker that overhangs the object is seen from
-    behind, its back shows the object's texture and does not count as patch.
-
-    Args:
-        geometries: B scene geometries.
-        hits: their B `Hits`, N rays each.
-        cameras, lights: B x 3 camera positions and world directions towards the light.
-        tables: also keep the hits' `HitTables`, for a render differentiable in the camera.
-    """
-    counts = np.array([len(g.face_normals) for g in geometries])
-    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    faces = np.concatenate([h.face_index for h in hits])
-    index = np.flatnonzero(faces >= 0)
-    samples = len(hits[0].face_index)
-    scene = index // samples
-    local_face = faces[index]
-    face = local_face + offsets[scene]
-    u = np.concatenate([h.u for h in hits])[index, None]
-    v = np.concatenate([h.v for h in hits])[index, None]
-    normals = np.concatenate([g.face_normals for g in geometries])[face]
-    positions = np.concatenate([g.position_planes for g in geometries])[face]
-    facing = np.einsum("ij,ij->i", cameras[scene] - positions[:, 0:3], normals) > 0
-    lambert = np.clip(np.where(facing, 1.0, -1.0) * np.einsum("ij,ij->i", normals, lights[scene]), 0.0, None)
-    shading = (ambient + (1.0 - ambient) * lambert)[:, None]
-    planes = np.concatenate([g.grid_planes for g in geometries])[face]
-    grid = at_barycentrics(planes, u, v)
+def hit_tables(scenes: Sequence[Scene], pieces: Sequence[SceneFragments]) -> HitTables:
+    """What `follow_camera` needs of the batch's hits, gathered from each scene's face tables."""
+    geometries = [scene.geometry for scene in scenes]
+    positions = np.concatenate([g.position_planes[p.face] for g, p in zip(geometries, pieces, strict=True)])
+    planes = np.concatenate([g.grid_planes[p.face] for g, p in zip(geometries, pieces, strict=True)])
+    normals = np.concatenate([np.where(p.facing[:, None], g.face_normals[p.face], -g.face_normals[p.face])
+                              for g, p in zip(geometries, pieces, strict=True)])
     tints = None
     if any(g.tint_planes is not None for g in geometries):
         white = corner_planes(np.ones((1, 3, 3), np.float32))
-        tints = np.concatenate([np.broadcast_to(white, (n, 9)) if g.tint_planes is None else g.tint_planes
-                                for g, n in zip(geometries, counts, strict=True)])[face]
-        shading = shading * at_barycentrics(tints, u, v)
-    object_faces = np.array([g.object_faces for g in geometries])
-    layer = np.concatenate([g.face_layers for g in geometries])[face]
-    patch = (local_face >= object_faces[scene]) & (layer < 0) & facing
-    depth = np.concatenate([h.distance for h in hits])[index]
-    kept = HitTables(index % samples, positions, planes, np.where(facing[:, None], normals, -normals), tints
-                     ) if tables else None
-    return Fragments(len(hits), samples, index, scene, grid.astype(np.float32), patch, layer,
-                     shading.astype(np.float32), depth, kept)
+        tints = np.concatenate([np.broadcast_to(white, (len(p.face), 9)) if g.tint_planes is None
+                                else g.tint_planes[p.face] for g, p in zip(geometries, pieces, strict=True)])
+    return HitTables(np.concatenate([p.pixel for p in pieces]), positions, planes, normals, tints)
 
 
 def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, settings: RenderSettings,
-              tables: bool = False) -> Fragments:
-    """Cast one ray per sample for every scene and interpolate what it hits (numpy stages); with
-    `tables`, keep what `follow_camera` needs."""
+              tables: bool = False, canvas: np.ndarray | None = None) -> Fragments:
+    """Cast one ray per sample for every scene and interpolate what it hits (the stages without
+    gradient); with `tables`, keep what `follow_camera` needs; with a `canvas` (B x 3 x N float32),
+    draw the objects' hits there from their own textures, over the background."""
     local = pixel_directions(camera, camera.image_size * settings.supersample)
     rotations = np.stack([camera.rotation(yaw, pitch) for yaw, pitch in states])
-    cameras = np.stack([camera.position(yaw, pitch) for yaw, pitch in states])
-    geometries = [scene.geometry for scene in scenes]
-    hits = cast_rays(geometries, rotations, cameras, local)
+    cameras = -camera.distance * rotations[:, :, 2]  # Camera.position of each state
     light = np.asarray(settings.light, dtype=np.float64)
     lights = rotations @ (light / np.linalg.norm(light))
-    return interpolate(geometries, hits, cameras, lights, settings.ambient, tables)
+    masks = np.empty((3, len(scenes), len(local)), np.float32)
+    pieces = cast_rays(scenes, rotations, cameras, lights, local, settings, masks, canvas)
+    samples = len(local)
+    index = np.concatenate([p.pixel + row * samples for row, p in enumerate(pieces)])
+    scene = np.repeat(np.arange(len(scenes)), [len(p.pixel) for p in pieces])
+    channels = max(p.shading.shape[1] for p in pieces)
+    shading = np.concatenate([np.broadcast_to(p.shading, (len(p.pixel), channels)) for p in pieces])
+    return Fragments(len(scenes), samples, index, scene, np.concatenate([p.grid for p in pieces]),
+                     np.concatenate([p.patch for p in pieces]), np.concatenate([p.layer for p in pieces]),
+                     shading, np.concatenate([p.depth for p in pieces]), masks,
+                     hit_tables(scenes, pieces) if tables else None)
 
 
 def sample_bilinear(texels: torch.Tensor, which: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
@@ -226,54 +209,76 @@ def _textures_for(textures: torch.Tensor, batch: int, name: str) -> tuple[torch.
     raise ConfigError(f"{name} must be 3 x h x w or {batch} x 3 x h x w, got {tuple(textures.shape)}")
 
 
-def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tensor],
+def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tensor] | None,
           patch_textures: torch.Tensor | None, settings: RenderSettings,
           surroundings: tuple[torch.Tensor, torch.Tensor] | None = None,
-          followed: tuple[torch.Tensor, torch.Tensor] | None = None) -> RenderOutput:
+          followed: tuple[torch.Tensor, torch.Tensor] | None = None,
+          canvas: np.ndarray | None = None) -> RenderOutput:
     """Texture lookup, shading and compositing in torch, then the supersampling average.
 
     Args:
         fragments: the batch's hits.
-        object_textures: K x T x T x 3 texels and the B indices of each scene's texture.
+        object_textures: K x T x T x 3 texels and the B indices of each scene's texture (None
+            with a `canvas`).
         patch_textures: 3 x h x w (shared) or B x 3 x h x w.
         settings: shading, background and supersampling.
         surroundings: L x T x T x 3 texels of the surroundings' layers and the B indices of
             each scene's first layer (`surroundings_textures`), or None when no scene has any.
         followed: the hits' lookups and shading from `follow_camera`, differentiable in the
             camera, in place of the fragments' constants (None: those).
+        canvas: B x 3 x N float32 with the objects' hits drawn (`rasterize`), which the patch's
+            and the surroundings' hits are painted over, in place; None: every hit is painted
+            over the background.
     """
-    textures, texture_of = object_textures
-    scene = torch.from_numpy(fragments.scene)
+    around = fragments.layer >= 0
+    painted = np.arange(len(fragments.index)) if canvas is None else np.flatnonzero(fragments.patch | around)
+    hit = torch.from_numpy(painted)
     grid, shading = followed or (torch.from_numpy(fragments.grid), torch.from_numpy(fragments.shading))
-    color = sample_bilinear(textures, texture_of[scene], grid)
-    if fragments.patch.any():
+    grid, shading, scene = grid[hit], shading[hit], torch.from_numpy(fragments.scene[painted])
+    if canvas is None:
+        textures, texture_of = object_textures
+        color = sample_bilinear(textures, texture_of[scene], grid)
+    else:  # every painted hit is the patch's or the surroundings'
+        color = torch.zeros(len(painted), 3)
+    on_patch = np.flatnonzero(fragments.patch[painted])
+    if len(on_patch):
         if patch_textures is None:
             raise ConfigError("the scenes carry patches: give their patch textures")
         patches, patch_of = _textures_for(patch_textures, fragments.batch, "patch textures")
-        on_patch = torch.from_numpy(np.flatnonzero(fragments.patch))
+        on_patch = torch.from_numpy(on_patch)
         which = torch.zeros_like(on_patch) if patch_of is None else scene[on_patch]
         color = color.index_put((on_patch,), sample_bilinear(patches, which, grid[on_patch]))
-    around = fragments.layer >= 0
-    if around.any():
+    on_around = np.flatnonzero(around[painted])
+    if len(on_around):
         layers, first = surroundings
-        on_around = torch.from_numpy(np.flatnonzero(around))
-        which = first[scene[on_around]] + torch.from_numpy(fragments.layer[around])
+        which = first[scene[on_around]] + torch.from_numpy(fragments.layer[painted[on_around]])
+        on_around = torch.from_numpy(on_around)
         color = color.index_put((on_around,), sample_bilinear(layers, which, grid[on_around]))
-    color = color * shading
-    background = torch.tensor(settings.background, dtype=torch.float32)
-    canvas = background.expand(fragments.batch * fragments.samples, 3)
-    canvas = canvas.index_put((torch.from_numpy(fragments.index),), color)
+    image = _paint(fragments, painted, color * shading, canvas, settings.background)
     side = round(fragments.samples**0.5)
-    image = canvas.view(fragments.batch, side, side, 3).permute(0, 3, 1, 2)
-    target = (~around).astype(np.float32)
-    hit, depth = fragments.plane(target), fragments.plane(fragments.depth * target)
-    patch = fragments.plane(fragments.patch.astype(np.float32))
+    hit, patch, depth = torch.from_numpy(fragments.masks).view(3, fragments.batch, 1, side, side).unbind(0)
     factor = settings.supersample
     if factor > 1:
         coverage = F.avg_pool2d(hit, factor)
         depth = F.avg_pool2d(depth, factor) / coverage.clamp_min(1e-6)
         return RenderOutput(F.avg_pool2d(image, factor), coverage, F.avg_pool2d(patch, factor), depth)
-    return RenderOutput(image.contiguous(), hit, patch, depth)
+    return RenderOutput(image, hit, patch, depth)
+
+
+def _paint(fragments: Fragments, painted: np.ndarray, colors: torch.Tensor, canvas: np.ndarray | None,
+           background: tuple[float, float, float]) -> torch.Tensor:
+    """B x 3 x R x R image: the hits `painted` (P indices of the fragments' hits) in their P x 3
+    `colors`, over the `canvas` (in place) or else over the background."""
+    batch, samples = fragments.batch, fragments.samples
+    if canvas is None:
+        image = torch.tensor(background, dtype=torch.float32)[None, :, None].repeat(batch, 1, samples)
+    else:
+        image = torch.from_numpy(canvas)
+    index = fragments.index[painted]
+    channel_major = (index // samples * 3 * samples + index % samples)[None] + samples * np.arange(3)[:, None]
+    image = image.view(-1).index_put_((torch.from_numpy(channel_major.reshape(-1)),), colors.T.reshape(-1))
+    side = round(samples**0.5)
+    return image.view(batch, 3, side, side)
 
 
 class Renderer:
@@ -308,15 +313,22 @@ class Renderer:
         states = np.asarray(torch.as_tensor(states).detach().cpu(), dtype=np.float64).reshape(-1, 2)
         if len(states) != len(scenes):
             raise ConfigError(f"got {len(scenes)} scenes but {len(states)} states")
-        if object_textures is None:
+        # The objects' lookups need no gradient: rasterize draws them on a canvas, shade the rest.
+        draw = object_textures is None and not camera_gradient
+        side = self.camera.image_size * self.settings.supersample
+        canvas = np.empty((len(scenes), 3, side * side), np.float32) if draw else None
+        if draw:
+            textures = None
+        elif object_textures is None:
             textures = scene_textures(scenes)
         else:
             textures, texture_of = _textures_for(object_textures, len(scenes), "object textures")
             textures = (textures, torch.zeros(len(scenes), dtype=torch.long) if texture_of is None else texture_of)
-        fragments = rasterize(scenes, states, self.camera, self.settings, tables=camera_gradient)
+        fragments = rasterize(scenes, states, self.camera, self.settings, camera_gradient, canvas)
         followed = (follow_camera(fragments, tensor.reshape(-1, 2).cpu(), self.camera, self.settings)
                     if camera_gradient else None)
-        return shade(fragments, textures, patch_textures, self.settings, surroundings_textures(scenes), followed)
+        return shade(fragments, textures, patch_textures, self.settings, surroundings_textures(scenes), followed,
+                     canvas)
 
 
 def to_uint8(images: torch.Tensor) -> torch.Tensor:

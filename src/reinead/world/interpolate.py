@@ -1,0 +1,150 @@
+"""Interpolation, shading and the constant texture lookups of one scene's hits, compiled.
+
+The renderer's second stage (nvdiffrast's `interpolate`, with the texture lookups that need no
+gradient folded in). For every ray that hit, it reads the hit face's tables (`SceneGeometry`) at
+Embree's barycentrics: the texture coordinates, the vertex colours, Lambert plus ambient light on
+the side the camera sees, and the object texture's bilinear lookup, which it draws, shaded, into
+the scene's slice of the batch's image. What has a gradient (the patch's texels, the
+surroundings' layers, or everything when the camera or the object texture is differentiated) is
+left to torch (`render.shade`), which paints it over.
+
+Why compiled (numba): in numpy these stages were some thirty passes over the batch's hits, each
+allocating its temporary, and took twice the ray casting's time. One loop per scene reads each
+face once, and it runs without the GIL on the worker threads, next to the other scenes' ray
+casting (`render.cast_rays`). The arithmetic is numpy's and `render.sample_bilinear`'s, in the
+same order and precision, so the images are the same (a test compares them to the torch path).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from reinead.world.raycast import Hits
+from reinead.world.scene import SceneGeometry
+
+NO_TINTS = np.zeros((0, 9), np.float32)
+NO_TEXTURE = np.zeros((1, 1, 3), np.float32)
+NO_IMAGE = np.zeros((3, 1), np.float32)
+NO_BACKGROUND = np.zeros(3, np.float32)
+
+
+@dataclass(frozen=True)
+class SceneFragments:
+    """The S hits of one scene's N rays (`Fragments` concatenates a batch of them).
+
+    Attributes:
+        pixel: S int64 the ray (sample) of each hit, in raster order.
+        face: S int64 the hit face, in the scene's tables.
+        facing: S bool the face's normal points towards the camera.
+        grid: S x 2 float32 the hit's texture coordinates, in grid_sample's [-1, 1].
+        patch: S bool the hit is the front of the patch.
+        layer: S int64 the face's layer of the surroundings' textures, -1 on the target.
+        shading: S x C float32 Lambert plus ambient light, times the vertex colours (C = 3 when
+            the scene has them, else 1).
+        depth: S float32 ray parameter of the hit (depth along the optical axis).
+    """
+
+    pixel: np.ndarray
+    face: np.ndarray
+    facing: np.ndarray
+    grid: np.ndarray
+    patch: np.ndarray
+    layer: np.ndarray
+    shading: np.ndarray
+    depth: np.ndarray
+
+
+def scene_fragments(geometry: SceneGeometry, hits: Hits, camera: np.ndarray, light: np.ndarray, ambient: float,
+                    masks: np.ndarray, texture: np.ndarray | None = None, canvas: np.ndarray | None = None,
+                    background: np.ndarray | None = None) -> SceneFragments:
+    """Interpolate and shade a scene's hits, and write its `masks` (3 x N float32: the target's
+    coverage, the visible patch's, the target's depth; 0 where they are not). With its object
+    `texture` (T x T x 3 float32), also draw the object's hits into `canvas` (3 x N float32, the
+    scene's slice of the batch's image), over `background` (3 float32) where no ray hits; the
+    patch's and the surroundings' hits are left as background, for torch to paint.
+
+    Args:
+        camera, light: 3 float64 camera position and world direction towards the light.
+    """
+    tints = NO_TINTS if geometry.tint_planes is None else geometry.tint_planes
+    draw = texture is not None
+    fields = _scene_fragments(hits.face_index, hits.u, hits.v, hits.distance, geometry.grid_planes, tints,
+                              geometry.face_normals, geometry.position_planes, geometry.face_layers,
+                              geometry.object_faces, camera, light, ambient, masks, draw,
+                              texture if draw else NO_TEXTURE, canvas if draw else NO_IMAGE,
+                              background if draw else NO_BACKGROUND)
+    return SceneFragments(*fields)
+
+
+@njit(nogil=True, cache=True)
+def _scene_fragments(face_index, u, v, distance, grid_planes, tint_planes, normals, positions, layers, object_faces,
+                     camera, light, ambient, masks, draw, texture, image, background):  # pragma: no cover - compiled
+    count = 0
+    for ray in range(face_index.shape[0]):
+        if face_index[ray] >= 0:
+            count += 1
+    channels = 3 if tint_planes.shape[0] > 0 else 1
+    pixel = np.empty(count, np.int64)
+    face = np.empty(count, np.int64)
+    facing = np.empty(count, np.bool_)
+    grid = np.empty((count, 2), np.float32)
+    patch = np.empty(count, np.bool_)
+    layer = np.empty(count, np.int64)
+    shading = np.empty((count, channels), np.float32)
+    depth = np.empty(count, np.float32)
+    hit = 0
+    for ray in range(face_index.shape[0]):
+        if draw:
+            for c in range(3):
+                image[c, ray] = background[c]
+        f = face_index[ray]
+        for k in range(3):
+            masks[k, ray] = 0.0
+        if f < 0:
+            continue
+        a, b = u[ray], v[ray]
+        gx = grid_planes[f, 0] + a * grid_planes[f, 2] + b * grid_planes[f, 4]
+        gy = grid_planes[f, 1] + a * grid_planes[f, 3] + b * grid_planes[f, 5]
+        towards, lit = 0.0, 0.0
+        for k in range(3):
+            towards += (camera[k] - np.float64(positions[f, k])) * np.float64(normals[f, k])
+            lit += np.float64(normals[f, k]) * light[k]
+        front = towards > 0
+        light_level = ambient + (1.0 - ambient) * max((1.0 if front else -1.0) * lit, 0.0)
+        if channels == 3:
+            for c in range(3):
+                tint = tint_planes[f, c] + a * tint_planes[f, 3 + c] + b * tint_planes[f, 6 + c]
+                shading[hit, c] = np.float32(light_level * tint)
+        else:
+            shading[hit, 0] = np.float32(light_level)
+        on_patch = f >= object_faces and layers[f] < 0 and front
+        pixel[hit], face[hit], facing[hit], patch[hit] = ray, f, front, on_patch
+        grid[hit, 0], grid[hit, 1], layer[hit], depth[hit] = gx, gy, layers[f], distance[ray]
+        if layers[f] < 0:
+            masks[0, ray], masks[1, ray], masks[2, ray] = 1.0, np.float32(on_patch), distance[ray]
+        if draw and layers[f] < 0 and not on_patch:
+            _draw_texel(texture, gx, gy, shading[hit], image, ray)
+        hit += 1
+    return pixel, face, facing, grid, patch, layer, shading, depth
+
+
+@njit(nogil=True, cache=True)
+def _draw_texel(texture, gx, gy, shading, image, ray):  # pragma: no cover - compiled
+    """image[:, ray] = the bilinear lookup at (gx, gy) times the shading, in `sample_bilinear`'s
+    float32 arithmetic (grid_sample, border padding, align_corners=False)."""
+    height, width = texture.shape[0], texture.shape[1]
+    one, two = np.float32(1.0), np.float32(2.0)
+    x = min(max(((gx + one) * np.float32(width) - one) / two, np.float32(0.0)), np.float32(width - 1))
+    y = min(max(((gy + one) * np.float32(height) - one) / two, np.float32(0.0)), np.float32(height - 1))
+    x0, y0 = np.floor(x), np.floor(y)
+    wx, wy = x - x0, y - y0
+    left, top = int(x0), int(y0)
+    right, bottom = min(left + 1, width - 1), min(top + 1, height - 1)
+    weights = ((one - wx) * (one - wy), wx * (one - wy), (one - wx) * wy, wx * wy)
+    for c in range(3):
+        color = (texture[top, left, c] * weights[0] + texture[top, right, c] * weights[1]
+                 + texture[bottom, left, c] * weights[2] + texture[bottom, right, c] * weights[3])
+        image[c, ray] = color * shading[0 if shading.shape[0] == 1 else c]
