@@ -89,6 +89,31 @@ def test_hits_and_depth_match_a_slow_reference(small_world):
     assert np.allclose(out.depth.flatten().numpy()[sample][mask], reference[mask], atol=1e-4)
 
 
+def test_the_direct_embree_binding_finds_embreex_hits_to_the_bit(small_world):
+    """The ray caster calls Embree itself (ctypes and a compiled loop); embreex, which ships the
+    same library, is the reference: same faces, barycentrics and distances for every ray, patch
+    and object, from several views (a wrong RTCRayHit layout would read garbage here)."""
+    from embreex import rtcore, rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    from reinead.world.raycast import RayCaster
+
+    for index, state in enumerate([(0.0, 0.0), (35.0, 20.0), (-80.0, 60.0), (170.0, 5.0)]):
+        scene = small_world.scene("train", index)
+        triangles = np.concatenate([scene.asset.mesh.triangles, scene.patch.vertices[scene.patch.faces]])
+        triangles = triangles.astype(np.float32)
+        origins, directions = small_world.camera.rays(np.array([state]))
+        ours = RayCaster(triangles).cast(origins[0], directions[0])
+        reference_scene = rtcore_scene.EmbreeScene(rtcore.EmbreeDevice())
+        TriangleMesh(reference_scene, triangles)
+        reference = reference_scene.run(origins[0], directions[0], output=1)
+        hit = reference["geomID"] >= 0
+        assert hit.any() and (~hit).any()
+        assert np.array_equal(ours.face_index, np.where(hit, reference["primID"], -1))
+        for got, expected in ((ours.u, reference["u"]), (ours.v, reference["v"]), (ours.distance, reference["tfar"])):
+            assert np.array_equal(got[hit], expected[hit])
+
+
 def test_gradient_reaches_the_patch_texture_only_through_patch_pixels(small_world):
     scene = small_world.scene("train", 0)
     texture = torch.rand(3, 32, 32, requires_grad=True)

@@ -49,7 +49,7 @@ def interleaved_medians(works: Sequence[Callable[[], object]], runs: int) -> lis
 class RenderBenchmark:
     """Figures of `bench render`. The ray casting is timed twice: on the renderer's thread pool,
     in turn with the renders, and in one process a core, alone (`raycast_processes`): the most
-    this machine's cores cast with embreex."""
+    this machine's cores cast, no interpreter or cache shared with a render."""
 
     batch: int
     image_size: int

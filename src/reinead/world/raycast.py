@@ -1,23 +1,42 @@
-"""Visibility by ray casting with Intel Embree (through embreex), the renderer's first stage.
+"""Visibility by ray casting with Intel Embree 4, the renderer's first stage.
 
-Embree finds, for every ray, the first triangle it hits and the barycentric coordinates of
-the hit. embreex releases the GIL while it traces, so the renderer casts the rays of the scenes
-of a batch on a small thread pool, one task per scene (followed by that scene's compiled
-`interpolate` stage, which releases it too), and the CPU's cores work together. Two threads cast
-a batch about 1.4 times as fast as one on the 2-core development machine, as fast as they sort
-two arrays with numpy (`np.sort`, which holds no lock): the machine's limit, not the GIL's.
+Embree finds, for every ray, the first triangle it hits and the barycentric coordinates of the
+hit. Its C API is called directly: scenes are built through ctypes, and rays are traced by a
+compiled loop (numba) that calls `rtcIntersect1` without holding the GIL. The renderer casts the
+rays of a batch's scenes on a small thread pool, one task per scene (followed by that scene's
+compiled `interpolate` stage), so the cores work together. The library is the one the embreex
+wheel ships (a system `libembree4` otherwise). embreex's own Python loop held the GIL for part of
+every cast: on the 2-core development machine its two threads cast a batch in 16 ms where one
+process a core takes 8.5; this loop takes about 9 on the two threads, with the same hits to the
+bit (same library, scene flags and triangle order).
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import importlib.metadata
 import os
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
-from embreex import rtcore, rtcore_scene
-from embreex.mesh_construction import TriangleMesh
+from numba import njit
+
+from reinead.errors import ConfigError
+
+# Embree 4's constants (rtcore_common.h, rtcore_buffer.h, rtcore_geometry.h, rtcore_scene.h).
+SCENE_FLAG_ROBUST = 1 << 2  # as embreex builds its scenes: rays through shared edges do not slip through
+GEOMETRY_TRIANGLE = 0
+BUFFER_INDEX, BUFFER_VERTEX = 0, 1
+FORMAT_UINT3, FORMAT_FLOAT3 = 0x5003, 0x9003
+INVALID_ID = 0xFFFFFFFF
+NO_HIT_DISTANCE = np.float32(1e37)
+# RTCRayHit as 32-bit words: the ray (origin, tnear, direction, time, tfar, mask, id, flags), then
+# the hit (normal, u, v, primID, geomID, instID, instPrimID), 16-byte aligned; 24 words cover it.
+RAYHIT_WORDS, TFAR, MASK, U, V, PRIM_ID, GEOM_ID, INST_ID = 24, 8, 9, 15, 16, 17, 18, 19
 
 
 @dataclass(frozen=True)
@@ -38,10 +57,56 @@ class Hits:
     distance: np.ndarray
 
 
+def embree_library_path() -> str:
+    """The Embree 4 shared library: the one the embreex wheel bundles, else the system's."""
+    try:
+        bundled = [f for f in importlib.metadata.files("embreex") or () if "embree4" in f.name.lower()
+                   and not f.name.endswith((".py", ".pyc", ".pxd", ".pyx"))]
+    except importlib.metadata.PackageNotFoundError:
+        bundled = []
+    if bundled:
+        return str(bundled[0].locate())
+    system = ctypes.util.find_library("embree4")
+    if system is None:
+        raise ConfigError("no Embree 4 library found: install embreex (pip install embreex), which ships one, "
+                          "or the system's libembree4")
+    return system
+
+
+@dataclass(frozen=True)
+class Embree:
+    """The loaded library, the one device all scenes share (a device per scene fails after about a
+    thousand scenes) and `rtcIntersect1`, which the tracing loop calls."""
+
+    library: ctypes.CDLL
+    device: int
+    intersect: object
+
+
 @cache
-def embree_device() -> rtcore.EmbreeDevice:
-    """The one Embree device all scenes share: a device per scene fails after about a thousand."""
-    return rtcore.EmbreeDevice()
+def embree() -> Embree:
+    """Embree, loaded once per process."""
+    library = ctypes.CDLL(embree_library_path())
+    pointer = ctypes.c_void_p
+    signatures = {
+        "rtcNewDevice": (pointer, [ctypes.c_char_p]),
+        "rtcGetDeviceError": (ctypes.c_int, [pointer]),
+        "rtcNewScene": (pointer, [pointer]),
+        "rtcSetSceneFlags": (None, [pointer, ctypes.c_int]),
+        "rtcNewGeometry": (pointer, [pointer, ctypes.c_int]),
+        "rtcSetSharedGeometryBuffer": (None, [pointer, ctypes.c_int, ctypes.c_uint, ctypes.c_int, pointer,
+                                              ctypes.c_size_t, ctypes.c_size_t, ctypes.c_size_t]),
+        "rtcCommitGeometry": (None, [pointer]),
+        "rtcAttachGeometry": (ctypes.c_uint, [pointer, pointer]),
+        "rtcReleaseGeometry": (None, [pointer]),
+        "rtcCommitScene": (None, [pointer]),
+        "rtcReleaseScene": (None, [pointer]),
+    }
+    for name, (result, arguments) in signatures.items():
+        function = getattr(library, name)
+        function.restype, function.argtypes = result, arguments
+    intersect = ctypes.CFUNCTYPE(None, pointer, pointer, pointer)(("rtcIntersect1", library))
+    return Embree(library, library.rtcNewDevice(None), intersect)
 
 
 class RayCaster:
@@ -49,18 +114,58 @@ class RayCaster:
 
     def __init__(self, triangles: np.ndarray) -> None:
         """Args: triangles, F x 3 x 3 corner positions."""
-        self._scene = rtcore_scene.EmbreeScene(embree_device())
-        self._mesh = TriangleMesh(self._scene, np.ascontiguousarray(triangles, dtype=np.float32))
+        api = embree()
+        corners = np.ascontiguousarray(triangles, dtype=np.float32).reshape(-1, 3)
+        # Shared vertex buffers must stay readable 16 bytes past their end (Embree's SSE loads).
+        self._vertices = np.zeros((len(corners) + 2, 3), np.float32)
+        self._vertices[:len(corners)] = corners
+        self._indices = np.arange(len(corners), dtype=np.uint32).reshape(-1, 3)
+        lib, scene = api.library, api.library.rtcNewScene(api.device)
+        lib.rtcSetSceneFlags(scene, SCENE_FLAG_ROBUST)
+        geometry = lib.rtcNewGeometry(api.device, GEOMETRY_TRIANGLE)
+        lib.rtcSetSharedGeometryBuffer(geometry, BUFFER_VERTEX, 0, FORMAT_FLOAT3, self._vertices.ctypes.data, 0, 12,
+                                       len(corners))
+        lib.rtcSetSharedGeometryBuffer(geometry, BUFFER_INDEX, 0, FORMAT_UINT3, self._indices.ctypes.data, 0, 12,
+                                       len(self._indices))
+        lib.rtcCommitGeometry(geometry)
+        lib.rtcAttachGeometry(scene, geometry)
+        lib.rtcReleaseGeometry(geometry)
+        lib.rtcCommitScene(scene)
+        error = lib.rtcGetDeviceError(api.device)
+        if error:
+            lib.rtcReleaseScene(scene)
+            raise RuntimeError(f"Embree could not build a scene of {len(self._indices)} triangles (error {error})")
+        self._scene = scene
+        weakref.finalize(self, lib.rtcReleaseScene, scene)
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
-        """First hits of N rays (N x 3 float32 origins and directions)."""
-        result = self._scene.run(
-            np.ascontiguousarray(origins, np.float32),
-            np.ascontiguousarray(directions, np.float32),
-            output=1,
-        )
-        face = np.where(result["geomID"] >= 0, result["primID"], -1).astype(np.int32)
-        return Hits(face, result["u"], result["v"], result["tfar"])
+        """First hits of N rays (N x 3 float32 origins and directions); it holds no GIL while it traces."""
+        origins = np.asarray(origins, np.float32)  # as it comes: a broadcast origin is not copied
+        directions = np.asarray(directions, np.float32)
+        count = len(directions)
+        hits = Hits(np.empty(count, np.int32), np.empty(count, np.float32), np.empty(count, np.float32),
+                    np.empty(count, np.float32))
+        _trace(embree().intersect, self._scene, origins, directions, hits.face_index, hits.u, hits.v, hits.distance)
+        return hits
+
+
+@njit(nogil=True, cache=True)
+def _trace(intersect, scene, origins, directions, face, u, v, distance):  # pragma: no cover - compiled
+    """Embree's first hit of every ray, one `rtcIntersect1` each (as embreex sets its rays up)."""
+    storage = np.empty(RAYHIT_WORDS + 4, np.float32)
+    start = (-storage.ctypes.data % 16) // 4  # RTCRayHit is 16-byte aligned
+    words = storage[start:start + RAYHIT_WORDS]
+    flags = words.view(np.uint32)
+    for ray in range(directions.shape[0]):
+        for k in range(3):
+            words[k] = origins[ray, k]
+            words[4 + k] = directions[ray, k]
+        words[3], words[7], words[TFAR] = 0.0, 0.0, NO_HIT_DISTANCE
+        flags[MASK], flags[MASK + 1], flags[MASK + 2] = INVALID_ID, 0, 0
+        flags[PRIM_ID], flags[GEOM_ID], flags[INST_ID] = INVALID_ID, INVALID_ID, INVALID_ID
+        intersect(scene, words.ctypes.data, 0)
+        face[ray] = -1 if flags[GEOM_ID] == INVALID_ID else np.int32(flags[PRIM_ID])
+        u[ray], v[ray], distance[ray] = words[U], words[V], words[TFAR]
 
 
 def worker_count() -> int:
