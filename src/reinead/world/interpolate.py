@@ -9,7 +9,7 @@ surroundings' layers, or everything when the camera or the object texture is dif
 left to torch (`render.shade`), which paints it over.
 
 Why compiled (numba): in numpy these stages were some thirty passes over the batch's hits, each
-allocating its temporary, and took twice the ray casting's time. One loop per scene reads each
+allocating its temporary, and took about as long as the ray casting. One loop per scene reads each
 face once, and it runs without the GIL on the worker threads, next to the other scenes' ray
 casting (`render.cast_rays`). The arithmetic is numpy's and `render.sample_bilinear`'s, in the
 same order and precision, so the images are the same (a test compares them to the torch path).
