@@ -44,7 +44,6 @@ class SceneFragments:
         layer: S int64 the face's layer of the surroundings' textures, -1 on the target.
         shading: S x C float32 Lambert plus ambient light, times the vertex colours (C = 3 when
             the scene has them, else 1).
-        depth: S float32 ray parameter of the hit (depth along the optical axis).
     """
 
     pixel: np.ndarray
@@ -54,7 +53,6 @@ class SceneFragments:
     patch: np.ndarray
     layer: np.ndarray
     shading: np.ndarray
-    depth: np.ndarray
 
 
 def scene_fragments(geometry: SceneGeometry, hits: Hits, camera: np.ndarray, light: np.ndarray, ambient: float,
@@ -94,7 +92,6 @@ def _scene_fragments(face_index, u, v, distance, grid_planes, tint_planes, norma
     patch = np.empty(count, np.bool_)
     layer = np.empty(count, np.int64)
     shading = np.empty((count, channels), np.float32)
-    depth = np.empty(count, np.float32)
     hit = 0
     for ray in range(face_index.shape[0]):
         if draw:
@@ -122,13 +119,13 @@ def _scene_fragments(face_index, u, v, distance, grid_planes, tint_planes, norma
             shading[hit, 0] = np.float32(light_level)
         on_patch = f >= object_faces and layers[f] < 0 and front
         pixel[hit], face[hit], facing[hit], patch[hit] = ray, f, front, on_patch
-        grid[hit, 0], grid[hit, 1], layer[hit], depth[hit] = gx, gy, layers[f], distance[ray]
+        grid[hit, 0], grid[hit, 1], layer[hit] = gx, gy, layers[f]
         if layers[f] < 0:
             masks[0, ray], masks[1, ray], masks[2, ray] = 1.0, np.float32(on_patch), distance[ray]
         if draw and layers[f] < 0 and not on_patch:
             _draw_texel(texture, gx, gy, shading[hit], image, ray)
         hit += 1
-    return pixel, face, facing, grid, patch, layer, shading, depth
+    return pixel, face, facing, grid, patch, layer, shading
 
 
 @njit(nogil=True, cache=True)

@@ -79,10 +79,9 @@ class Fragments:
         layer: S int64 the hit's layer of its scene's surroundings textures, -1 on the target.
         shading: S x C float32 Lambert plus ambient light, times the vertex colour when a
             scene has one (C = 3; else C = 1).
-        depth: S float32 depth along the optical axis.
-        tables: the hits' tables for the camera's gradient, when they were asked for.
         masks: 3 x B x N float32 per sample: the target's (object's and patch's) coverage, the
             visible patch's, the target's depth; 0 elsewhere (surroundings do not count).
+        tables: the hits' tables for the camera's gradient, when they were asked for.
     """
 
     batch: int
@@ -93,7 +92,6 @@ class Fragments:
     patch: np.ndarray
     layer: np.ndarray
     shading: np.ndarray
-    depth: np.ndarray
     masks: np.ndarray
     tables: HitTables | None = None
 
@@ -173,7 +171,7 @@ def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, setti
     shading = np.concatenate([np.broadcast_to(p.shading, (len(p.pixel), channels)) for p in pieces])
     return Fragments(len(scenes), samples, index, scene, np.concatenate([p.grid for p in pieces]),
                      np.concatenate([p.patch for p in pieces]), np.concatenate([p.layer for p in pieces]),
-                     shading, np.concatenate([p.depth for p in pieces]), masks,
+                     shading, masks,
                      hit_tables(scenes, pieces) if tables else None)
 
 
