@@ -64,6 +64,11 @@ def scene_fragments(geometry: SceneGeometry, hits: Hits, camera: np.ndarray, lig
     scene's slice of the batch's image), over `background` (3 float32) where no ray hits; the
     patch's and the surroundings' hits are left as background, for torch to paint.
 
+    A face is lit on the side the camera sees (for a planar triangle one side for all its points),
+    so open meshes are lit on both sides; the patch is printed on its front only: where a sticker
+    that overhangs the object is seen from behind, its back shows the object's texture and does not
+    count as patch.
+
     Args:
         camera, light: 3 float64 camera position and world direction towards the light.
     """
