@@ -115,20 +115,23 @@ class RenderOutput:
     depth: torch.Tensor
 
 
-def cast_rays(scenes: Sequence[Scene], rotations: np.ndarray, cameras: np.ndarray, lights: np.ndarray,
-              local: np.ndarray, settings: RenderSettings, masks: np.ndarray,
-              canvas: np.ndarray | None) -> list[SceneFragments]:
+def cast_rays(scenes: Sequence[Scene], directions: np.ndarray, cameras: np.ndarray, lights: np.ndarray,
+              settings: RenderSettings, masks: np.ndarray, canvas: np.ndarray | None) -> list[SceneFragments]:
     """Every scene's hits, interpolated and shaded, and their 3 x B x N `masks`: one task per scene
     on the worker threads, Embree's ray casting then the compiled `interpolate` stage, neither of
     which holds the GIL. With a `canvas` (B x 3 x N float32), each scene also draws its object's
-    hits there."""
+    hits there.
+
+    Args:
+        directions: B x N x 3 float32 the rays' directions in the world; cameras, lights: B x 3
+            float64 the camera positions and the world directions towards the light.
+    """
     background = np.asarray(settings.background, np.float32)
 
     def cast(row: int) -> SceneFragments:
-        directions = local @ rotations[row].T.astype(np.float32)
-        origins = np.broadcast_to(cameras[row].astype(np.float32), directions.shape)
+        origins = np.broadcast_to(cameras[row].astype(np.float32), directions[row].shape)
         geometry = scenes[row].geometry
-        hits = geometry.caster.cast(origins, directions)
+        hits = geometry.caster.cast(origins, directions[row])
         if canvas is None:
             return scene_fragments(geometry, hits, cameras[row], lights[row], settings.ambient, masks[:, row])
         return scene_fragments(geometry, hits, cameras[row], lights[row], settings.ambient, masks[:, row],
@@ -160,10 +163,11 @@ def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, setti
     local = pixel_directions(camera, camera.image_size * settings.supersample)
     rotations = np.stack([camera.rotation(yaw, pitch) for yaw, pitch in states])
     cameras = -camera.distance * rotations[:, :, 2]  # Camera.position of each state
+    directions = np.matmul(local[None], rotations.transpose(0, 2, 1).astype(np.float32))
     light = np.asarray(settings.light, dtype=np.float64)
     lights = rotations @ (light / np.linalg.norm(light))
     masks = np.empty((3, len(scenes), len(local)), np.float32)
-    pieces = cast_rays(scenes, rotations, cameras, lights, local, settings, masks, canvas)
+    pieces = cast_rays(scenes, directions, cameras, lights, settings, masks, canvas)
     samples = len(local)
     index = np.concatenate([p.pixel + row * samples for row, p in enumerate(pieces)])
     scene = np.repeat(np.arange(len(scenes)), [len(p.pixel) for p in pieces])
