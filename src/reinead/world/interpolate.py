@@ -3,9 +3,9 @@
 The renderer's second stage (nvdiffrast's `interpolate`, with the texture lookups that need no
 gradient folded in). For every ray that hit, it reads the hit face's tables (`SceneGeometry`) at
 Embree's barycentrics: the texture coordinates, the vertex colours, Lambert plus ambient light on
-the side the camera sees, and the object texture's bilinear lookup, which it draws, shaded, into
-the scene's slice of the batch's image. What has a gradient (the patch's texels, the
-surroundings' layers, or everything when the camera or the object texture is differentiated) is
+the side the camera sees, and the bilinear lookup of the object's texture (or the surroundings'
+layer), which it draws, shaded, into the scene's slice of the batch's image. What has a gradient
+(the patch's texels, or everything when the camera or the object texture is differentiated) is
 left to torch (`render.shade`), which paints it over.
 
 Why compiled (numba): in numpy these stages were some thirty passes over the batch's hits, each
@@ -29,6 +29,7 @@ NO_TINTS = np.zeros((0, 9), np.float32)
 NO_TEXTURE = np.zeros((1, 1, 3), np.float32)
 NO_IMAGE = np.zeros((3, 1), np.float32)
 NO_BACKGROUND = np.zeros(3, np.float32)
+NO_LAYERS = np.zeros((1, 1, 1, 3), np.float32)
 
 
 @dataclass(frozen=True)
@@ -57,12 +58,13 @@ class SceneFragments:
 
 def scene_fragments(geometry: SceneGeometry, hits: Hits, camera: np.ndarray, light: np.ndarray, ambient: float,
                     masks: np.ndarray, texture: np.ndarray | None = None, canvas: np.ndarray | None = None,
-                    background: np.ndarray | None = None) -> SceneFragments:
+                    background: np.ndarray | None = None, layers: np.ndarray | None = None) -> SceneFragments:
     """Interpolate and shade a scene's hits, and write its `masks` (3 x N float32: the target's
     coverage, the visible patch's, the target's depth; 0 where they are not). With its object
     `texture` (T x T x 3 float32), also draw the object's hits into `canvas` (3 x N float32, the
-    scene's slice of the batch's image), over `background` (3 float32) where no ray hits; the
-    patch's and the surroundings' hits are left as background, for torch to paint.
+    scene's slice of the batch's image), and its surroundings' hits from their texture `layers`
+    (L x T x T x 3 float32, when it has surroundings), over `background` (3 float32) where no ray
+    hits; the patch's hits are left as background, for torch to paint.
 
     A face is lit on the side the camera sees (for a planar triangle one side for all its points),
     so open meshes are lit on both sides; the patch is printed on its front only: where a sticker
@@ -77,14 +79,15 @@ def scene_fragments(geometry: SceneGeometry, hits: Hits, camera: np.ndarray, lig
     fields = _scene_fragments(hits.face_index, hits.u, hits.v, hits.distance, geometry.grid_planes, tints,
                               geometry.face_normals, geometry.position_planes, geometry.face_layers,
                               geometry.object_faces, camera, light, ambient, masks, draw,
-                              texture if draw else NO_TEXTURE, canvas if draw else NO_IMAGE,
-                              background if draw else NO_BACKGROUND)
+                              texture if draw else NO_TEXTURE, NO_LAYERS if layers is None else layers,
+                              canvas if draw else NO_IMAGE, background if draw else NO_BACKGROUND)
     return SceneFragments(*fields)
 
 
 @njit(nogil=True, cache=True)
 def _scene_fragments(face_index, u, v, distance, grid_planes, tint_planes, normals, positions, layers, object_faces,
-                     camera, light, ambient, masks, draw, texture, image, background):  # pragma: no cover - compiled
+                     camera, light, ambient, masks, draw, texture, surroundings, image, background
+                     ):  # pragma: no cover - compiled
     count = 0
     for ray in range(face_index.shape[0]):
         if face_index[ray] >= 0:
@@ -127,8 +130,8 @@ def _scene_fragments(face_index, u, v, distance, grid_planes, tint_planes, norma
         grid[hit, 0], grid[hit, 1], layer[hit] = gx, gy, layers[f]
         if layers[f] < 0:
             masks[0, ray], masks[1, ray], masks[2, ray] = 1.0, np.float32(on_patch), distance[ray]
-        if draw and layers[f] < 0 and not on_patch:
-            _draw_texel(texture, gx, gy, shading[hit], image, ray)
+        if draw and not on_patch:
+            _draw_texel(texture if layers[f] < 0 else surroundings[layers[f]], gx, gy, shading[hit], image, ray)
         hit += 1
     return pixel, face, facing, grid, patch, layer, shading
 

@@ -119,8 +119,8 @@ def cast_rays(scenes: Sequence[Scene], directions: np.ndarray, cameras: np.ndarr
               settings: RenderSettings, masks: np.ndarray, canvas: np.ndarray | None) -> list[SceneFragments]:
     """Every scene's hits, interpolated and shaded, and their 3 x B x N `masks`: one task per scene
     on the worker threads, Embree's ray casting then the compiled `interpolate` stage, neither of
-    which holds the GIL. With a `canvas` (B x 3 x N float32), each scene also draws its object's
-    hits there.
+    which holds the GIL. With a `canvas` (B x 3 x N float32), each scene also draws its object's and
+    its surroundings' hits there.
 
     Args:
         directions: B x N x 3 float32 the rays' directions in the world; cameras, lights: B x 3
@@ -134,8 +134,10 @@ def cast_rays(scenes: Sequence[Scene], directions: np.ndarray, cameras: np.ndarr
         hits = geometry.caster.cast(origins, directions[row])
         if canvas is None:
             return scene_fragments(geometry, hits, cameras[row], lights[row], settings.ambient, masks[:, row])
+        around = scenes[row].surroundings
         return scene_fragments(geometry, hits, cameras[row], lights[row], settings.ambient, masks[:, row],
-                               scenes[row].texture.numpy(), canvas[row], background)
+                               scenes[row].texture.numpy(), canvas[row], background,
+                               None if around is None else around.textures)
 
     return list(worker_pool().map(cast, range(len(scenes))))
 
@@ -159,7 +161,8 @@ def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, setti
               tables: bool = False, canvas: np.ndarray | None = None) -> Fragments:
     """Cast one ray per sample for every scene and interpolate what it hits (the stages without
     gradient); with `tables`, keep what `follow_camera` needs; with a `canvas` (B x 3 x N float32),
-    draw the objects' hits there from their own textures, over the background."""
+    draw the objects' and the surroundings' hits there from their own textures, over the
+    background."""
     local = pixel_directions(camera, camera.image_size * settings.supersample)
     rotations = np.stack([camera.rotation(yaw, pitch) for yaw, pitch in states])
     cameras = -camera.distance * rotations[:, :, 2]  # Camera.position of each state
@@ -225,22 +228,22 @@ def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tenso
         patch_textures: 3 x h x w (shared) or B x 3 x h x w.
         settings: shading, background and supersampling.
         surroundings: L x T x T x 3 texels of the surroundings' layers and the B indices of
-            each scene's first layer (`surroundings_textures`), or None when no scene has any.
+            each scene's first layer (`surroundings_textures`), or None when no scene has any
+            (or with a `canvas`).
         followed: the hits' lookups and shading from `follow_camera`, differentiable in the
             camera, in place of the fragments' constants (None: those).
-        canvas: B x 3 x N float32 with the objects' hits drawn (`rasterize`), which the patch's
-            and the surroundings' hits are painted over, in place; None: every hit is painted
-            over the background.
+        canvas: B x 3 x N float32 with every hit but the patch's drawn (`rasterize`), which the
+            patch's are painted over, in place; None: every hit is painted over the background.
     """
     around = fragments.layer >= 0
-    painted = np.arange(len(fragments.index)) if canvas is None else np.flatnonzero(fragments.patch | around)
+    painted = np.arange(len(fragments.index)) if canvas is None else np.flatnonzero(fragments.patch)
     hit = torch.from_numpy(painted)
     grid, shading = followed or (torch.from_numpy(fragments.grid), torch.from_numpy(fragments.shading))
     grid, shading, scene = grid[hit], shading[hit], torch.from_numpy(fragments.scene[painted])
     if canvas is None:
         textures, texture_of = object_textures
         color = sample_bilinear(textures, texture_of[scene], grid)
-    else:  # every painted hit is the patch's or the surroundings'
+    else:  # every painted hit is the patch's
         color = torch.zeros(len(painted), 3)
     on_patch = np.flatnonzero(fragments.patch[painted])
     if len(on_patch):
@@ -315,7 +318,8 @@ class Renderer:
         states = np.asarray(torch.as_tensor(states).detach().cpu(), dtype=np.float64).reshape(-1, 2)
         if len(states) != len(scenes):
             raise ConfigError(f"got {len(scenes)} scenes but {len(states)} states")
-        # The objects' lookups need no gradient: rasterize draws them on a canvas, shade the rest.
+        # The objects' and surroundings' lookups need no gradient: rasterize draws them on a canvas,
+        # shade paints the patch over them.
         draw = object_textures is None and not camera_gradient
         side = self.camera.image_size * self.settings.supersample
         canvas = np.empty((len(scenes), 3, side * side), np.float32) if draw else None
@@ -329,8 +333,8 @@ class Renderer:
         fragments = rasterize(scenes, states, self.camera, self.settings, camera_gradient, canvas)
         followed = (follow_camera(fragments, tensor.reshape(-1, 2).cpu(), self.camera, self.settings)
                     if camera_gradient else None)
-        return shade(fragments, textures, patch_textures, self.settings, surroundings_textures(scenes), followed,
-                     canvas)
+        surroundings = None if draw else surroundings_textures(scenes)
+        return shade(fragments, textures, patch_textures, self.settings, surroundings, followed, canvas)
 
 
 def to_uint8(images: torch.Tensor) -> torch.Tensor:
