@@ -217,7 +217,9 @@ def command_evaluate(args: argparse.Namespace) -> None:
 
 
 def command_bench(args: argparse.Namespace) -> None:
-    from reinead.bench import bench_attacks, bench_defender, bench_memory, bench_render, bench_scale, bench_training
+    from reinead.bench.memory import bench_memory
+    from reinead.bench.models import bench_attacks, bench_defender, bench_scale, bench_training
+    from reinead.bench.render import bench_render
 
     if args.what == "defender":
         figures = bench_defender(runs=args.runs)

@@ -1,147 +1,19 @@
-"""Benchmarks that print figures: `reinead bench render | defender | attacks | training | scale | memory`.
-
-Speed targets live here, not in the tests: a benchmark reports medians of repeated runs
-measured in one process, and the ratio of two costs measured side by side.
-"""
+"""`reinead bench defender | attacks | training | scale`: the defender's step, an attack's gradient,
+a training step, and data-parallel scaling, on untrained networks (speed does not depend on the
+weights)."""
 
 from __future__ import annotations
 
-import statistics
 import time
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from reinead.bench.timing import median_seconds
 from reinead.progress import progress
-from reinead.world.raycast import worker_count, worker_pool
 from reinead.world.world import World, WorldConfig
-
-
-def median_seconds(work: Callable[[], object], runs: int) -> float:
-    """Median wall time of `runs` calls of `work`, after one warm-up call."""
-    work()
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        work()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
-
-def interleaved_medians(works: Sequence[Callable[[], object]], runs: int) -> list[float]:
-    """Median wall times of `works` called in turn, `runs` rounds after a warm-up round: a ratio
-    of two of them compares calls made side by side, while the machine's speed drifts."""
-    for work in works:
-        work()
-    times: list[list[float]] = [[] for _ in works]
-    for _ in range(runs):
-        for work, spent in zip(works, times, strict=True):
-            start = time.perf_counter()
-            work()
-            spent.append(time.perf_counter() - start)
-    return [statistics.median(spent) for spent in times]
-
-
-@dataclass(frozen=True)
-class RenderBenchmark:
-    """Figures of `bench render`. The ray casting is timed twice: on the renderer's thread pool,
-    in turn with the renders, and in one process a core, alone (`raycast_processes`): the most
-    this machine's cores cast, no interpreter or cache shared with a render."""
-
-    batch: int
-    image_size: int
-    runs: int
-    threads: int
-    seconds_per_batch: float
-    raycast_seconds_per_batch: float
-    observations_per_second: float
-    ratio_to_raycast: float
-    raycast_processes_seconds_per_batch: float
-    ratio_to_raycast_processes: float
-    texture_gradient_seconds_per_batch: float
-    camera_gradient_seconds_per_batch: float
-    camera_gradient_ratio: float
-
-
-def _bench_batch(batch: int, image_size: int, seed: int) -> tuple[World, list, np.ndarray, torch.Tensor]:
-    """The render benchmark's world, scenes, camera states and patch textures (the same in every
-    process that builds them)."""
-    world = World(WorldConfig(image_size=image_size, train_instances=max(1, batch // 12 + 1)))
-    rng = np.random.default_rng(seed)
-    indices = rng.choice(world.num_scenes("train"), size=batch, replace=batch > world.num_scenes("train"))
-    scenes = [world.scene("train", int(i)) for i in indices]
-    states = np.stack([rng.uniform(-35, 35, batch), rng.uniform(0, 30, batch)], axis=1)
-    textures = torch.rand(batch, 3, world.config.patch_texture_size, world.config.patch_texture_size,
-                          generator=torch.Generator().manual_seed(seed))
-    return world, scenes, states, textures
-
-
-def _cast_rounds(batch: int, image_size: int, seed: int, rows: range, rounds: int, barrier, results) -> None:
-    """One process's share of `raycast_in_processes`: its rows' rays, cast `rounds` times, each
-    round started with the other processes."""
-    world, scenes, states, _ = _bench_batch(batch, image_size, seed)
-    origins, directions = world.camera.rays(states)
-
-    def cast() -> None:
-        for row in rows:
-            scenes[row].geometry.caster.cast(origins[row], directions[row])
-
-    cast()  # builds the Embree scenes
-    times = []
-    for _ in range(rounds):
-        barrier.wait()
-        start = time.perf_counter()
-        cast()
-        times.append(time.perf_counter() - start)
-    results.put(times)
-
-
-def raycast_in_processes(batch: int, image_size: int, seed: int, runs: int) -> float:
-    """Seconds a batch's raw ray casting takes on every core, one process each (so no lock of the
-    interpreter is shared): the median over rounds of the slowest process."""
-    import multiprocessing
-
-    workers = worker_count()
-    context = multiprocessing.get_context("spawn")
-    barrier, results = context.Barrier(workers), context.Queue()
-    processes = [context.Process(target=_cast_rounds, args=(batch, image_size, seed, range(k, batch, workers), runs,
-                                                            barrier, results)) for k in range(workers)]
-    for process in processes:
-        process.start()
-    times = [results.get() for _ in processes]
-    for process in processes:
-        process.join()
-    return statistics.median(max(round_times) for round_times in zip(*times, strict=True))
-
-
-def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int = 0) -> RenderBenchmark:
-    """Observations per second of full renders (rays, Embree, interpolation, textures, patch)
-    against raw Embree ray casting of the same rays, on the same thread pool (timed in turn with
-    the renders) and in one process a core; and the cost of a render and its backward pass to the
-    patch textures, alone and with the camera states too (`camera_gradient`)."""
-    world, scenes, states, textures = _bench_batch(batch, image_size, seed)
-    origins, directions = world.camera.rays(states)
-
-    def render() -> None:
-        with torch.no_grad():
-            world.render(scenes, states, textures)
-
-    def raycast() -> None:
-        list(worker_pool().map(lambda i: scenes[i].geometry.caster.cast(origins[i], directions[i]), range(batch)))
-
-    def backward(camera: bool) -> None:
-        patches = textures.clone().requires_grad_(True)
-        moving = torch.tensor(states, requires_grad=True) if camera else states
-        world.render(scenes, moving, patches, camera_gradient=camera).image.sum().backward()
-
-    full, raw = interleaved_medians([render, raycast], runs)
-    processes = raycast_in_processes(batch, image_size, seed, runs)
-    texture, camera = (median_seconds(lambda camera=camera: backward(camera), runs) for camera in (False, True))
-    return RenderBenchmark(batch, image_size, runs, worker_count(), full, raw, batch / full, full / raw, processes,
-                           full / processes, texture, camera, camera / texture)
 
 
 @dataclass(frozen=True)
@@ -396,48 +268,3 @@ def bench_scale(iterations: int = 5, batch: int = 64, horizon: int = 4) -> Scale
             mp.spawn(_scale_worker, (size, port, iterations, batch, horizon, out.name), nprocs=size)
             rates[size] = float(Path(out.name).read_text())
     return ScaleBenchmark(iterations, batch, horizon, rates, rates[2] / rates[1])
-
-
-@dataclass(frozen=True)
-class MemoryBenchmark:
-    """Figures of `bench memory`: resident memory (MiB) after each block of distinct scenes
-    rendered, with the world's caches bounded and unbounded."""
-
-    scenes: int
-    capacity: int
-    checkpoints: list[int]
-    bounded_mib: list[float]
-    unbounded_mib: list[float]
-
-
-def resident_mib() -> float:
-    """This process's resident memory now (Linux's /proc), in MiB."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
-
-
-def bench_memory(scenes: int = 480, capacity: int = 64, every: int = 80) -> MemoryBenchmark:
-    """Walk through `scenes` distinct patched scenes of the demo's world (36 classes), rendering
-    each once, as a long evaluation or training does, and record resident memory every `every`
-    scenes: with the caches bounded to `capacity`, then (in a fresh world) with room for all.
-    Each walk runs in its own world after a collection, so the two do not share what they built."""
-    import gc
-
-    config = WorldConfig(shades=3, train_instances=20, test_instances=5, patch_fraction=0.2)
-    texture = torch.rand(3, config.patch_texture_size, config.patch_texture_size)
-    figures = {}
-    for label, room in (("bounded", capacity), ("unbounded", 10 * scenes)):
-        gc.collect()
-        world = World(config, cache_capacity=room)
-        readings = []
-        for index in progress(range(scenes), f"memory, {label} caches"):
-            with torch.no_grad():
-                world.render([world.scene("train", index)], np.zeros((1, 2)), texture)
-            if (index + 1) % every == 0:
-                readings.append(resident_mib())
-        figures[label] = readings
-        del world
-    return MemoryBenchmark(scenes, capacity, list(range(every, scenes + 1, every)), figures["bounded"],
-                           figures["unbounded"])
