@@ -106,7 +106,10 @@ def embree() -> Embree:
         function = getattr(library, name)
         function.restype, function.argtypes = result, arguments
     intersect = ctypes.CFUNCTYPE(None, pointer, pointer, pointer)(("rtcIntersect1", library))
-    return Embree(library, library.rtcNewDevice(None), intersect)
+    device = library.rtcNewDevice(None)
+    if device is None:
+        raise RuntimeError(f"Embree ({embree_library_path()}) could not create a device")
+    return Embree(library, device, intersect)
 
 
 class RayCaster:
