@@ -88,6 +88,8 @@ def scene_fragments(geometry: SceneGeometry, hits: Hits, camera: np.ndarray, lig
 def _scene_fragments(face_index, u, v, distance, grid_planes, tint_planes, normals, positions, layers, object_faces,
                      camera, light, ambient, masks, draw, texture, surroundings, image, background
                      ):  # pragma: no cover - compiled
+    """`scene_fragments`'s loop, its arguments unpacked into arrays for numba: a count of the hits,
+    then one pass over the rays."""
     count = 0
     for ray in range(face_index.shape[0]):
         if face_index[ray] >= 0:
