@@ -237,9 +237,9 @@ def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tenso
     """
     around = fragments.layer >= 0
     painted = np.arange(len(fragments.index)) if canvas is None else np.flatnonzero(fragments.patch)
-    hit = torch.from_numpy(painted)
+    rows = torch.from_numpy(painted)
     grid, shading = followed or (torch.from_numpy(fragments.grid), torch.from_numpy(fragments.shading))
-    grid, shading, scene = grid[hit], shading[hit], torch.from_numpy(fragments.scene[painted])
+    grid, shading, scene = grid[rows], shading[rows], torch.from_numpy(fragments.scene[painted])
     if canvas is None:
         textures, texture_of = object_textures
         color = sample_bilinear(textures, texture_of[scene], grid)
