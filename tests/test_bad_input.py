@@ -136,7 +136,7 @@ def test_the_real_command_refuses_too(tmp_path, case):
 
 def test_overrides_that_only_work_together_may_be_given_together():
     """An attack set and the figure attack it must contain, both from --set: checked once, together."""
-    from reinead.eval.evaluation import EvaluateConfig, evaluate_preset
+    from reinead.eval.evaluate_config import EvaluateConfig, evaluate_preset
 
     config = apply_overrides(EvaluateConfig, evaluate_preset("tiny"),
                              ["attacks={\"mim\": {\"steps\": 1}}", "figure_attack=mim"])

@@ -162,14 +162,14 @@ def test_every_preset_is_a_yaml_file_that_writes_only_what_differs_from_the_defa
     copied as a user's `--config` file on top of the same preset, changes nothing. The demo's
     presets are the run presets' judging, one of each name."""
     from reinead.config import load_yaml, preset_names
-    from reinead.eval import demo, evaluation
+    from reinead.eval import demo, evaluate_config
     from reinead.train import run_config
 
     folder, load, read, default = {
         "run": (run_config.PRESET_FOLDER, run_config.preset, load_run_config, RunConfig()),
         "demo": (demo.PRESET_FOLDER, demo.demo_preset, demo.load_demo_config, None),
-        "evaluate": (evaluation.PRESET_FOLDER, evaluation.evaluate_preset, evaluation.load_evaluate_config,
-                     evaluation.EvaluateConfig())}[kind]
+        "evaluate": (evaluate_config.PRESET_FOLDER, evaluate_config.evaluate_preset,
+                     evaluate_config.load_evaluate_config, evaluate_config.EvaluateConfig())}[kind]
     names = preset_names(folder)
     assert names == (("ablation", "full", "quick", "standard", "tiny") if kind == "evaluate" else
                      ("demo", "full", "paper", "tiny"))
@@ -189,7 +189,7 @@ def test_every_preset_is_a_yaml_file_that_writes_only_what_differs_from_the_defa
 def test_a_list_picks_from_the_attacks_and_a_run_name_starts_from_that_run_preset(tmp_path):
     """`attacks: [names]` keeps those of the attacks below it, at their budgets; an evaluate file's
     `run: NAME` is that run preset, in the evaluation's task."""
-    from reinead.eval.evaluation import load_evaluate_config
+    from reinead.eval.evaluate_config import load_evaluate_config
 
     config = load_demo_config("tiny", None, ['attacks=["usp", "mim"]'])
     tiny = demo_preset("tiny").attacks

@@ -169,7 +169,8 @@ def command_attack(args: argparse.Namespace) -> None:
     from reinead.config import parse_assignment
     from reinead.defenses.registry import DEMO_DEFENSES
     from reinead.eval.attack_report import attack_defense, write_attack_report
-    from reinead.eval.demo import demo_defenses, evaluation_scenes
+    from reinead.eval.demo import demo_defenses
+    from reinead.eval.scenes import evaluation_scenes
     from reinead.train.stages import load_trained
 
     if args.list:
@@ -199,7 +200,8 @@ def command_attack(args: argparse.Namespace) -> None:
 
 def command_evaluate(args: argparse.Namespace) -> None:
     from reinead.distributed import on_main
-    from reinead.eval.evaluation import load_evaluate_config, run_evaluation
+    from reinead.eval.evaluate_config import load_evaluate_config
+    from reinead.eval.evaluation import run_evaluation
 
     other = args.task != "classification"
     folder = Path(args.out or ("reports/evaluate" + (f"-{args.task}" if other else "")))

@@ -24,9 +24,9 @@ from reinead.defenses.base import Defense
 from reinead.defenses.registry import build_defenses
 from reinead.defenses.rein_ead import ReinEAD
 from reinead.distributed import on_main, ranks
-from reinead.eval.demo import evaluation_scenes
 from reinead.eval.grid import evaluate
 from reinead.eval.report import write_report
+from reinead.eval.scenes import evaluation_scenes
 from reinead.train.run_config import RunConfig
 from reinead.train.stages import defense_parts, share_stages, train_stages
 

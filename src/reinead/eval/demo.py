@@ -20,7 +20,7 @@ from reinead.defenses.base import Defense
 from reinead.defenses.registry import DEMO_DEFENSES, build_defenses
 from reinead.errors import check_at_least
 from reinead.eval.report import results_json
-from reinead.eval.scenes import HeldOutScenes, held_out_scenes
+from reinead.eval.scenes import evaluation_scenes
 from reinead.eval.tasks import task_evaluation
 from reinead.eval.view_map import plot_view_map, view_map, view_map_table
 from reinead.tasks import Task
@@ -109,14 +109,6 @@ def demo_defenses(trained: Trained, config: RunConfig) -> dict[str, Defense]:
     """The demo's defenders by name (`DEMO_DEFENSES`): undefended, random movement, and Rein-EAD
     with the controls of its policy, all on the run's frozen backbone."""
     return build_defenses(DEMO_DEFENSES, defense_parts(trained, config))
-
-
-def evaluation_scenes(world: World, config: RunConfig, limit: int | None = None, shape: str | None = None,
-                      fraction: float | None = None, task: Task | None = None) -> HeldOutScenes:
-    """The run's held-out test scenes and their first views, the same for every evaluation of it,
-    with the task's targets when it is given."""
-    return held_out_scenes(world, config.dynamics, config.seed + 7, limit, shape, fraction, task)
-
 
 
 def evaluate_blocks(config: DemoConfig, world: World, defenses: list[Defense], task: Task,

@@ -11,6 +11,7 @@ import torch
 
 from reinead.defenses.base import Defense
 from reinead.tasks.base import Task
+from reinead.train.run_config import RunConfig
 from reinead.world.world import World
 
 
@@ -48,3 +49,10 @@ def held_out_scenes(world: World, dynamics, seed: int, limit: int | None = None,
                          torch.from_numpy(world.library.labels("test")[indices]),
                          dynamics.initial_states(np.random.default_rng(seed), count), world.patch_mask(shape),
                          None if task is None else task.labels(world, "test")[torch.from_numpy(indices)])
+
+
+def evaluation_scenes(world: World, config: RunConfig, limit: int | None = None, shape: str | None = None,
+                      fraction: float | None = None, task: Task | None = None) -> HeldOutScenes:
+    """The run's held-out test scenes and their first views, the same for every evaluation of it,
+    with the task's targets when it is given."""
+    return held_out_scenes(world, config.dynamics, config.seed + 7, limit, shape, fraction, task)

@@ -1,0 +1,122 @@
+"""The passive baselines' training and EAD's (the models `reinead evaluate`'s defenders need beyond
+the Rein-EAD run): the segmenters of SAC and PatchZero, DOA's fine-tuned backbone and EAD's
+defender, each trained once on the run's world and kept in the artefact store with the settings
+it was made with.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from reinead.config import to_dict
+from reinead.defenses.registry import DEFENSES
+from reinead.errors import ConfigError
+from reinead.io import load_state
+from reinead.models.backbone import freeze
+from reinead.models.defender import ActiveDefender
+from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
+from reinead.train.artefacts import Artefacts
+from reinead.train.doa import DOAConfig, train_doa
+from reinead.train.ead import EADConfig, train_ead
+from reinead.train.run_config import RunConfig
+from reinead.train.segmenter import SegmenterConfig, train_segmenter
+from reinead.train.stages import (
+    RUN_DEFAULTS,
+    STAGE_SECTIONS,
+    Trained,
+    build_defender,
+    perception_backbone,
+    saved_peak,
+)
+
+
+@dataclass(frozen=True)
+class BaselinesConfig:
+    """Training of the baselines: the segmenter of SAC and PZ on Gaussian-noise patches, the
+    segmenter of SAC-dagger and PZ-dagger on EoT patches, DOA's fine-tuning, and EAD's phase
+    (from the run's offline-phase perception model)."""
+
+    segmenter: SegmenterConfig = field(default_factory=SegmenterConfig)
+    segmenter_dagger: SegmenterConfig = field(default_factory=lambda: SegmenterConfig(patches="eot"))
+    doa: DOAConfig = field(default_factory=DOAConfig)
+    ead: EADConfig = field(default_factory=EADConfig)
+
+
+@dataclass
+class Baselines:
+    """The trained baselines' models, by the `DefenseParts` field each fills (those the evaluated
+    defenders need), and each one's metrics, training seconds and peak MiB, by its training stage."""
+
+    models: dict[str, nn.Module]
+    metrics: dict[str, dict]
+    seconds: dict[str, float]
+    peak_mib: dict[str, float]
+
+
+def trained_once(store: Artefacts, name: str, config: dict, train: Callable[[], tuple[nn.Module, dict]],
+                 build: Callable[[], nn.Module]) -> tuple[nn.Module, dict, float, float]:
+    """A baseline's model, its metrics, its training seconds and peak MiB, from the store when it
+    was made with `config`, else trained (by rank 0 of a distributed run) and saved there first."""
+    def make() -> dict:
+        model, metrics = train()
+        return {"state": model.state_dict(), "metrics": metrics}
+
+    saved = store.made_once(name, config, make, ("state", "metrics", "seconds"))
+    model = build()
+    load_state(model, saved["state"], store.path(name), f"{name} checkpoint")
+    return model, saved["metrics"], saved["seconds"], saved_peak(saved)
+
+
+def ead_defender(trained: Trained, run: RunConfig, settings: EADConfig, device: str) -> tuple[ActiveDefender, dict]:
+    """EAD's defender: the run's offline-phase defender trained further by `train.ead`, with the
+    run's bank, horizon and seed."""
+    if trained.offline_state is None or trained.bank is None:
+        raise ConfigError("EAD trains from the run's offline phase and OAPA bank, which a loaded run lacks")
+    defender = build_defender(trained.world, trained.backbone, run, trained.task.num_outputs).to(device)
+    defender.load_state_dict(trained.offline_state)
+    rng, generator = np.random.default_rng(run.seed), torch.Generator().manual_seed(run.seed)
+    metrics = train_ead(trained.world, trained.backbone, defender, trained.task, trained.bank, run.dynamics,
+                        run.dynamics.horizon, settings, rng, generator)
+    return defender, metrics
+
+
+def train_baselines(trained: Trained, run: RunConfig, settings: BaselinesConfig, defenders: Sequence[str],
+                    folder: Path, device: str = "cpu") -> Baselines:
+    """The models of the baselines that `defenders` need (the segmenters, DOA's backbone, EAD's
+    defender), trained on the run's world against its frozen backbone and kept in the artefact
+    store `folder`; each is saved with the run sections it builds on (the backbone's, or the
+    offline phase's for EAD) and its own settings."""
+    world, task, backbone = trained.world, trained.task, trained.backbone
+    sections = to_dict(run)
+    after = {stage: {section: sections[section] for section in STAGE_SECTIONS[stage]}
+             for stage in ("backbone", "offline")}
+
+    def segmenter(key: str) -> tuple:
+        chosen: SegmenterConfig = getattr(settings, key)
+        return (key, "backbone", lambda: train_segmenter(world, backbone, task, run.dynamics, chosen, device=device),
+                lambda: PatchSegmenter(chosen.width, chosen.levels), freeze_segmenter)
+
+    recipes = {  # stage: (the DefenseParts field, the run stage it builds on, train, build an empty one, finish)
+        "segmenter": segmenter("segmenter"),
+        "segmenter_dagger": segmenter("segmenter_dagger"),
+        "doa": ("doa_backbone", "backbone",
+                lambda: train_doa(world, backbone, task, run.dynamics, settings.doa, device=device),
+                lambda: perception_backbone(run, world), freeze),
+        "ead": ("ead_defender", "offline", lambda: ead_defender(trained, run, settings.ead, device),
+                lambda: build_defender(world, backbone, run, task.num_outputs), lambda model: model.eval()),
+    }
+    needed = {stage for name in defenders for stage in DEFENSES[name].stages}
+    models, metrics, seconds, peaks = {}, {}, {}, {}
+    store = Artefacts(folder, {**RUN_DEFAULTS, **to_dict(BaselinesConfig())})
+    for stage, (part, builds_on, train, build, finish) in recipes.items():
+        if stage in needed:
+            model, metrics[stage], seconds[stage], peaks[stage] = trained_once(
+                store, stage, {**after[builds_on], stage: to_dict(getattr(settings, stage))}, train, build)
+            models[part] = finish(model.to(device))
+    return Baselines(models, metrics, seconds, peaks)
