@@ -110,7 +110,7 @@ def tiny_evaluation(tmp_path_factory, seed_stages):
     import sys
 
     cwd = tmp_path_factory.mktemp("evaluation")
-    seed_stages(cwd / "ev" / "rein_ead", overrides=SMALL_RUN)
+    seed_stages(cwd / "ev", overrides=SMALL_RUN)
     result = subprocess.run([sys.executable, "-m", "reinead", *TINY_EVALUATION, "--out", "ev"], capture_output=True,
                             text=True, cwd=cwd, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]

@@ -95,7 +95,7 @@ def test_demo_detection_runs_and_beats_a_box_in_the_middle(tmp_path, seed_stages
     for entry in defenders.values():
         assert set(entry["ap"]) == {"eot", "uap", "sib", "advcat", "usp"}
         assert 0.0 <= entry["clean_ap"] <= 1.0
-    world = World(from_dict(WorldConfig, results["config"]["world"]))
+    world = World(from_dict(WorldConfig, results["config"]["run"]["world"]))
     truth = Detection().labels(world, "test")
     middle = encode(torch.tensor([[0.25, 0.25, 0.75, 0.75]]), 0.9).expand(len(truth), -1)  # a guess without looking
     constant = average_precision(middle, truth)

@@ -96,7 +96,7 @@ def test_a_killed_evaluation_resumes_to_the_uninterrupted_one(tmp_path, tiny_eva
     """Killed mid-grid, or in the sweeps once the size sweep is done and the shape sweep has begun,
     after the uninterrupted evaluation's trained defenders were copied in (the kill point lies
     after the training), the evaluation resumes to the same figures, each cell once."""
-    copy(tiny_evaluation, tmp_path / "killed", ("rein_ead/checkpoints", "checkpoints"))
+    copy(tiny_evaluation, tmp_path / "killed", ("checkpoints",))
     log = tmp_path / "killed" / cells
 
     def some_cells() -> bool:

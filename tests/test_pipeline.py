@@ -72,9 +72,9 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stage
     assert visited.shape == (3, 12, 2) and np.all(visited[-1, :, 0] >= 85)  # at the edge, +-5 of the start
     # the visible setting: its own run, its own table, in the region where the patch stays in sight
     visible = json.loads((out / "visible" / "results.json").read_text())
-    assert visible["config"]["dynamics"]["yaw_range"] == [-35.0, 35.0]
+    assert visible["config"]["run"]["dynamics"]["yaw_range"] == [-35.0, 35.0]
     assert "Geometry visible" in (out / "results.md").read_text() and "Geometry visible" in result.stdout
-    assert report["config"]["dynamics"]["yaw_range"] == [-90.0, 90.0]
+    assert report["config"]["run"]["dynamics"]["yaw_range"] == [-90.0, 90.0]
     # TensorBoard: the training curves of the phases the command trained, and the report's pictures
     curves, pictures = (read_events(out / "tensorboard" / kind) for kind in ("training", "report"))
     assert [step for step, _ in curves["scalars"]["online/losses/policy"]] == list(range(4))
@@ -175,7 +175,7 @@ def test_every_preset_is_a_yaml_file_that_writes_only_what_differs_from_the_defa
                      ("demo", "full", "paper", "tiny"))
     for name in names:
         data = load_yaml(folder / f"{name}.yaml")
-        base = demo.DemoConfig(**demo.run_settings(run_config.preset(name))) if kind == "demo" else default
+        base = demo.demo_defaults(name) if kind == "demo" else default
         changed = changed_fields(data, load(name), base)
         assert all(entry.endswith(" changed") for entry in changed), (name, changed)
         copy = tmp_path / f"{name}.yaml"
@@ -204,15 +204,30 @@ def test_a_list_picks_from_the_attacks_and_a_run_name_starts_from_that_run_prese
     assert evaluation.attacks == load_evaluate_config("tiny", None, [], "detection").attacks
 
 
+def test_the_run_sections_may_stand_beside_the_evaluation_fields_or_under_run(tmp_path):
+    """A demo config file's way (`online:` beside `test_limit:`) and an override's (`online.lr=...`)
+    set the run's settings, the same as under `run`; a section neither config has is refused."""
+    beside, under = tmp_path / "beside.yaml", tmp_path / "under.yaml"
+    beside.write_text("test_limit: 5\nonline: {iterations: 7}\nseed: 3\n")
+    under.write_text("test_limit: 5\nrun: {online: {iterations: 7}, seed: 3}\n")
+    config = load_demo_config("tiny", beside, ["online.lr=0.002"])
+    assert config == load_demo_config("tiny", under, ["run.online.lr=0.002"])
+    assert (config.test_limit, config.run.online.iterations, config.run.seed, config.run.online.lr) == (5, 7, 3, 0.002)
+    assert config.run.world == demo_preset("tiny").run.world
+    with pytest.raises(ConfigError, match="has no field onlne"):
+        load_demo_config("tiny", None, ["onlne.lr=0.1"])
+
+
 def test_each_task_runs_in_the_paper_region_and_the_demo_also_in_the_visible_one():
     demo = load_demo_config("demo", None, [])
-    assert demo.world.shades == 3 and demo.world.patch_fraction == 0.2 and demo.further_geometries == ("visible",)
-    assert (demo.dynamics.yaw_range, demo.dynamics.pitch_range) == ((-90, 90), (0, 90))
+    assert demo.run.world.shades == 3 and demo.run.world.patch_fraction == 0.2
+    assert demo.further_geometries == ("visible",)
+    assert (demo.run.dynamics.yaw_range, demo.run.dynamics.pitch_range) == ((-90, 90), (0, 90))
     regions = {"verification": ((-20, 20), (-14, 14)), "detection": ((-60, 60), (0, 30))}
     for task, region in regions.items():
         config = load_demo_config("demo", None, [], task)
-        assert config.further_geometries == () and config.online.r_patch == 0.4
-        assert (config.dynamics.yaw_range, config.dynamics.pitch_range) == region
+        assert config.further_geometries == () and config.run.online.r_patch == 0.4
+        assert (config.run.dynamics.yaw_range, config.run.dynamics.pitch_range) == region
     for name in GEOMETRIES:  # every edge two actions from the front view (visible: the demo's four)
         dynamics = with_geometry(OrbitDynamics(), name)
         actions = 4 if name == "visible" else 2
@@ -345,7 +360,7 @@ def test_evaluate_writes_every_defender_and_resumes(tiny_evaluation):
 def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, seed_stages, task):
     folder = tmp_path / "reports" / f"evaluate-{task}"
     run = DETECTION_RUN if task == "detection" else ()  # the detection demo test's run, trained once
-    seed_stages(folder / "rein_ead", task, run)
+    seed_stages(folder, task, run)
     attacks = json.dumps({"eot": {"steps": 1, "samples": 1}, "usp": {"steps": 1, "samples": 1}})
     settings = [arg for setting in run for arg in ("--set", f"run.{setting}")]
     result = reinead("evaluate", "--task", task, "--preset", "tiny", "--set", f"attacks={attacks}", "--set", "seeds=1",

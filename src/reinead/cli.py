@@ -81,15 +81,16 @@ def command_render(args: argparse.Namespace) -> None:
 
 
 def command_demo(args: argparse.Namespace) -> None:
-    from reinead.eval.demo import load_demo_config, run_demo
+    from reinead.eval.demo import load_demo_config
+    from reinead.eval.evaluation import run_evaluation
 
     start = time.perf_counter()
     folder = Path(args.out or (DEMO_DIR if args.task == "classification" else f"{DEMO_DIR}-{args.task}"))
     device = _device(args.device)
     config = load_demo_config(args.preset, Path(args.config) if args.config else None, args.set, args.task)
     check_output_folder(folder)
-    write_sheet(config.world, config.dynamics, folder / "contact_sheet.png", seed=config.seed)
-    outcome = run_demo(config, folder, device=device)
+    write_sheet(config.run.world, config.run.dynamics, folder / "contact_sheet.png", seed=config.run.seed)
+    outcome = run_evaluation(config, folder, device=device, fresh=True)
     finish_report(folder, f"reinead demo --preset {args.preset} --task {args.task}")
     print()
     print(outcome["table"])
@@ -209,7 +210,7 @@ def command_evaluate(args: argparse.Namespace) -> None:
     check_output_folder(folder)
     device, log = _join(_device(args.device))
     demo = Path(args.demo or (f"{DEMO_DIR}-{args.task}" if other else DEMO_DIR))
-    outcome = run_evaluation(config, folder, args.resume, device, log, demo_folder=demo)
+    outcome = run_evaluation(config, folder, args.resume, device, log, reuse=demo)
     on_main(lambda: finish_report(folder, f"reinead evaluate --preset {args.preset} --task {args.task}"))
     log("")
     log(outcome["table"])

@@ -1,18 +1,23 @@
-"""`reinead evaluate`: every defender against every attack, with the paper's tables and figures.
+"""The evaluation driver of `reinead evaluate` and `reinead demo` (a family of its presets,
+`eval.demo`): every defender of the config against every attack, with the paper's tables and figures.
 
-The benchmark trains what it needs (the Rein-EAD stages, reusing a demo run's checkpoints when
-they were made with the same settings; the segmenters of SAC and PatchZero; DOA's backbone),
-runs the defenders x attacks grid on the held-out scenes with fixed seeds (resumable, cell by
-cell), sweeps patch size, patch shape and attack iterations for the figures, measures every
-defender's computational overhead, and writes the report folder.
+It trains what it needs (the Rein-EAD stages, reusing a demo run's checkpoints when they were
+made with the same settings; the segmenters of SAC and PatchZero, DOA's backbone and EAD's
+defender when the defenders need them), runs the defenders x attacks grid on the held-out scenes
+with fixed seeds (resumable, cell by cell), and whatever else its config asks for: the further
+blocks of other patch sizes, the sweeps of patch size, shape and attack iterations, the further
+geometries (each an evaluation of its own); then it measures every defender's computational
+overhead and writes the report folder.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import statistics
 import time
 from collections.abc import Callable
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
@@ -27,11 +32,15 @@ from reinead.eval.ablation import run_ablation
 from reinead.eval.evaluate_config import EvaluateConfig
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
 from reinead.eval.grid import evaluate
+from reinead.eval.report import results_json
 from reinead.eval.scenes import HeldOutScenes, evaluation_scenes
 from reinead.eval.tasks import task_evaluation
+from reinead.eval.view_map import plot_view_map, view_map, view_map_table
 from reinead.io import load_checkpoint, write_json
+from reinead.tasks import Task
 from reinead.train.baselines import Baselines, train_baselines
 from reinead.train.stages import Trained, defense_parts, reusable, train_stages
+from reinead.world.dynamics import with_geometry
 
 
 def all_defenses(trained: Trained, baselines: Baselines, config: EvaluateConfig) -> dict[str, Defense]:
@@ -91,19 +100,19 @@ def sweep(settings: tuple, scenes: Callable[[object], HeldOutScenes], attack: Ca
 
 def sweeps(defenses: list[Defense], data: HeldOutScenes, config: EvaluateConfig, folder: Path,
            log: Callable[[str], None]) -> dict[str, dict]:
-    """ASR against patch size, patch shape and attack iterations."""
+    """ASR against patch size, patch shape and attack iterations (those with settings)."""
     world, params = defenses[0].world, config.attacks[config.figure_attack]
-    return {
-        "patch_fraction": {"settings": list(config.patch_fractions), "asr": sweep(
-            config.patch_fractions, lambda f: evaluation_scenes(world, config.run, config.test_limit, fraction=f),
-            lambda _: params, defenses, config, folder / "size", log)},
-        "patch_shape": {"settings": list(config.patch_shapes), "asr": sweep(
-            config.patch_shapes, lambda s: evaluation_scenes(world, config.run, config.test_limit, shape=s),
-            lambda _: params, defenses, config, folder / "shape", log)},
-        "iterations": {"settings": list(config.iterations), "asr": sweep(
-            config.iterations, lambda _: data, lambda n: {**params, "steps": n}, defenses, config,
-            folder / "iterations", log)},
+    plans = {  # sweep: (settings, the scenes of a setting, the attack's parameters at a setting)
+        "patch_fraction": (config.patch_fractions, lambda f: evaluation_scenes(world, config.run, config.test_limit,
+                                                                               fraction=f), lambda _: params),
+        "patch_shape": (config.patch_shapes, lambda s: evaluation_scenes(world, config.run, config.test_limit, shape=s),
+                        lambda _: params),
+        "iterations": (config.iterations, lambda _: data, lambda n: {**params, "steps": n}),
     }
+    folders = {"patch_fraction": "size", "patch_shape": "shape", "iterations": "iterations"}
+    return {key: {"settings": list(settings), "asr": sweep(settings, scenes, attack, defenses, config,
+                                                            folder / folders[key], log)}
+            for key, (settings, scenes, attack) in plans.items() if settings}
 
 
 def landscape_figure(defenses: dict[str, Defense], data: HeldOutScenes, patches: torch.Tensor,
@@ -125,9 +134,21 @@ def landscape_figure(defenses: dict[str, Defense], data: HeldOutScenes, patches:
     return plot_landscape(yaws, pitches, losses, trajectories, title, path)
 
 
-def check_output(folder: Path, config: EvaluateConfig, resume: bool) -> None:
-    """Refuse to mix runs: an existing evaluation needs --resume and the same config."""
+VIEW_MAP_DEFENSES = ("undefended", "rein_ead_single_view")
+"""The defenders that answer from one view, whose clean accuracy the view map draws (where both
+are evaluated)."""
+VIEW_MAP_TITLE = "Views of the region: the patch in sight and single-view clean accuracy"
+CELL_FOLDERS = ("grid", "blocks", "sweeps")
+"""The sub-folders of a report folder that keep its finished cells (`eval.grid`)."""
+
+
+def prepare_output(folder: Path, config: EvaluateConfig, resume: bool, fresh: bool) -> None:
+    """Refuse to mix runs: an existing evaluation needs `resume` and the same config; with `fresh`
+    (the demo's way) it is replaced instead: its kept cells are deleted and judged afresh."""
     saved = folder / "config.json"
+    if fresh:
+        on_main(lambda: [shutil.rmtree(folder / name, ignore_errors=True) for name in CELL_FOLDERS])
+        return
     if not saved.is_file():
         return
     if not resume:
@@ -136,51 +157,108 @@ def check_output(folder: Path, config: EvaluateConfig, resume: bool) -> None:
         raise ConfigError(f"{folder} holds an evaluation made with another config: use another --out")
 
 
+def evaluate_blocks(config: EvaluateConfig, defenses: list[Defense], task: Task, folder: Path,
+                    log: Callable[[str], None]) -> tuple[dict[str, str], dict[str, dict]]:
+    """The further blocks of the report (`EvaluateConfig.block_fractions`, cells kept in
+    `folder/FRACTION`): each block's table as a report section, and its results (in results.json's
+    shape) by patch fraction."""
+    sections, blocks, evaluation = {}, {}, task_evaluation(config.run.task)
+    world = defenses[0].world
+    for fraction in config.block_fractions:
+        log(f"further block: a patch of {fraction:.0%} of the box")
+        data = evaluation_scenes(world, config.run, config.block_limit or config.test_limit, fraction=fraction,
+                                 task=task)
+        results, _, block_sections = evaluation.grid(world, defenses, config.attacks, data, config.run.seed, log,
+                                                     config.seeds, folder / str(fraction))
+        title = f"Patch {fraction:.0%} of the box ({len(data.labels)} held-out scenes)"
+        sections[title] = evaluation.table(results, block_sections)
+        blocks[str(fraction)] = results_json(results, {"test_scenes": len(data.labels)})
+    return sections, blocks
+
+
+def further_geometries(config: EvaluateConfig, folder: Path, resume: bool, device: str, log: Callable[[str], None],
+                       reuse: Path | None, fresh: bool) -> tuple[dict[str, str], dict[str, float]]:
+    """Each of `config.further_geometries` evaluated on its own in `folder/NAME` (its stages from
+    `reuse/NAME` when they match): its table as a report section, and its seconds."""
+    sections, seconds = {}, {}
+    for name in config.further_geometries:
+        log(f"further geometry: {name} ({folder / name})")
+        run = replace(config.run, dynamics=with_geometry(config.run.dynamics, name))
+        further = replace(config, run=run, further_geometries=())
+        outcome = run_evaluation(further, folder / name, resume, device, log,
+                                 None if reuse is None else reuse / name, fresh)
+        dynamics = run.dynamics
+        sections[f"Geometry {name}: yaw {list(dynamics.yaw_range)}, pitch {list(dynamics.pitch_range)}, "
+                 f"step {list(dynamics.max_step)} (own training, {folder / name})"] = outcome["table"]
+        seconds[f"geometry_{name}"] = outcome["seconds"]["total"]
+    return sections, seconds
+
+
 def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, device: str = "cpu",
-                   log: Callable[[str], None] = print, demo_folder: Path = Path("reports/demo")) -> dict:
-    """Train what is missing, run the grid and the sweeps, write the report into `folder`."""
-    check_output(folder, config, resume)
+                   log: Callable[[str], None] = print, reuse: Path | None = None, fresh: bool = False) -> dict:
+    """Train what is missing, run the grid, the further blocks and the sweeps, write the report
+    into `folder`. The Rein-EAD stages come from `reuse` (a demo's run folder) when it holds them
+    made with `config.run`, else they are trained, or reused, in `folder` beside the baselines.
+    `fresh` judges afresh (`prepare_output`)."""
+    prepare_output(folder, config, resume, fresh)
     barrier()  # every rank has checked before rank 0 writes the config
     start = time.perf_counter()
     on_main(lambda: write_json(folder / "config.json", to_dict(config)))
     if config.kind == "ablation":
         table = run_ablation(config.run, folder, config.attacks, config.test_limit, config.seeds, device, log)
         return {"table": table, "seconds": {"total": time.perf_counter() - start}}
-    train_folder = demo_folder if reusable(demo_folder, config.run) else folder / "rein_ead"
-    log(f"Rein-EAD stages from {train_folder}")
-    trained = train_stages(config.run, train_folder, log, device)
+    stages = reuse if reuse is not None and reusable(reuse, config.run) else folder
+    log(f"Rein-EAD stages from {stages}")
+    trained = train_stages(config.run, stages, log, device)
     baselines = train_baselines(trained, config.run, config.baselines, config.defenders, folder / "checkpoints",
                                 device)
+    judging = time.perf_counter()
     defenses = all_defenses(trained, baselines, config)
     data = evaluation_scenes(trained.world, config.run, config.test_limit, task=trained.task)
     evaluation = task_evaluation(config.run.task)
     results, extra, sections = evaluation.grid(trained.world, list(defenses.values()), config.attacks, data,
                                                config.run.seed, log, config.seeds, folder / "grid")
-    if evaluation.sweeps:
+    block_sections, blocks = evaluate_blocks(config, list(defenses.values()), trained.task, folder / "blocks", log)
+    sections |= block_sections
+    if evaluation.sweeps and config.sweeping:
         extra["sweeps"] = sweeps(list(defenses.values()), data, config, folder / "sweeps", log)
+    views = view_map([defenses[name] for name in VIEW_MAP_DEFENSES], data, config.run.dynamics) \
+        if set(VIEW_MAP_DEFENSES) <= set(defenses) else None
+    if views is not None:
+        sections[VIEW_MAP_TITLE] = view_map_table(views)
+    seconds = {"training": {**trained.seconds, **baselines.seconds}, "evaluation": time.perf_counter() - judging}
+    geometry_sections, geometry_seconds = further_geometries(config, folder, resume, device, log, reuse, fresh)
     if not ranks().main:  # rank 0 writes the report
         return {"table": "", "results": results, "seconds": {"total": time.perf_counter() - start}}
     overhead = {name: {"parameters": parameter_count(d), **training_cost(name, trained, baselines),
                        "inference_ms": inference_ms(d, data)} for name, d in defenses.items()}
-    seconds = {"total": time.perf_counter() - start, "training": {**trained.seconds, **baselines.seconds}}
-    meta = {"task": config.run.task, **extra, "overhead": overhead, "baselines": baselines.metrics,
-            "seconds": seconds, "test_scenes": len(data.labels), "patch_fraction": config.run.world.patch_fraction,
-            "horizon": config.run.dynamics.horizon, "config": to_dict(config)}
-    sections["Computational overhead"] = overhead_table(overhead)
-    per_step = [name for name in ("undefended", "random_movement", "rein_ead") if name in results]
+    sections |= {**geometry_sections, "Computational overhead": overhead_table(overhead)}
+    seconds |= {**geometry_seconds, "total": time.perf_counter() - start}
+    meta = {"task": config.run.task, "backbone": trained.backbone_metrics, **extra,
+            **({"blocks": blocks} if blocks else {}), **({"view_map": asdict(views)} if views is not None else {}),
+            "overhead": overhead, "baselines": baselines.metrics, "seconds": seconds, "test_scenes": len(data.labels),
+            "patch_fraction": config.run.world.patch_fraction, "horizon": config.run.dynamics.horizon,
+            "config": to_dict(config)}
+    per_step = [name for name in config.per_step_defenders if name in results]
     table = evaluation.write(folder, results, meta, sections, per_step, config.figure_attack, config.run.dynamics)
-    if evaluation.benchmark_episode:
+    if "rein_ead" in defenses:
         evaluation.episode(defenses["rein_ead"], data, config.run.seed, folder / "episode.png")
-    if not evaluation.sweeps:
-        return {"table": table, "results": results, "seconds": seconds}
-    swept = extra["sweeps"]
-    figures = folder / "figures"
+    if views is not None:
+        plot_view_map(views, folder / "view_map.png")
+    if "sweeps" in extra:
+        figures(defenses, data, results, extra["sweeps"], config, folder)
+    return {"table": table, "sections": sections, "results": results, "seconds": seconds}
+
+
+def figures(defenses: dict[str, Defense], data: HeldOutScenes, results: dict, swept: dict[str, dict],
+            config: EvaluateConfig, folder: Path) -> None:
+    """The loss landscape and the ASR of every sweep, in `folder/figures`."""
     shared = load_checkpoint(folder / "grid" / "patches" / f"{config.figure_attack}.pt", "patch file", ("patches",))
-    landscape_figure(defenses, data, shared["patches"], config, figures / "loss_landscape.png")
+    landscape_figure(defenses, data, shared["patches"], config, folder / "figures" / "loss_landscape.png")
     labels = {"patch_fraction": "patch size (share of the front-view box)", "patch_shape": "patch shape",
               "iterations": "attack iterations"}
     for key, result in swept.items():
         plot_asr_against(result["settings"], result["asr"], labels[key],
-                         f"ASR under {config.figure_attack.upper()} against {labels[key]}", figures / f"asr_{key}.png",
+                         f"ASR under {config.figure_attack.upper()} against {labels[key]}",
+                         folder / "figures" / f"asr_{key}.png",
                          {name: r.clean_accuracy * r.scenes for name, r in results.items()})
-    return {"table": table, "results": results, "seconds": seconds}

@@ -29,15 +29,13 @@ class TaskEvaluation:
 
     name: ClassVar[str] = "classification"
     sweeps: ClassVar[bool] = True
-    """Whether `reinead evaluate` draws the patch-size, shape and iteration sweeps and the loss
-    landscape, which are classification's figures."""
-    benchmark_episode: ClassVar[bool] = False
-    """Whether `reinead evaluate` draws the picture of one episode (the demo always does)."""
+    """Whether the task draws the patch-size, shape and iteration sweeps and the loss landscape,
+    which are classification's figures (where its config asks for them)."""
     attacks: ClassVar[tuple[str, ...] | None] = None
     """The attacks of the task's tables (None: the preset's); one the preset does not budget gets
     the preset's EoT budget (`budgets`)."""
     demo_overrides: ClassVar[tuple[str, ...]] = ()
-    """What the task changes in how the demo judges a run (`eval.demo.DemoConfig` settings)."""
+    """What the task changes in the demo presets (`eval.evaluate_config.EvaluateConfig` settings)."""
 
     def budgets(self, attacks: dict[str, dict]) -> dict[str, dict]:
         """The task's attacks with the budgets of `attacks` (all of them when the task names none)."""
@@ -115,7 +113,6 @@ class DetectionEvaluation(TaskEvaluation):
 
     name: ClassVar[str] = "detection"
     sweeps: ClassVar[bool] = False
-    benchmark_episode: ClassVar[bool] = True
     attacks: ClassVar[tuple[str, ...] | None] = ("eot", "uap", "sib", "advcat", "usp")
     """The hiding attacks of tables 5 and 6."""
     demo_overrides: ClassVar[tuple[str, ...]] = ("further_geometries=[]", "test_limit=60")

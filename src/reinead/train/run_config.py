@@ -2,9 +2,9 @@
 and what each task changes in them.
 
 `RunConfig` is what `reinead train` reads (a preset, `presets/NAME.yaml`, then the task's
-settings, then a YAML file, then `--set`) and what the training stages (`train.stages`) take; the
-demo's judging settings are `eval.demo.DemoConfig`, which extends it, and `reinead evaluate`'s are
-`eval.evaluate_config.EvaluateConfig`, which holds one.
+settings, then a YAML file, then `--set`) and what the training stages (`train.stages`) take; how
+`reinead demo` and `reinead evaluate` judge a run is `eval.evaluate_config.EvaluateConfig`, which
+holds one.
 """
 
 from __future__ import annotations
