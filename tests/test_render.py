@@ -345,3 +345,26 @@ def test_an_image_that_follows_the_camera_is_the_same_image_with_the_finite_diff
     assert np.allclose(by_state.numpy(), numeric, atol=0.02 * np.abs(numeric).max()), (by_state, numeric)
     with pytest.raises(ConfigError, match="needs the states as a torch tensor"):
         renderer.render(scenes, CAMERA_STATES, patch, objects, camera_gradient=True)
+
+
+def test_the_camera_gradient_is_the_same_run_to_run(small_world):
+    """Rendered again with the same states, the image's gradient in the camera state is the same to
+    the bit on two threads (each scene's hits summed in a fixed order), so EAD's training and the
+    attacks that follow the camera repeat exactly. Advanced indexing's gradient differed in the
+    last bits on most of 8 repeats."""
+    scenes = [small_world.scene("train", i % 6) for i in range(16)]
+    states = np.column_stack([np.linspace(-30, 30, 16), np.linspace(0, 25, 16)])
+    patch = torch.rand(3, 32, 32, generator=torch.Generator().manual_seed(0))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        gradients = []
+        for _ in range(8):
+            camera = torch.tensor(states, requires_grad=True)
+            image = small_world.renderer.render(scenes, camera, patch, camera_gradient=True).image
+            weights = torch.rand(image.shape, generator=torch.Generator().manual_seed(1))
+            gradients.append(torch.autograd.grad((image * weights).sum(), camera)[0])
+    finally:
+        torch.set_num_threads(threads)
+    assert gradients[0].abs().max() > 0
+    assert all(torch.equal(gradient, gradients[0]) for gradient in gradients)

@@ -54,7 +54,9 @@ def follow_camera(fragments: Fragments, states: torch.Tensor, camera: Camera,
     if tables is None:
         raise ConfigError("the fragments were rasterized without their hit tables: pass tables=True")
     scene = torch.from_numpy(fragments.scene)
-    rotation = rotations_torch(states.to(torch.float32))[scene]  # S x 3 x 3
+    # S x 3 x 3; index_select, whose gradient sums each scene's hits in a fixed order (advanced
+    # indexing's accumulates them across threads in whatever order they finish)
+    rotation = rotations_torch(states.to(torch.float32)).index_select(0, scene)
     local = torch.from_numpy(pixel_directions(camera, camera.image_size * settings.supersample)[tables.pixel])
     direction = torch.einsum("sij,sj->si", rotation, local.to(torch.float32))
     origin = -camera.distance * rotation[:, :, 2]
