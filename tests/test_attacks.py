@@ -106,10 +106,12 @@ def test_transfer_patch_raises_the_target_loss(world, undefended):
 
 
 def test_full_pipeline_gradient_is_the_same_with_checkpointing(world, rein_ead):
-    target = make_target(world, rein_ead)
+    """The same gradient through the whole pipeline with and without checkpointing, Rein-EAD's
+    sampled actions drawn alike (a fresh target's generator each)."""
     patches = torch.rand(4, 3, 32, 32, generator=torch.Generator().manual_seed(1))
     gradients = []
     for checkpointing in (False, True):
+        target = make_target(world, rein_ead)
         leaf = patches.clone().requires_grad_(True)
         value = create_attack("full_pipeline", checkpointing=checkpointing).objective(target, leaf)
         gradients.append(torch.autograd.grad(value.sum(), leaf)[0])
@@ -117,11 +119,12 @@ def test_full_pipeline_gradient_is_the_same_with_checkpointing(world, rein_ead):
     torch.testing.assert_close(gradients[0], gradients[1])
 
 
-def test_policy_attack_stills_the_trained_policy(world, rein_ead):
-    """The policy attack's patches make the trained policy move less than its random start does,
-    and the bisection for c runs search_steps rounds of `steps` iterations."""
+def test_policy_attack_stills_the_trained_policy(world, trained_run):
+    """The policy attack's patches make the trained policy's mean actions smaller than its random
+    start does (`rein_ead_mean`: Rein-EAD's sampled actions keep their std whatever the patch), and
+    the bisection for c runs search_steps rounds of `steps` iterations."""
     attack = create_attack("policy", steps=3, search_steps=2)
-    target = make_target(world, rein_ead)
+    target = make_target(world, trained_run[1]["rein_ead_mean"])
     result = attack.run(target)
     assert result.cost.iterations == 6
     start = torch.rand(result.patches.shape, generator=torch.Generator().manual_seed(0))  # run()'s start

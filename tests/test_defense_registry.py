@@ -27,11 +27,12 @@ def test_every_registered_defender_builds_under_its_name(parts):
     assert list(DEFENSES)[:2] == ["undefended", "random_movement"] and list(DEFENSES)[-1] == "rein_ead"
     horizons = {name: getattr(built[name], "horizon", None) for name in DEMO_DEFENSES}
     assert horizons == {"undefended": 0, "random_movement": 3, "rein_ead_single_view": 0, "rein_ead_random": 3,
-                        "rein_ead_sweep": 3, "rein_ead_sampled": 3, "rein_ead": 3}
-    assert [built[name].policy for name in ("rein_ead_random", "rein_ead_sweep", "rein_ead_sampled", "rein_ead")] == \
-        ["uniform", "sweep", "sample", "mean"]
+                        "rein_ead_sweep": 3, "rein_ead_mean": 3, "rein_ead": 3}
+    assert [built[name].policy for name in ("rein_ead_random", "rein_ead_sweep", "rein_ead_mean", "rein_ead")] == \
+        ["uniform", "sweep", "mean", "sample"]
     assert [name for name, defense in built.items() if defense.stochastic] == ["random_movement", "rein_ead_random",
-                                                                              "rein_ead_sampled"]
+                                                                              "rein_ead"]
+    assert built["ead"].policy == "mean"
     assert built["sac"].segmenter is parts.segmenter and built["pz_dagger"].segmenter is parts.segmenter_dagger
     assert DEFENSES["sac_dagger"].stages == ("segmenter_dagger",) and DEFENSES["jpeg"].stages == ()
     assert built["ead"].defender is parts.ead_defender and built["ead"].horizon == 3

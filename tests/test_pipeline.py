@@ -66,7 +66,7 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stage
     assert moves["rein_ead_single_view"]["mean_abs_action"]["clean"] == []
     assert moves["rein_ead_sweep"]["mean_abs_action"]["eot"] == [[45.0, 0.0], [45.0, 0.0]]
     # USP drives the camera itself: one attack for the perception model under its three policies
-    assert "usp against rein_ead_random = rein_ead_sweep = rein_ead_sampled = rein_ead:" in result.stdout
+    assert "usp against rein_ead_random = rein_ead_sweep = rein_ead_mean = rein_ead:" in result.stdout
     assert moves["rein_ead_sweep"]["attack_cost"]["usp"] == moves["rein_ead"]["attack_cost"]["usp"]
     visited = np.array(moves["rein_ead_sweep"]["visited_states"]["clean"][0])
     assert visited.shape == (3, 12, 2) and np.all(visited[-1, :, 0] >= 85)  # at the edge, +-5 of the start
@@ -332,7 +332,7 @@ def test_evaluate_writes_every_defender_and_resumes(tiny_evaluation):
     report = json.loads((tiny_evaluation / "results.json").read_text())
     assert list(report["defenders"]) == ["undefended", "random_movement", "jpeg", "lgs", "pad", "sac", "sac_dagger",
                                          "pz", "pz_dagger", "doa", "ead", "rein_ead_single_view",
-                                         "rein_ead_random", "rein_ead_sweep", "rein_ead_sampled", "rein_ead"]
+                                         "rein_ead_random", "rein_ead_sweep", "rein_ead_mean", "rein_ead"]
     for figures in report["defenders"].values():
         assert set(figures["asr"]) == {"eot", "usp", "policy", "adaptive_worst", "worst_case"}
         assert figures["asr"]["adaptive_worst"] >= max(figures["asr"]["usp"], figures["asr"]["policy"])

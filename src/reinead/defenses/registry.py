@@ -63,7 +63,7 @@ def _segmenting(kind: type[Defense], name: str, part: str) -> Registered:
     return Registered(lambda p: kind(p.body, p.needs(name, part), name), (part,))
 
 
-def _rein_ead(name: str, moves: bool, policy: str = "mean") -> Registered:
+def _rein_ead(name: str, moves: bool, policy: str) -> Registered:
     def build(p: DefenseParts) -> Defense:
         return ReinEAD(p.body, p.defender, p.body.dynamics.horizon if moves else 0, name, policy)
 
@@ -81,22 +81,23 @@ DEFENSES: dict[str, Registered] = {
     "pz": _segmenting(PatchZero, "pz", "segmenter"),
     "pz_dagger": _segmenting(PatchZero, "pz_dagger", "segmenter_dagger"),
     "doa": Registered(lambda p: DOA(replace(p.body, backbone=p.needs("doa", "doa_backbone"))), ("doa",)),
-    "ead": Registered(lambda p: ReinEAD(p.body, p.needs("ead", "ead_defender"), p.body.dynamics.horizon, "ead"),
-                      ("oapa", "offline", "ead")),
-    "rein_ead_single_view": _rein_ead("rein_ead_single_view", moves=False),
+    "ead": Registered(lambda p: ReinEAD(p.body, p.needs("ead", "ead_defender"), p.body.dynamics.horizon, "ead",
+                                        "mean"), ("oapa", "offline", "ead")),
+    "rein_ead_single_view": _rein_ead("rein_ead_single_view", moves=False, policy="mean"),
     "rein_ead_random": _rein_ead("rein_ead_random", moves=True, policy="uniform"),
     "rein_ead_sweep": _rein_ead("rein_ead_sweep", moves=True, policy="sweep"),
-    "rein_ead_sampled": _rein_ead("rein_ead_sampled", moves=True, policy="sample"),
-    "rein_ead": _rein_ead("rein_ead", moves=True),
+    "rein_ead_mean": _rein_ead("rein_ead_mean", moves=True, policy="mean"),
+    "rein_ead": _rein_ead("rein_ead", moves=True, policy="sample"),
 }
 """The defenders of the paper's tables, in their order: undefended, random movement, the passive
 baselines, EAD (the same architecture trained by backpropagation through the camera,
 `train.ead`), and Rein-EAD with the controls of its policy (the same perception model standing
-still, moving by uniform random actions, sweeping to the region's edge, and the learned policy
-sampling its actions instead of taking their mean)."""
+still, moving by uniform random actions, sweeping to the region's edge, and taking the learned
+policy's mean actions; Rein-EAD itself samples them, a_t ~ pi(b_t), as the paper's framework
+executes its policy)."""
 
 DEMO_DEFENSES = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
-                 "rein_ead_sampled", "rein_ead")
+                 "rein_ead_mean", "rein_ead")
 """The defenders a run alone can build (no baseline trained): the demo's and `reinead attack`'s."""
 
 

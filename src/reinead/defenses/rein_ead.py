@@ -1,5 +1,6 @@
-"""Rein-EAD as a defense: the trained active defender, moving with its policy's mean actions
-(also EAD's, the same architecture trained by `train.ead`)."""
+"""Rein-EAD as a defense: the trained active defender, moving with actions drawn from its policy
+(registered as `rein_ead`; EAD's, the same architecture trained by `train.ead`, moves with the
+policy's mean actions)."""
 
 from __future__ import annotations
 
@@ -16,12 +17,14 @@ class ReinEAD(Defense):
     the perception model moves at random instead (the "perception model only" row of the
     ablation), which makes the defender stochastic; with `policy="sweep"` it turns to the
     region's edge at full speed (`rollout.sweep_actions`). Both are the policy-free controls that
-    tell what the learned policy adds to the same perception model. With `policy="sample"` the
-    learned policy draws its actions around its mean with its fixed std, a_t ~ pi(b_t), as the
-    paper writes the policy: a trajectory an attacker cannot know in advance."""
+    tell what the learned policy adds to the same perception model. With `policy="sample"` (Rein-EAD
+    as registered) the learned policy draws its actions around its mean with its std,
+    a_t ~ pi(b_t), as the paper's framework executes its policy: a trajectory an attacker cannot
+    know in advance. `policy="mean"` (`rein_ead_mean`) takes the mean actions, one deterministic
+    trajectory per scene, which an attack that follows it exploits (docs/results.md)."""
 
     def __init__(self, body: Embodiment, defender: ActiveDefender, horizon: int,
-                 name: str = "rein_ead", policy: str = "mean") -> None:
+                 name: str = "rein_ead", policy: str = "sample") -> None:
         super().__init__(body)
         if policy not in TEST_POLICIES:
             raise ValueError(f"unknown test policy {policy!r}; choose from {TEST_POLICIES}")

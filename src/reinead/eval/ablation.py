@@ -35,10 +35,11 @@ NO_OAPA = ["offline.r_patch=0", "online.r_patch=0"]
 
 @dataclass(frozen=True)
 class Variant:
-    """One row: overrides of the run's settings and the policy the trained model moves with."""
+    """One row: overrides of the run's settings and the policy the trained model moves with (its
+    samples, as `rein_ead`'s, or uniform random actions)."""
 
     overrides: tuple[str, ...]
-    policy: str = "mean"
+    policy: str = "sample"
 
 
 VARIANTS: dict[str, Variant] = {

@@ -34,7 +34,7 @@ class DefenderConfig:
     learn_std: bool = False
     """Beyond the paper: the std (one per action dimension) is a parameter of the policy that PPO
     learns with the mean, so the policy may keep the randomness an attacker who knows its
-    trajectory cannot plan for (`rein_ead_sampled`)."""
+    trajectory cannot plan for (`rein_ead`, which samples its actions)."""
     head_hidden: int = 128
     """Hidden width of the action and value MLP heads."""
 
