@@ -106,6 +106,8 @@ def test_each_task_has_its_table_of_a_block():
     table = task_evaluation("classification").table({"rein_ead": counted}, {})
     assert "| rein_ead | 50.0 [24, 76] | 25.0 [10, 40] | 50.0 | 25.0 |" in table
     assert "WORST_CASE (all)" in table and "on 10 held-out scenes" in table and "Robust acc (%)" in table
+    modes = DefenderResult(0.5, [0.5], asr={"dodging_eot": 0.25, f"dodging_{WORST_CASE}": 0.5})
+    assert "DODGING_WORST_CASE (all)" in task_evaluation("classification").table({"ead": modes}, {})
     ap = DetectionResult(0.5, ap={"eot": 0.125})
     assert "| undefended | 50.0 | 12.5 |" in task_evaluation("detection").table({"undefended": ap}, {})
     halves = {"Impersonation": "table one", "Dodging": "table two"}

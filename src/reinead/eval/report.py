@@ -70,7 +70,8 @@ def markdown_table(results: dict[str, DefenderResult]) -> str:
     interval in brackets when its scenes are counted."""
     attacks = ordered_attacks(list(next(iter(results.values())).asr))
     group = {name: ATTACKS[column_attack(name)].threat.replace("_", "-") if column_attack(name)
-             else NON_ATTACK_GROUPS.get(name, "adaptive") for name in attacks}
+             else next((kind for key, kind in NON_ATTACK_GROUPS.items() if name == key or name.endswith("_" + key)),
+                       "adaptive") for name in attacks}
     robust = any(result.robust_accuracy is not None for result in results.values())
     lines = ["| defender | Acc (%) | " + " | ".join(f"{a.upper()} ({group[a]})" for a in attacks)
              + (" | Robust acc (%)" if robust else "") + " |",
