@@ -32,6 +32,8 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stage
     out = seed_stages(tmp_path / "demo", overrides=SMALL_RUN)  # seeded to the offline phase; the command trains on
     visible = [f"dynamics.{field}={json.dumps(list(value))}" for field, value in GEOMETRIES["visible"].items()]
     seed_stages(out / "visible", overrides=(*SMALL_RUN, *visible))
+    (out / "grid").mkdir()
+    (out / "grid" / "cells.jsonl").write_text("an evaluation's cells\n")  # a demo judges afresh beside them
     result = reinead("demo", "--preset", "tiny", "--out", str(out), "--set", "world.image_size=32",
                      "--set", "block_fractions=[0.2]", "--set", "block_limit=4",
                      "--set", "further_geometries=[\"visible\"]")
@@ -52,6 +54,8 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stage
         assert f"| {name} | " + " | ".join(cells) + " |" in text
     assert set(report["defenders"]) == set(block["defenders"]) == set(DEMO_DEFENSES)
     assert "## Patch 20% of the box (4 held-out scenes)" in text
+    assert (out / "grid" / "cells.jsonl").read_text() == "an evaluation's cells\n"
+    assert (out / "cells" / "grid" / "cells.jsonl").is_file() and (out / "cells" / "blocks" / "0.2").is_dir()
     assert "Patch 20% of the box" in result.stdout
     for name in ("results.md", "accuracy_per_step.png", "visited_states.png", "episode.png", "contact_sheet.png",
                  "view_map.png", "metrics.jsonl", "report.html"):

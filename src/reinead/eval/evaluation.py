@@ -138,16 +138,22 @@ VIEW_MAP_DEFENSES = ("undefended", "rein_ead_single_view")
 """The defenders that answer from one view, whose clean accuracy the view map draws (where both
 are evaluated)."""
 VIEW_MAP_TITLE = "Views of the region: the patch in sight and single-view clean accuracy"
-CELL_FOLDERS = ("grid", "blocks", "sweeps")
-"""The sub-folders of a report folder that keep its finished cells (`eval.grid`)."""
+FRESH_CELLS = "cells"
+"""The sub-folder where a run judged afresh (the demo's) keeps its finished cells (`eval.grid`),
+apart from an evaluation's (`grid/`, `blocks/`, `sweeps/` of its folder), which it never deletes."""
+
+
+def cell_folder(folder: Path, fresh: bool) -> Path:
+    """Where a report folder's runs keep their cells: the folder itself, or its `FRESH_CELLS`."""
+    return folder / FRESH_CELLS if fresh else folder
 
 
 def prepare_output(folder: Path, config: EvaluateConfig, resume: bool, fresh: bool) -> None:
     """Refuse to mix runs: an existing evaluation needs `resume` and the same config; with `fresh`
-    (the demo's way) it is replaced instead: its kept cells are deleted and judged afresh."""
+    (the demo's way) it is judged afresh instead: the cells an earlier fresh run kept are deleted."""
     saved = folder / "config.json"
     if fresh:
-        on_main(lambda: [shutil.rmtree(folder / name, ignore_errors=True) for name in CELL_FOLDERS])
+        on_main(lambda: shutil.rmtree(cell_folder(folder, fresh), ignore_errors=True))
         return
     if not saved.is_file():
         return
@@ -199,7 +205,7 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     """Train what is missing, run the grid, the further blocks and the sweeps, write the report
     into `folder`. The Rein-EAD stages come from `reuse` (a demo's run folder) when it holds them
     made with `config.run`, else they are trained, or reused, in `folder` beside the baselines.
-    `fresh` judges afresh (`prepare_output`)."""
+    `fresh` judges afresh, its cells in `folder/cells` (`prepare_output`, `cell_folder`)."""
     prepare_output(folder, config, resume, fresh)
     barrier()  # every rank has checked before rank 0 writes the config
     start = time.perf_counter()
@@ -212,16 +218,16 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     trained = train_stages(config.run, stages, log, device)
     baselines = train_baselines(trained, config.run, config.baselines, config.defenders, folder / "checkpoints",
                                 device)
-    judging = time.perf_counter()
+    judging, cells = time.perf_counter(), cell_folder(folder, fresh)
     defenses = all_defenses(trained, baselines, config)
     data = evaluation_scenes(trained.world, config.run, config.test_limit, task=trained.task)
     evaluation = task_evaluation(config.run.task)
     results, extra, sections = evaluation.grid(trained.world, list(defenses.values()), config.attacks, data,
-                                               config.run.seed, log, config.seeds, folder / "grid")
-    block_sections, blocks = evaluate_blocks(config, list(defenses.values()), trained.task, folder / "blocks", log)
+                                               config.run.seed, log, config.seeds, cells / "grid")
+    block_sections, blocks = evaluate_blocks(config, list(defenses.values()), trained.task, cells / "blocks", log)
     sections |= block_sections
     if evaluation.sweeps and config.sweeping:
-        extra["sweeps"] = sweeps(list(defenses.values()), data, config, folder / "sweeps", log)
+        extra["sweeps"] = sweeps(list(defenses.values()), data, config, cells / "sweeps", log)
     views = view_map([defenses[name] for name in VIEW_MAP_DEFENSES], data, config.run.dynamics) \
         if set(VIEW_MAP_DEFENSES) <= set(defenses) else None
     if views is not None:
@@ -246,14 +252,15 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     if views is not None:
         plot_view_map(views, folder / "view_map.png")
     if "sweeps" in extra:
-        figures(defenses, data, results, extra["sweeps"], config, folder)
+        figures(defenses, data, results, extra["sweeps"], config, folder, cells)
     return {"table": table, "sections": sections, "results": results, "seconds": seconds}
 
 
 def figures(defenses: dict[str, Defense], data: HeldOutScenes, results: dict, swept: dict[str, dict],
-            config: EvaluateConfig, folder: Path) -> None:
-    """The loss landscape and the ASR of every sweep, in `folder/figures`."""
-    shared = load_checkpoint(folder / "grid" / "patches" / f"{config.figure_attack}.pt", "patch file", ("patches",))
+            config: EvaluateConfig, folder: Path, cells: Path) -> None:
+    """The loss landscape (under the figure attack's patches kept in `cells`) and the ASR of every
+    sweep, in `folder/figures`."""
+    shared = load_checkpoint(cells / "grid" / "patches" / f"{config.figure_attack}.pt", "patch file", ("patches",))
     landscape_figure(defenses, data, shared["patches"], config, folder / "figures" / "loss_landscape.png")
     labels = {"patch_fraction": "patch size (share of the front-view box)", "patch_shape": "patch shape",
               "iterations": "attack iterations"}
