@@ -102,17 +102,17 @@ def sweeps(defenses: list[Defense], data: HeldOutScenes, config: EvaluateConfig,
            log: Callable[[str], None]) -> dict[str, dict]:
     """ASR against patch size, patch shape and attack iterations (those with settings)."""
     world, params = defenses[0].world, config.attacks[config.figure_attack]
-    plans = {  # sweep: (settings, the scenes of a setting, the attack's parameters at a setting)
-        "patch_fraction": (config.patch_fractions, lambda f: evaluation_scenes(world, config.run, config.test_limit,
-                                                                               fraction=f), lambda _: params),
-        "patch_shape": (config.patch_shapes, lambda s: evaluation_scenes(world, config.run, config.test_limit, shape=s),
-                        lambda _: params),
-        "iterations": (config.iterations, lambda _: data, lambda n: {**params, "steps": n}),
+    plans = {  # sweep: (its cells' sub-folder, settings, the scenes of a setting, the attack's parameters at one)
+        "patch_fraction": ("size", config.patch_fractions,
+                           lambda f: evaluation_scenes(world, config.run, config.test_limit, fraction=f),
+                           lambda _: params),
+        "patch_shape": ("shape", config.patch_shapes,
+                        lambda s: evaluation_scenes(world, config.run, config.test_limit, shape=s), lambda _: params),
+        "iterations": ("iterations", config.iterations, lambda _: data, lambda n: {**params, "steps": n}),
     }
-    folders = {"patch_fraction": "size", "patch_shape": "shape", "iterations": "iterations"}
-    return {key: {"settings": list(settings), "asr": sweep(settings, scenes, attack, defenses, config,
-                                                            folder / folders[key], log)}
-            for key, (settings, scenes, attack) in plans.items() if settings}
+    return {key: {"settings": list(settings), "asr": sweep(settings, scenes, attack, defenses, config, folder / name,
+                                                            log)}
+            for key, (name, settings, scenes, attack) in plans.items() if settings}
 
 
 def landscape_figure(defenses: dict[str, Defense], data: HeldOutScenes, patches: torch.Tensor,
