@@ -52,12 +52,21 @@ def _normalise(maps: torch.Tensor) -> torch.Tensor:
 
 def mutual_information(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
     """... mutual information (nats) between paired quantised values ... x N (ints in [0, LEVELS)),
-    from their joint histogram: sum p(a, b) log(p(a, b) / (p(a) p(b)))."""
-    joint = torch.einsum("...na,...nb->...ab", F.one_hot(first, LEVELS).float(), F.one_hot(second, LEVELS).float())
-    joint = joint / first.shape[-1]
-    outer = joint.sum(-1, keepdim=True) * joint.sum(-2, keepdim=True)
-    terms = torch.where(joint > 0, joint * (joint / outer.clamp_min(1e-12)).log(), torch.zeros_like(joint))
-    return terms.sum((-2, -1))
+    from their joint histogram: sum p(a, b) log(p(a, b) / (p(a) p(b))).
+
+    The sum over the histogram's bins is taken as the mean over the N pairs of
+    log(N c(a_i, b_i) / (c(a_i) c(b_i))), with c the counts of each group's pairs: the same sum, each
+    bin's term counted once per pair that falls in it, without the LEVELS x LEVELS table of every
+    window (building it by one-hot products made PAD 20 times slower than the backbone)."""
+    shape, pairs = first.shape[:-1], first.shape[-1]
+    groups = torch.arange(first[..., 0].numel()).view(*shape, 1)
+    def counts(index: torch.Tensor, bins: int) -> torch.Tensor:
+        flat = (groups * bins + index).flatten()
+        return torch.bincount(flat, minlength=groups.numel() * bins).gather(0, flat).view(first.shape)
+
+    joint = counts(first * LEVELS + second, LEVELS * LEVELS)
+    ratio = pairs * joint.double() / (counts(first, LEVELS) * counts(second, LEVELS)).double()
+    return ratio.log().mean(-1).float()
 
 
 def independence_map(images: torch.Tensor, window: int = 8, stride: int = 4) -> torch.Tensor:
@@ -73,11 +82,12 @@ def independence_map(images: torch.Tensor, window: int = 8, stride: int = 4) -> 
     total = torch.zeros(batch, rows, columns)
     count = torch.zeros(rows, columns)
     hop = window // stride  # a neighbouring window, in grid cells
-    for dy, dx in ((0, hop), (0, -hop), (hop, 0), (-hop, 0)):
-        ys, xs = slice(max(0, -dy), rows - max(0, dy)), slice(max(0, -dx), columns - max(0, dx))
-        ny, nx = slice(max(0, dy), rows - max(0, -dy)), slice(max(0, dx), columns - max(0, -dx))
-        total[:, ys, xs] += mutual_information(cells[:, ys, xs], cells[:, ny, nx])
-        count[ys, xs] += 1
+    for dy, dx in ((0, hop), (hop, 0)):  # each pair once: the information is symmetric
+        here, there = (slice(0, rows - dy), slice(0, columns - dx)), (slice(dy, rows), slice(dx, columns))
+        information = mutual_information(cells[:, here[0], here[1]], cells[:, there[0], there[1]])
+        for cell in (here, there):  # a window's right (down) neighbour, then that one's left (up)
+            total[:, cell[0], cell[1]] += information
+            count[cell] += 1
     information = (total / count.clamp_min(1)).unsqueeze(1)
     spread = F.conv_transpose2d(information, torch.ones(1, 1, window, window), stride=stride)
     covers = F.conv_transpose2d(torch.ones_like(information), torch.ones(1, 1, window, window), stride=stride)
