@@ -34,7 +34,8 @@ NO_LAYERS = np.zeros((1, 1, 1, 3), np.float32)
 
 @dataclass(frozen=True)
 class SceneFragments:
-    """The S hits of one scene's N rays (`Fragments` concatenates a batch of them).
+    """The S hits of one scene's N rays, or only the patch's where the others were drawn
+    (`Fragments` concatenates a batch of them).
 
     Attributes:
         pixel: S int64 the ray (sample) of each hit, in raster order.
@@ -64,7 +65,8 @@ def scene_fragments(geometry: SceneGeometry, hits: Hits, camera: np.ndarray, lig
     `texture` (T x T x 3 float32), also draw the object's hits into `canvas` (3 x N float32, the
     scene's slice of the batch's image), and its surroundings' hits from their texture `layers`
     (L x T x T x 3 float32, when it has surroundings), over `background` (3 float32) where no ray
-    hits; the patch's hits are left as background, for torch to paint.
+    hits; the patch's hits are left as background, for torch to paint, and only they are returned
+    (the drawn ones need nothing more, and the batch's main thread then gathers a few hits, not all).
 
     A face is lit on the side the camera sees (for a planar triangle one side for all its points),
     so open meshes are lit on both sides; the patch is printed on its front only: where a sticker
@@ -134,8 +136,9 @@ def _scene_fragments(face_index, u, v, distance, grid_planes, tint_planes, norma
             masks[0, ray], masks[1, ray], masks[2, ray] = 1.0, np.float32(on_patch), distance[ray]
         if draw and not on_patch:
             _draw_texel(texture if layers[f] < 0 else surroundings[layers[f]], gx, gy, shading[hit], image, ray)
+            continue  # drawn: its slot is the next hit's
         hit += 1
-    return pixel, face, facing, grid, patch, layer, shading
+    return pixel[:hit], face[:hit], facing[:hit], grid[:hit], patch[:hit], layer[:hit], shading[:hit]
 
 
 @njit(nogil=True, cache=True)

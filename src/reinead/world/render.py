@@ -66,7 +66,8 @@ class RenderSettings:
 
 @dataclass(frozen=True)
 class Fragments:
-    """The S samples of a batch whose ray hits a surface: the data between numpy and torch.
+    """The S samples of a batch whose ray hits a surface (with a canvas, only the patch's: the
+    others are drawn there), the data between numpy and torch.
 
     Attributes:
         batch, samples: B scenes of N samples each.
@@ -162,7 +163,7 @@ def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, setti
     """Cast one ray per sample for every scene and interpolate what it hits (the stages without
     gradient); with `tables`, keep what `follow_camera` needs; with a `canvas` (B x 3 x N float32),
     draw the objects' and the surroundings' hits there from their own textures, over the
-    background."""
+    background, and keep only the patch's hits."""
     local = pixel_directions(camera, camera.image_size * settings.supersample)
     rotations = np.stack([camera.rotation(yaw, pitch) for yaw, pitch in states])
     cameras = -camera.distance * rotations[:, :, 2]  # Camera.position of each state
@@ -235,17 +236,14 @@ def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tenso
         canvas: B x 3 x N float32 with every hit but the patch's drawn (`rasterize`), which the
             patch's are painted over, in place; None: every hit is painted over the background.
     """
-    around = fragments.layer >= 0
-    painted = np.arange(len(fragments.index)) if canvas is None else np.flatnonzero(fragments.patch)
-    rows = torch.from_numpy(painted)
     grid, shading = followed or (torch.from_numpy(fragments.grid), torch.from_numpy(fragments.shading))
-    grid, shading, scene = grid[rows], shading[rows], torch.from_numpy(fragments.scene[painted])
+    scene = torch.from_numpy(fragments.scene)
     if canvas is None:
         textures, texture_of = object_textures
         color = sample_bilinear(textures, texture_of[scene], grid)
-    else:  # every painted hit is the patch's
-        color = torch.zeros(len(painted), 3)
-    on_patch = np.flatnonzero(fragments.patch[painted])
+    else:  # the fragments are the patch's hits (`rasterize`)
+        color = torch.zeros(len(fragments.index), 3)
+    on_patch = np.flatnonzero(fragments.patch)
     if len(on_patch):
         if patch_textures is None:
             raise ConfigError("the scenes carry patches: give their patch textures")
@@ -253,13 +251,13 @@ def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tenso
         on_patch = torch.from_numpy(on_patch)
         which = torch.zeros_like(on_patch) if patch_of is None else scene[on_patch]
         color = color.index_put((on_patch,), sample_bilinear(patches, which, grid[on_patch]))
-    on_around = np.flatnonzero(around[painted])
+    on_around = np.flatnonzero(fragments.layer >= 0)
     if len(on_around):
         layers, first = surroundings
-        which = first[scene[on_around]] + torch.from_numpy(fragments.layer[painted[on_around]])
+        which = first[scene[on_around]] + torch.from_numpy(fragments.layer[on_around])
         on_around = torch.from_numpy(on_around)
         color = color.index_put((on_around,), sample_bilinear(layers, which, grid[on_around]))
-    image = _paint(fragments, painted, color * shading, canvas, settings.background)
+    image = _paint(fragments, color * shading, canvas, settings.background)
     side = round(fragments.samples**0.5)
     hit, patch, depth = torch.from_numpy(fragments.masks).view(3, fragments.batch, 1, side, side).unbind(0)
     factor = settings.supersample
@@ -270,16 +268,16 @@ def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tenso
     return RenderOutput(image, hit, patch, depth)
 
 
-def _paint(fragments: Fragments, painted: np.ndarray, colors: torch.Tensor, canvas: np.ndarray | None,
+def _paint(fragments: Fragments, colors: torch.Tensor, canvas: np.ndarray | None,
            background: tuple[float, float, float]) -> torch.Tensor:
-    """B x 3 x R x R image: the hits `painted` (P indices of the fragments' hits) in their P x 3
-    `colors`, over the `canvas` (in place) or else over the background."""
+    """B x 3 x R x R image: the fragments' hits in their S x 3 `colors`, over the `canvas` (in
+    place) or else over the background."""
     batch, samples = fragments.batch, fragments.samples
     if canvas is None:
         image = torch.tensor(background, dtype=torch.float32)[None, :, None].repeat(batch, 1, samples)
     else:
         image = torch.from_numpy(canvas)
-    index = fragments.index[painted]
+    index = fragments.index
     channel_major = (index // samples * 3 * samples + index % samples)[None] + samples * np.arange(3)[:, None]
     image = image.view(-1).index_put_((torch.from_numpy(channel_major.reshape(-1)),), colors.T.reshape(-1))
     side = round(samples**0.5)
