@@ -115,8 +115,9 @@ def test_each_task_has_its_table_of_a_block():
 
 
 def test_warm_start_takes_each_scenes_best_candidate(trained_run):
-    """Noise or a shared attack's patch, scene by scene, whichever the adaptive attack's own
-    objective rates highest on the defender; the non-adaptive attacks start from noise."""
+    """Noise or a shared attack's patch, scene by scene, whichever raises the defender's final loss
+    most; rated once per defender for all its adaptive attacks, without drawing from the attack's
+    random source; the non-adaptive attacks start from noise."""
     from reinead.attacks import AttackResult, create_attack
     from reinead.attacks.base import AttackCost
     from reinead.eval.grid import Grid, attack_target
@@ -128,14 +129,17 @@ def test_warm_start_takes_each_scenes_best_candidate(trained_run):
     assert grid.warm_start(attack, attack_target(defenses["rein_ead"], data, 5), 32) is None  # nothing shared
     shared = torch.rand(len(data.patched), 3, 32, 32, generator=torch.Generator().manual_seed(9))
     grid.shared["mim"] = AttackResult(shared, torch.zeros(len(shared)), [], AttackCost(1, 1, 0.0, 0.0))
-    start = grid.warm_start(attack, attack_target(defenses["rein_ead"], data, 5), 32)
-    target = attack_target(defenses["rein_ead"], data, 5)  # the same draws, by hand
-    noise = torch.rand(shared.shape, generator=target.generator)
-    with torch.no_grad():  # in the order warm_start rates them: noise, then the shared patches
-        from_noise = attack.objective(target, noise)
-        use_shared = attack.objective(target, shared) > from_noise
+    target = attack_target(defenses["rein_ead"], data, 5)
+    start = grid.warm_start(attack, target, 32)
+    assert torch.equal(target.generator.get_state(), torch.Generator().manual_seed(5).get_state())  # untouched
+    by_hand = attack_target(defenses["rein_ead"], data, 5)  # the same draws: noise, then the candidates' episodes
+    noise = torch.rand(shared.shape, generator=by_hand.generator)
+    from_noise = by_hand.final_loss(noise)
+    use_shared = by_hand.final_loss(shared) > from_noise
     assert 0 < use_shared.sum() < len(shared)  # both kinds of start are chosen somewhere
     assert torch.equal(start, torch.where(use_shared.view(-1, 1, 1, 1), shared, noise))
+    perception = create_attack("perception", steps=1, samples=1)  # another adaptive attack: the same start
+    assert torch.equal(grid.warm_start(perception, attack_target(defenses["rein_ead"], data, 5), 32), start)
     assert grid.warm_start(create_attack("rgf"), target, 32) is None
 
 

@@ -58,6 +58,13 @@ class AttackTarget:
         """The same objects without the patch: the benign views of feature and belief attacks."""
         return [Scene(scene.asset, surroundings=scene.surroundings) for scene in self.scenes]
 
+    def final_loss(self, patches: torch.Tensor) -> torch.Tensor:
+        """B losses of the defender's final outputs with the patches, without gradient: the score a
+        query returns (stochastic defenders draw from the target's random source)."""
+        with torch.no_grad():
+            outputs = self.defense.predict(self.scenes, patches, self.initial_states, self.generator)
+            return self.defense.task.attack_loss(outputs[-1], self.labels).cpu()
+
     def views(self, count: int) -> list[np.ndarray]:
         """`count` draws of B views across the action range around each first view: s_0 plus an
         action uniform over the per-step bounds, clipped to the region (MeshAdv's 3-D

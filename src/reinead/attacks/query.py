@@ -53,9 +53,7 @@ class QueryAttack(Attack):
 
     def objective(self, target, patches):
         """The defender's final loss on the patches: the score a query returns."""
-        with torch.no_grad():
-            outputs = target.defense.predict(target.scenes, patches, target.initial_states, target.generator)
-            return target.defense.task.attack_loss(outputs[-1], target.labels).cpu()
+        return target.final_loss(patches)
 
     def finish(self, target: AttackTarget, patches: torch.Tensor, history: list[float]) -> Optimised:
         """The final score (one more query) and the record of a search that used its whole budget."""

@@ -11,9 +11,9 @@ a scene as broken when any of them broke it: the worst case the paper asks to re
 more than one attack runs, `worst_case` counts it broken when any attack of the run broke it,
 whatever its threat (AutoAttack's ensemble): a defender that only an adaptive attack's masked
 gradient spares is still broken there by the patch that transferred. The adaptive attacks
-start, scene by scene, from whichever of uniform noise and the shared attacks' patches their
-own objective rates highest on the defender (`Grid.warm_start`), so they are at least as
-strong as the transferred patches by their own measure. Every proportion comes with its 95 %
+start, scene by scene, from whichever of uniform noise and the shared attacks' patches raises
+the defender's final loss most (`Grid.warm_start`), so they start from the patch that
+transferred best. Every proportion comes with its 95 %
 Wilson interval (`intervals.wilson_interval`).
 
 A stochastic defender (random movement) is judged with several seeds of its randomness, and
@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -176,6 +176,8 @@ class Grid:
         self.cells: dict[tuple[str, str], Cell] = {}
         self.shared: dict[str, AttackResult] = {}
         """The shared attacks' results by name: the warm starts of the adaptive attacks."""
+        self.starts: dict[str, torch.Tensor] = {}
+        """Each defender's warm start of its adaptive attacks (`warm_start`), by its name."""
 
     def load(self) -> None:
         """Read the finished cells back from the folder; every rank reads the same files (no rank
@@ -259,19 +261,25 @@ class Grid:
                 self.shared[name] = saved
 
     def warm_start(self, attack, target: AttackTarget, size: int) -> torch.Tensor | None:
-        """Each scene's strongest start for an adaptive attack on this defender: uniform noise or
-        the patch of a shared (white-box or transfer) attack of the grid, whichever the attack's own
-        objective rates highest there; None when no shared attack ran. So an adaptive attack is at
-        least as strong as the transferred patches by its own measure, and a defender that masks
-        its gradient from noise (a segmenter that spots noise at once) still meets the patch that
-        transferred."""
+        """Each scene's strongest start for the adaptive attacks on this defender: uniform noise or
+        the patch of a shared (white-box or transfer) attack of the grid, whichever raises the
+        defender's final loss most there (`AttackTarget.final_loss`, what a query reads); None for
+        other attacks and when no shared attack ran. So an adaptive attack starts from the patch
+        that transferred best, and a defender that masks its gradient from noise (a segmenter that
+        spots noise at once) still meets it. The starts are rated once per defender, for all its
+        adaptive attacks (rating them by each attack's own objective took 26 s a moving defender in
+        the quick benchmark), from a copy of the attack's random source at its seed, so the
+        attack's own draws and the figures do not depend on which attack ran first."""
         if attack.threat != "adaptive" or not self.shared:
             return None
-        noise = torch.rand(len(target.scenes), 3, size, size, generator=target.generator)
-        candidates = torch.stack([noise, *(self.shared[name].patches for name in sorted(self.shared))])
-        with torch.no_grad():
-            values = torch.stack([attack.objective(target, candidate).cpu() for candidate in candidates])
-        return candidates[values.argmax(0), torch.arange(len(target.scenes))]
+        defender = target.defense.name
+        if defender not in self.starts:
+            rating = replace(target, generator=torch.Generator().manual_seed(target.generator.initial_seed()))
+            noise = torch.rand(len(target.scenes), 3, size, size, generator=rating.generator)
+            candidates = torch.stack([noise, *(self.shared[name].patches for name in sorted(self.shared))])
+            values = torch.stack([rating.final_loss(candidate) for candidate in candidates])
+            self.starts[defender] = candidates[values.argmax(0), torch.arange(len(target.scenes))]
+        return self.starts[defender]
 
     @staticmethod
     def _units(attack, name: str, defenses: Sequence[Defense]) -> list[list[tuple[Defense, str]]]:
