@@ -15,10 +15,8 @@ QUICK: dict[str, dict] = {
     "sib": {"steps": 20, "samples": 4},
     "genap": {"steps": 30, "samples": 4},
     "transfer": {"steps": 20, "samples": 4, "surrogate_epochs": 4},
-    # 100 of the paper's 10,000 queries (200 until session 13): against a moving defender each query
-    # is a whole episode, and at 200 the two query attacks took 27 of the quick benchmark's 63 minutes.
-    "rgf": {"queries": 100, "samples": 10},
-    "nattack": {"queries": 100, "samples": 10},
+    "rgf": {"queries": 200, "samples": 10},
+    "nattack": {"queries": 200, "samples": 10},
     "usp": {"steps": 20, "samples": 2},
     "perception": {"steps": 20, "samples": 2},
     "policy": {"steps": 20},

@@ -1,10 +1,15 @@
-# reinead evaluate's default: every defender but the mean-policy control against every attack at the
-# quick budgets (`reinead.attacks.presets.QUICK`) on 36 held-out scenes, with the demo's Rein-EAD run
-# (`run: demo`, reused from reports/demo when it matches). The rest is the default of
+# reinead evaluate's default: 15 defenders against 14 attacks at the quick budgets
+# (`reinead.attacks.presets.QUICK`) on 36 held-out scenes, with the demo's Rein-EAD run (`run: demo`,
+# reused from reports/demo when it matches). The rest is the default of
 # `reinead.eval.evaluate_config.EvaluateConfig`; copy this file and edit it, then pass it with
 # `--config FILE`.
 
-# rein_ead_mean (the learned policy's mean actions) is left to the demo and the standard preset: the
-# demo measures it on every seed, and its 4 minutes here help keep the preset near its 30.
+# Left to the standard preset (and the demo), to keep this one within its 30 minutes on 2 cores
+# (33 minutes with them in session 13): the mean-policy control rein_ead_mean, which the demo
+# measures on every seed, and the query attacks RGF and NAttack (409 s at 100 queries): USP's ASR
+# was at least theirs on every defender in sessions 11 and 13, and without them no defender's
+# worst case changes, scene by scene, in either session-13 run.
 defenders: [undefended, random_movement, jpeg, lgs, pad, sac, sac_dagger, pz, pz_dagger, doa, ead,
             rein_ead_single_view, rein_ead_random, rein_ead_sweep, rein_ead]
+attacks: [fgsm, pgd, mim, eot, eot2d, uap, sib, genap, transfer, usp, perception, policy, full_pipeline,
+          full_pipeline_camera]
