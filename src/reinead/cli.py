@@ -329,8 +329,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = commands.add_parser("evaluate", help="every defender against every attack: the paper's tables "
                                    "and figures")
     evaluate.add_argument("--preset", default="quick",
-                          help="quick (about an hour on 2 cores), standard, full, ablation (tables 2 and 4) or tiny "
-                          "(the files of reinead/eval/presets)")
+                          help="quick (25 minutes on 2 cores from nothing), standard, full, ablation (tables 2 and 4) "
+                          "or tiny (the files of reinead/eval/presets)")
     evaluate.add_argument("--config", help="YAML file of EvaluateConfig sections on top of the preset")
     evaluate.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                           help="override a config field, e.g. --set seeds=5 or --set run.online.iterations=50")

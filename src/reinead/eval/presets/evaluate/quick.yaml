@@ -1,5 +1,6 @@
-# reinead evaluate's default: 15 defenders against 14 attacks at the quick budgets
-# (`reinead.attacks.presets.QUICK`) on 36 held-out scenes, with the demo's Rein-EAD run (`run: demo`,
+# reinead evaluate's default, 25 minutes on 2 cores from nothing (session 13; 11 of them training):
+# 15 defenders against 14 attacks at the quick budgets (`reinead.attacks.presets.QUICK`) on 36
+# held-out scenes, with the demo's Rein-EAD run (`run: demo`,
 # reused from reports/demo when it matches). The rest is the default of
 # `reinead.eval.evaluate_config.EvaluateConfig`; copy this file and edit it, then pass it with
 # `--config FILE`.
