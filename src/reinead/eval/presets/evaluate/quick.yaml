@@ -1,9 +1,8 @@
 # reinead evaluate's default, 25 minutes on 2 cores from nothing (session 13; 11 of them training):
 # 15 defenders against 14 attacks at the quick budgets (`reinead.attacks.presets.QUICK`) on 36
-# held-out scenes, with the demo's Rein-EAD run (`run: demo`,
-# reused from reports/demo when it matches). The rest is the default of
-# `reinead.eval.evaluate_config.EvaluateConfig`; copy this file and edit it, then pass it with
-# `--config FILE`.
+# held-out scenes, with the demo's Rein-EAD run (`run: demo`, reused from reports/demo when it
+# matches). The rest is the default of `reinead.eval.evaluate_config.EvaluateConfig`; copy this
+# file and edit it, then pass it with `--config FILE`.
 
 # Left to the standard preset (and the demo), to keep this one within its 30 minutes on 2 cores
 # (33 minutes with them in session 13): the mean-policy control rein_ead_mean, which the demo
