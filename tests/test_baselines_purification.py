@@ -122,11 +122,12 @@ def test_mutual_information_of_each_group_is_its_own_histograms():
     first = torch.randint(0, 4, (2, 3, 64), generator=generator)
     second = torch.where(torch.rand(2, 3, 64, generator=generator) < 0.5, first,
                          torch.randint(0, 16, (2, 3, 64), generator=generator))
+    information = mutual_information(first, second)
     for index in np.ndindex(2, 3):
         joint = np.histogram2d(first[index].numpy(), second[index].numpy(), bins=16, range=[[0, 16], [0, 16]])[0] / 64
         outer = joint.sum(1, keepdims=True) * joint.sum(0, keepdims=True)
         expected = (joint[joint > 0] * np.log(joint[joint > 0] / outer[joint > 0])).sum()
-        assert mutual_information(first, second)[index].item() == pytest.approx(expected, rel=1e-6)
+        assert information[index].item() == pytest.approx(expected, rel=1e-6)
 
 
 def test_pad_locates_a_planted_patch_far_better_than_chance():
