@@ -7,6 +7,7 @@ import math
 import pytest
 import torch
 
+from reinead.errors import ConfigError
 from reinead.models.defender import ActiveDefender, DefenderConfig
 from reinead.models.transformer import CausalTransformer, KVCache, TransformerConfig
 
@@ -179,3 +180,19 @@ def test_a_learned_std_starts_at_action_std_is_a_policy_parameter_and_learns() -
         (-model.log_prob(mean, torch.tensor([[9.0, 4.5]]))).sum().backward()  # 3 stds out
         optimizer.step()
     assert torch.all(model.action_distribution(mean).stddev > torch.tensor([[3.0, 1.5]]))
+
+
+@pytest.mark.parametrize("policy_input", ["belief", "state"])
+def test_only_a_belief_reading_policy_follows_the_observations(policy_input: str) -> None:
+    """Other features (another patch in the views) change the belief policy's actions and leave
+    the state policy's alone, while both perception outputs change: a patch cannot steer it."""
+    torch.manual_seed(0)
+    config = DefenderConfig(transformer=TransformerConfig(d_model=32, layers=2, heads=4), policy_input=policy_input)
+    model = ActiveDefender(D, K, MAX_STEP, LOW, HIGH, config).eval()
+    features, states, actions = episode()
+    with torch.no_grad():
+        one, other = model(features, states, actions), model(features + torch.randn_like(features), states, actions)
+    assert not torch.allclose(one.outputs, other.outputs)
+    assert torch.allclose(one.action_mean, other.action_mean) == (policy_input == "state")
+    with pytest.raises(ConfigError, match="policy_input"):
+        DefenderConfig(policy_input="image")

@@ -1,5 +1,8 @@
 """`rollout` on its own: the record PPO trains on is consistent with the episode that was played."""
 
+import copy
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -18,25 +21,50 @@ def parts(trained_run):
     return trained, dynamics, scenes, patches, start
 
 
-def play(parts, policy, generator=None):
+def play(parts, policy, generator=None, defender=None):
     trained, dynamics, scenes, patches, start = parts
     with torch.no_grad():
-        return rollout(trained.world, trained.backbone, trained.defender, scenes, patches, start, dynamics,
-                       dynamics.horizon, policy, generator)
+        return rollout(trained.world, trained.backbone, defender or trained.defender, scenes, patches, start,
+                       dynamics, dynamics.horizon, policy, generator)
 
 
-def test_the_ppo_ratio_is_one_at_the_first_update_on_fresh_data(parts):
+def sided(defender):
+    """The same trained networks as a sided policy (`DefenderConfig.sided`)."""
+    twin = copy.deepcopy(defender)
+    twin.config = replace(defender.config, sided=True)
+    return twin
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "sided"])
+def test_the_ppo_ratio_is_one_at_the_first_update_on_fresh_data(parts, kind):
     """Replaying a sampled trajectory in one causal pass (what PPO's update does) gives back the
-    log-probabilities recorded step by step with the key-value cache: the ratio starts at 1."""
-    trajectory = play(parts, "sample", torch.Generator().manual_seed(1))
+    log-probabilities recorded step by step with the key-value cache: the ratio starts at 1 (for a
+    sided policy too, whose replay reads the episodes' recorded sides)."""
     defender, horizon = parts[0].defender, parts[1].horizon
+    defender = sided(defender) if kind == "sided" else defender
+    trajectory = play(parts, "sample", torch.Generator().manual_seed(1), defender)
+    assert kind == "gaussian" or set(trajectory.sides[0].tolist()) == {-1.0, 1.0}
     with torch.no_grad():
         out = replay(defender, trajectory)
         log_prob = defender.log_prob(out.action_mean[:, :horizon], trajectory.actions.transpose(0, 1))
     ratio = (log_prob - trajectory.log_probs.transpose(0, 1)).exp()
     torch.testing.assert_close(ratio, torch.ones_like(ratio), rtol=0, atol=1e-4)
     torch.testing.assert_close(out.outputs.transpose(0, 1), trajectory.outputs, rtol=1e-4, atol=1e-4)
-    assert not torch.allclose(trajectory.actions, play(parts, "mean").actions)  # it did explore
+    assert not torch.allclose(trajectory.actions, play(parts, "mean", defender=defender).actions)  # it did explore
+
+
+def test_a_sided_policy_turns_to_its_episodes_side(parts):
+    """A sided policy's mean yaw steps point to each episode's side, a fair coin drawn from the
+    random source (so a seed replays it), and to +1 without one; a Gaussian policy's sides are
+    ones."""
+    defender = sided(parts[0].defender)
+    trajectory = play(parts, "mean", torch.Generator().manual_seed(7), defender)
+    sides = trajectory.sides[0]
+    assert set(sides.tolist()) == {-1.0, 1.0}
+    assert torch.equal(torch.sign(trajectory.actions[..., 0]), sides.expand_as(trajectory.actions[..., 0]))
+    assert torch.equal(play(parts, "mean", torch.Generator().manual_seed(7), defender).states, trajectory.states)
+    assert (play(parts, "mean", defender=defender).actions[..., 0] > 0).all()
+    assert torch.equal(play(parts, "sample", torch.Generator().manual_seed(7)).sides, torch.ones(1, 6))
 
 
 def test_previous_actions_and_states_follow_the_clipped_actions(parts):

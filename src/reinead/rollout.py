@@ -41,6 +41,8 @@ class Trajectory:
         beliefs: (H + 1) x B x d the defender's beliefs b_t, which the heads read.
         values: (H + 1) x B value estimates.
         log_probs: H x B log-probabilities of the actions under the policy when sampled.
+        sides: 1 x B the episodes' sides, +-1, of a sided policy (`DefenderConfig.sided`; ones
+            otherwise).
     """
 
     features: torch.Tensor
@@ -51,6 +53,7 @@ class Trajectory:
     beliefs: torch.Tensor
     values: torch.Tensor
     log_probs: torch.Tensor
+    sides: torch.Tensor
 
     def select(self, episodes: torch.Tensor) -> Trajectory:
         """The sub-batch of the given episode indices (a PPO minibatch)."""
@@ -61,7 +64,7 @@ def replay(defender: ActiveDefender, trajectory: Trajectory) -> DefenderOutput:
     """The defender's outputs over every step of a recorded trajectory in one causal pass
     (batch first: B x (H + 1) x ...), with gradients: what the training updates work on."""
     return defender(trajectory.features.transpose(0, 1), trajectory.states.transpose(0, 1),
-                    trajectory.previous_actions.transpose(0, 1))
+                    trajectory.previous_actions.transpose(0, 1), trajectory.sides[0])
 
 
 def observe(world: World, backbone: Backbone, scenes: Sequence[Scene], states: np.ndarray | torch.Tensor,
@@ -101,6 +104,14 @@ def uniform_actions(generator: torch.Generator, horizon: int, batch: int, dynami
     return (2 * torch.rand(horizon, batch, 2, generator=generator) - 1) * bound
 
 
+def episode_sides(defender: ActiveDefender, batch: int, generator: torch.Generator | None) -> torch.Tensor:
+    """B sides, +-1, a fair coin each, of a sided policy's episodes (`DefenderConfig.sided`); ones
+    where the policy is not sided or no random source is given."""
+    if not defender.config.sided or generator is None:
+        return torch.ones(batch)
+    return torch.where(torch.rand(batch, generator=generator) < 0.5, -1.0, 1.0)
+
+
 def sweep_actions(horizon: int, batch: int, dynamics: OrbitDynamics) -> torch.Tensor:
     """H x B x 2 actions of a fixed sweep: the largest yaw step every step, no pitch, so the camera
     turns to the region's edge as fast as it may (a policy-free control for the learned policy)."""
@@ -133,6 +144,8 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
         given = uniform_actions(generator, horizon, batch, dynamics)
     elif isinstance(policy, str) and policy == "sweep":
         given = sweep_actions(horizon, batch, dynamics)
+    sides = episode_sides(defender, batch, generator if isinstance(policy, str) and policy in ("mean", "sample")
+                          else None)
     states = np.asarray(initial_states, dtype=np.float64)
     previous = torch.zeros(batch, 2)
     camera = torch.from_numpy(states) if follow_camera else None  # the states in torch, followed
@@ -143,7 +156,7 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
         features = observe(world, backbone, scenes, states if camera is None else camera, patch_textures,
                            checkpointing)
         state = torch.as_tensor(states, dtype=torch.float32) if camera is None else camera.float()
-        out, cache = defender.step(features, state, previous, cache)
+        out, cache = defender.step(features, state, previous, cache, sides)
         for key, value in (("features", features), ("states", state), ("previous", previous),
                            ("outputs", out.outputs), ("beliefs", out.belief), ("values", out.value)):
             record[key].append(value)
@@ -174,4 +187,5 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
         beliefs=torch.stack(record["beliefs"]),
         values=torch.stack(record["values"]),
         log_probs=torch.stack(record["log_probs"]) if record["log_probs"] else empty[..., 0],
+        sides=sides[None].to(features.device),
     )

@@ -21,7 +21,8 @@ class ReinEAD(Defense):
     as registered) the learned policy draws its actions around its mean with its std,
     a_t ~ pi(b_t), as the paper's framework executes its policy: a trajectory an attacker cannot
     know in advance. `policy="mean"` (`rein_ead_mean`) takes the mean actions, one deterministic
-    trajectory per scene, which an attack that follows it exploits (docs/results.md)."""
+    trajectory per scene, which an attack that follows it exploits (docs/results.md); one of two, by
+    the episode's coin, where the policy is sided (`DefenderConfig.sided`)."""
 
     def __init__(self, body: Embodiment, defender: ActiveDefender, horizon: int,
                  name: str = "rein_ead", policy: str = "sample") -> None:
@@ -29,7 +30,7 @@ class ReinEAD(Defense):
         if policy not in TEST_POLICIES:
             raise ValueError(f"unknown test policy {policy!r}; choose from {TEST_POLICIES}")
         self.defender, self.horizon, self.name, self.policy = defender, horizon, name, policy
-        self.stochastic = policy in ("uniform", "sample")
+        self.stochastic = policy in ("uniform", "sample") or (policy == "mean" and defender.config.sided)
 
     @property
     def perception_key(self) -> object:

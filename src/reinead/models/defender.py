@@ -21,6 +21,8 @@ from torch.distributions import Normal
 from reinead.errors import ConfigError
 from reinead.models.transformer import CausalTransformer, KVCache, TransformerConfig
 
+POLICY_INPUTS = ("belief", "state")
+
 
 @dataclass(frozen=True)
 class DefenderConfig:
@@ -37,8 +39,21 @@ class DefenderConfig:
     trajectory cannot plan for (`rein_ead`, which samples its actions)."""
     head_hidden: int = 128
     """Hidden width of the action and value MLP heads."""
+    policy_input: str = "belief"
+    """What the action head reads: "belief", the transformer's output b_t, as the paper's policy
+    pi(b_t); or, beyond the paper, "state", the camera state and the last action alone, so that
+    the policy is a distribution over trajectories that no observation, and so no patch, can
+    steer (docs/results.md, session 14)."""
+    sided: bool = False
+    """Beyond the paper: the policy turns to one side per episode. Its mean yaw step is a magnitude
+    in [0, max_step] signed by a fair coin drawn at the episode's start (`side`), so its
+    trajectories come as two mirror images an attacker cannot tell apart in advance; the pitch
+    step is as without it. Why: a Gaussian policy has one mode, and on the yaw-symmetric orbit
+    the two sides' blind views average to the front (docs/results.md, session 14)."""
 
     def __post_init__(self) -> None:
+        if self.policy_input not in POLICY_INPUTS:
+            raise ConfigError(f"policy_input must be one of {', '.join(POLICY_INPUTS)}, got {self.policy_input!r}")
         if self.action_std <= 0:
             raise ConfigError(f"action_std must be positive, got {self.action_std}")
         if self.head_hidden <= 0:
@@ -103,39 +118,52 @@ class ActiveDefender(nn.Module):
 
         h = config.head_hidden
         self.task_head = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, num_outputs))
-        self.action_head = nn.Sequential(nn.Linear(d, h), nn.GELU(), nn.Linear(h, 2))
+        self.action_head = nn.Sequential(nn.Linear(d if config.policy_input == "belief" else 4, h), nn.GELU(),
+                                         nn.Linear(h, 2))
         self.value_head = nn.Sequential(nn.Linear(d, h), nn.GELU(), nn.Linear(h, 1))
         if config.learn_std:  # log of the std as a fraction of max_step
             self.log_std = nn.Parameter(torch.full((2,), math.log(config.action_std)))
 
-    def embed(self, features: Tensor, states: Tensor, previous_actions: Tensor) -> Tensor:
-        """Tokens from features ... x D, states ... x 2 and previous actions ... x 2 (degrees) -> ... x d."""
-        states, previous_actions = states.to(features.device), previous_actions.to(features.device)
+    def context(self, states: Tensor, previous_actions: Tensor) -> Tensor:
+        """... x 4 normalised (yaw, pitch, d_yaw, d_pitch) of states and previous actions (degrees),
+        on the model's device."""
+        states, previous_actions = states.to(self.max_step.device), previous_actions.to(self.max_step.device)
         state = 2 * (states - self.state_low) / (self.state_high - self.state_low) - 1
-        action = previous_actions / self.max_step
-        context = torch.cat((state, action), dim=-1)
+        return torch.cat((state, previous_actions / self.max_step), dim=-1)
+
+    def embed(self, features: Tensor, context: Tensor) -> Tensor:
+        """Tokens from features ... x D and their `context` ... x 4 -> ... x d."""
         return self.feature_proj(self.feature_norm(features)) + self.context_proj(context)
 
-    def _heads(self, h: Tensor) -> DefenderOutput:
-        action_mean = torch.tanh(self.action_head(h)) * self.max_step
-        return DefenderOutput(self.task_head(h), action_mean, self.value_head(h).squeeze(-1), h)
+    def _heads(self, h: Tensor, context: Tensor, side: Tensor | None) -> DefenderOutput:
+        raw = self.action_head(h if self.config.policy_input == "belief" else context)
+        if self.config.sided:  # the yaw step's magnitude, signed by the episode's side
+            sign = 1.0 if side is None else side.to(raw.device).view(-1, *[1] * (raw.dim() - 1))
+            unit = torch.cat((torch.sigmoid(raw[..., :1]) * sign, torch.tanh(raw[..., 1:])), dim=-1)
+        else:
+            unit = torch.tanh(raw)
+        return DefenderOutput(self.task_head(h), unit * self.max_step, self.value_head(h).squeeze(-1), h)
 
-    def forward(self, features: Tensor, states: Tensor, previous_actions: Tensor) -> DefenderOutput:
+    def forward(self, features: Tensor, states: Tensor, previous_actions: Tensor,
+                side: Tensor | None = None) -> DefenderOutput:
         """Predict at every step of a prefix (causal: step t sees only steps <= t).
 
         Args:
             features: B x T x D backbone features.
             states: B x T x 2 camera (yaw, pitch) in degrees.
             previous_actions: B x T x 2 action taken before each step in degrees (zeros at t = 0).
+            side: B episodes' sides, +-1, of a `DefenderConfig.sided` policy (None: +1).
 
         Returns:
             `DefenderOutput` with outputs B x T x K, action_mean B x T x 2, value B x T.
         """
         self._check(features, states, previous_actions, batch_dims=2)
-        return self._heads(self.transformer(self.embed(features, states, previous_actions)))
+        context = self.context(states, previous_actions)
+        return self._heads(self.transformer(self.embed(features, context)), context, side)
 
     def step(
-        self, features: Tensor, state: Tensor, previous_action: Tensor, cache: KVCache | None = None
+        self, features: Tensor, state: Tensor, previous_action: Tensor, cache: KVCache | None = None,
+        side: Tensor | None = None,
     ) -> tuple[DefenderOutput, KVCache]:
         """Predict at the next step of an episode, reusing the cached earlier steps.
 
@@ -144,15 +172,15 @@ class ActiveDefender(nn.Module):
             state: B x 2 camera (yaw, pitch) in degrees.
             previous_action: B x 2 last action in degrees (zeros at the first step).
             cache: the cache returned by the previous call; None starts a new episode.
+            side: B episodes' sides, +-1, of a `DefenderConfig.sided` policy (None: +1).
 
         Returns:
             `DefenderOutput` with outputs B x K, action_mean B x 2, value B; and the new cache.
         """
         self._check(features, state, previous_action, batch_dims=1)
-        h, cache = self.transformer.step(
-            self.embed(features, state, previous_action), KVCache.empty() if cache is None else cache
-        )
-        return self._heads(h), cache
+        context = self.context(state, previous_action)
+        h, cache = self.transformer.step(self.embed(features, context), KVCache.empty() if cache is None else cache)
+        return self._heads(h, context, side), cache
 
     def action_distribution(self, action_mean: Tensor) -> Normal:
         """Normal over actions (degrees) around action_mean (... x 2), std = action_std * max_step
