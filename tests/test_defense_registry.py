@@ -30,8 +30,9 @@ def test_every_registered_defender_builds_under_its_name(parts):
                         "rein_ead_sweep": 3, "rein_ead_mean": 3, "rein_ead": 3}
     assert [built[name].policy for name in ("rein_ead_random", "rein_ead_sweep", "rein_ead_mean", "rein_ead")] == \
         ["uniform", "sweep", "mean", "sample"]
-    assert [name for name, defense in built.items() if defense.stochastic] == ["random_movement", "rein_ead_random",
-                                                                              "rein_ead"]
+    assert [name for name, defense in built.items() if defense.stochastic] == \
+        ["random_movement", "rein_ead_random", "rein_ead_sided_sweep", "rein_ead"]
+    assert built["rein_ead_sided_sweep"].policy == "sided_sweep"
     assert built["ead"].policy == "mean"
     assert built["sac"].segmenter is parts.segmenter and built["pz_dagger"].segmenter is parts.segmenter_dagger
     assert DEFENSES["sac_dagger"].stages == ("segmenter_dagger",) and DEFENSES["jpeg"].stages == ()

@@ -336,7 +336,8 @@ def test_evaluate_writes_every_defender_and_resumes(tiny_evaluation):
     report = json.loads((tiny_evaluation / "results.json").read_text())
     assert list(report["defenders"]) == ["undefended", "random_movement", "jpeg", "lgs", "pad", "sac", "sac_dagger",
                                          "pz", "pz_dagger", "doa", "ead", "rein_ead_single_view",
-                                         "rein_ead_random", "rein_ead_sweep", "rein_ead_mean", "rein_ead"]
+                                         "rein_ead_random", "rein_ead_sweep", "rein_ead_sided_sweep", "rein_ead_mean",
+                                         "rein_ead"]
     for figures in report["defenders"].values():
         assert set(figures["asr"]) == {"eot", "usp", "policy", "adaptive_worst", "worst_case"}
         assert figures["asr"]["adaptive_worst"] >= max(figures["asr"]["usp"], figures["asr"]["policy"])

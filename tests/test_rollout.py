@@ -105,6 +105,18 @@ def test_uniform_and_sweep_policies(parts):
     torch.testing.assert_close(sweep.states[-1, :, 1], start[:, 1])
 
 
+def test_the_sided_sweep_turns_to_a_coins_side_every_step(parts):
+    """The sided sweep is the sweep with each episode's yaw signed by a fair coin: the same full
+    step every step, both sides among the episodes, the same sides from the same seed, others from
+    another."""
+    _, dynamics, *_ = parts
+    first, again, other = (play(parts, "sided_sweep", torch.Generator().manual_seed(s)) for s in (5, 5, 6))
+    yaw = first.actions[..., 0]
+    assert torch.equal(yaw.abs(), torch.full_like(yaw, dynamics.max_step[0])) and (first.actions[..., 1] == 0).all()
+    assert set(yaw[0].sign().tolist()) == {-1.0, 1.0} and torch.equal(yaw.sign(), yaw[0].sign().expand_as(yaw))
+    assert torch.equal(again.states, first.states) and not torch.equal(other.actions, first.actions)
+
+
 def test_following_the_camera_keeps_the_episode_and_adds_the_path_through_where_it_looks(parts):
     """With `follow_camera` the episode is the same, number for number; the gradient of the final
     answer now reaches the actions that moved the camera (nothing does without it, where the

@@ -25,7 +25,7 @@ from reinead.world.dynamics import OrbitDynamics
 from reinead.world.scene import Scene
 from reinead.world.world import World
 
-POLICIES = ("mean", "sample", "uniform", "sweep")
+POLICIES = ("mean", "sample", "uniform", "sweep", "sided_sweep")
 
 
 @dataclass(frozen=True)
@@ -104,18 +104,28 @@ def uniform_actions(generator: torch.Generator, horizon: int, batch: int, dynami
     return (2 * torch.rand(horizon, batch, 2, generator=generator) - 1) * bound
 
 
-def episode_sides(defender: ActiveDefender, batch: int, generator: torch.Generator | None) -> torch.Tensor:
-    """B sides, +-1, a fair coin each, of a sided policy's episodes (`DefenderConfig.sided`); ones
-    where the policy is not sided or no random source is given."""
-    if not defender.config.sided or generator is None:
-        return torch.ones(batch)
+def fair_coin(batch: int, generator: torch.Generator) -> torch.Tensor:
+    """B sides, +-1, a fair coin each."""
     return torch.where(torch.rand(batch, generator=generator) < 0.5, -1.0, 1.0)
 
 
-def sweep_actions(horizon: int, batch: int, dynamics: OrbitDynamics) -> torch.Tensor:
+def episode_sides(defender: ActiveDefender, batch: int, generator: torch.Generator | None) -> torch.Tensor:
+    """B sides of a sided policy's episodes (`DefenderConfig.sided`, `fair_coin`); ones where the
+    policy is not sided or no random source is given."""
+    if not defender.config.sided or generator is None:
+        return torch.ones(batch)
+    return fair_coin(batch, generator)
+
+
+def sweep_actions(horizon: int, batch: int, dynamics: OrbitDynamics, sides: torch.Tensor | None = None
+                  ) -> torch.Tensor:
     """H x B x 2 actions of a fixed sweep: the largest yaw step every step, no pitch, so the camera
-    turns to the region's edge as fast as it may (a policy-free control for the learned policy)."""
-    return torch.tensor([dynamics.max_step[0], 0.0]).expand(horizon, batch, 2).clone()
+    turns to the region's edge as fast as it may (a policy-free control for the learned policy);
+    towards each episode's side (B signs, +-1) where `sides` are given, else towards positive yaw."""
+    actions = torch.tensor([dynamics.max_step[0], 0.0]).expand(horizon, batch, 2).clone()
+    if sides is not None:
+        actions[..., 0] *= sides
+    return actions
 
 
 def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: Sequence[Scene],
@@ -127,8 +137,9 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
     Args:
         policy: "mean" (test time), "sample" (training: Gaussian exploration with the
             defender's fixed std), "uniform" (actions uniform over the bounds), "sweep"
-            (`sweep_actions`), or an H x B x 2 tensor of actions to take.
-        generator: the random source of "sample" and "uniform".
+            (`sweep_actions`), "sided_sweep" (the sweep towards a side a fair coin picks per
+            episode), or an H x B x 2 tensor of actions to take.
+        generator: the random source of "sample", "uniform" and "sided_sweep".
         checkpointing: recompute each observation in the backward pass instead of storing it
             (`observe`); the outputs and gradients are the same.
         follow_camera: the camera moves in torch (`move_camera`) and every render follows it
@@ -144,6 +155,8 @@ def rollout(world: World, backbone: Backbone, defender: ActiveDefender, scenes: 
         given = uniform_actions(generator, horizon, batch, dynamics)
     elif isinstance(policy, str) and policy == "sweep":
         given = sweep_actions(horizon, batch, dynamics)
+    elif isinstance(policy, str) and policy == "sided_sweep":
+        given = sweep_actions(horizon, batch, dynamics, fair_coin(batch, generator))
     sides = episode_sides(defender, batch, generator if isinstance(policy, str) and policy in ("mean", "sample")
                           else None)
     states = np.asarray(initial_states, dtype=np.float64)

@@ -86,15 +86,16 @@ DEFENSES: dict[str, Registered] = {
     "rein_ead_single_view": _rein_ead("rein_ead_single_view", moves=False, policy="mean"),
     "rein_ead_random": _rein_ead("rein_ead_random", moves=True, policy="uniform"),
     "rein_ead_sweep": _rein_ead("rein_ead_sweep", moves=True, policy="sweep"),
+    "rein_ead_sided_sweep": _rein_ead("rein_ead_sided_sweep", moves=True, policy="sided_sweep"),
     "rein_ead_mean": _rein_ead("rein_ead_mean", moves=True, policy="mean"),
     "rein_ead": _rein_ead("rein_ead", moves=True, policy="sample"),
 }
 """The defenders of the paper's tables, in their order: undefended, random movement, the passive
 baselines, EAD (the same architecture trained by backpropagation through the camera,
 `train.ead`), and Rein-EAD with the controls of its policy (the same perception model standing
-still, moving by uniform random actions, sweeping to the region's edge, and taking the learned
-policy's mean actions; Rein-EAD itself samples them, a_t ~ pi(b_t), as the paper's framework
-executes its policy)."""
+still, moving by uniform random actions, sweeping to the region's edge (one edge, or a side a
+coin picks per episode), and taking the learned policy's mean actions; Rein-EAD itself samples
+them, a_t ~ pi(b_t), as the paper's framework executes its policy)."""
 
 DEMO_DEFENSES = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
                  "rein_ead_mean", "rein_ead")

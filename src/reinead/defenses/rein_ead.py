@@ -8,7 +8,7 @@ from reinead.defenses.base import Defense, Embodiment, Response
 from reinead.models.defender import ActiveDefender
 from reinead.rollout import rollout
 
-TEST_POLICIES = ("mean", "sample", "uniform", "sweep")
+TEST_POLICIES = ("mean", "sample", "uniform", "sweep", "sided_sweep")
 
 
 class ReinEAD(Defense):
@@ -16,13 +16,15 @@ class ReinEAD(Defense):
     control: the same trained model stopped after its first observation. With `policy="uniform"`
     the perception model moves at random instead (the "perception model only" row of the
     ablation), which makes the defender stochastic; with `policy="sweep"` it turns to the
-    region's edge at full speed (`rollout.sweep_actions`). Both are the policy-free controls that
-    tell what the learned policy adds to the same perception model. With `policy="sample"` (Rein-EAD
-    as registered) the learned policy draws its actions around its mean with its std,
-    a_t ~ pi(b_t), as the paper's framework executes its policy: a trajectory an attacker cannot
-    know in advance. `policy="mean"` (`rein_ead_mean`) takes the mean actions, one deterministic
-    trajectory per scene, which an attack that follows it exploits (docs/results.md); one of two, by
-    the episode's coin, where the policy is sided (`DefenderConfig.sided`)."""
+    region's edge at full speed (`rollout.sweep_actions`), and with `policy="sided_sweep"` to the
+    edge of a side a fair coin picks per episode (stochastic: no attack can know the side). These
+    are the policy-free controls that tell what the learned policy adds to the same perception
+    model. With `policy="sample"` (Rein-EAD as registered) the learned policy draws its actions
+    around its mean with its std, a_t ~ pi(b_t), as the paper's framework executes its policy: a
+    trajectory an attacker cannot know in advance. `policy="mean"` (`rein_ead_mean`) takes the mean
+    actions, one deterministic trajectory per scene, which an attack that follows it exploits
+    (docs/results.md); one of two, by the episode's coin, where the policy is sided
+    (`DefenderConfig.sided`)."""
 
     def __init__(self, body: Embodiment, defender: ActiveDefender, horizon: int,
                  name: str = "rein_ead", policy: str = "sample") -> None:
@@ -30,7 +32,7 @@ class ReinEAD(Defense):
         if policy not in TEST_POLICIES:
             raise ValueError(f"unknown test policy {policy!r}; choose from {TEST_POLICIES}")
         self.defender, self.horizon, self.name, self.policy = defender, horizon, name, policy
-        self.stochastic = policy in ("uniform", "sample") or (policy == "mean" and defender.config.sided)
+        self.stochastic = policy in ("uniform", "sample", "sided_sweep") or (policy == "mean" and defender.config.sided)
 
     @property
     def perception_key(self) -> object:

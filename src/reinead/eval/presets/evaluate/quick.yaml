@@ -1,5 +1,6 @@
-# reinead evaluate's default, 25 minutes on 2 cores from nothing (session 13; 11 of them training):
-# 15 defenders against 14 attacks at the quick budgets (`reinead.attacks.presets.QUICK`) on 36
+# reinead evaluate's default, 25 minutes on 2 cores from nothing (session 13, before the sided sweep
+# joined; 11 of them training):
+# 16 defenders against 14 attacks at the quick budgets (`reinead.attacks.presets.QUICK`) on 36
 # held-out scenes, with the demo's Rein-EAD run (`run: demo`, reused from reports/demo when it
 # matches). The rest is the default of `reinead.eval.evaluate_config.EvaluateConfig`; copy this
 # file and edit it, then pass it with `--config FILE`.
@@ -10,6 +11,6 @@
 # was at least theirs on every defender in sessions 11 and 13, and without them no defender's
 # worst case changes, scene by scene, in either session-13 run.
 defenders: [undefended, random_movement, jpeg, lgs, pad, sac, sac_dagger, pz, pz_dagger, doa, ead,
-            rein_ead_single_view, rein_ead_random, rein_ead_sweep, rein_ead]
+            rein_ead_single_view, rein_ead_random, rein_ead_sweep, rein_ead_sided_sweep, rein_ead]
 attacks: [fgsm, pgd, mim, eot, eot2d, uap, sib, genap, transfer, usp, perception, policy, full_pipeline,
           full_pipeline_camera]
