@@ -27,7 +27,7 @@ def test_every_registered_defender_builds_under_its_name(parts):
     assert list(DEFENSES)[:2] == ["undefended", "random_movement"] and list(DEFENSES)[-1] == "rein_ead"
     horizons = {name: getattr(built[name], "horizon", None) for name in DEMO_DEFENSES}
     assert horizons == {"undefended": 0, "random_movement": 3, "rein_ead_single_view": 0, "rein_ead_random": 3,
-                        "rein_ead_sweep": 3, "rein_ead_mean": 3, "rein_ead": 3}
+                        "rein_ead_sweep": 3, "rein_ead_sided_sweep": 3, "rein_ead_mean": 3, "rein_ead": 3}
     assert [built[name].policy for name in ("rein_ead_random", "rein_ead_sweep", "rein_ead_mean", "rein_ead")] == \
         ["uniform", "sweep", "mean", "sample"]
     assert [name for name, defense in built.items() if defense.stochastic] == \

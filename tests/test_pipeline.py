@@ -70,10 +70,13 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stage
     assert moves["rein_ead_single_view"]["mean_abs_action"]["clean"] == []
     assert moves["rein_ead_sweep"]["mean_abs_action"]["eot"] == [[45.0, 0.0], [45.0, 0.0]]
     # USP drives the camera itself: one attack for the perception model under its three policies
-    assert "usp against rein_ead_random = rein_ead_sweep = rein_ead_mean = rein_ead:" in result.stdout
+    assert "usp against rein_ead_random = rein_ead_sweep = rein_ead_sided_sweep = rein_ead_mean = rein_ead:" in \
+        result.stdout
     assert moves["rein_ead_sweep"]["attack_cost"]["usp"] == moves["rein_ead"]["attack_cost"]["usp"]
     visited = np.array(moves["rein_ead_sweep"]["visited_states"]["clean"][0])
     assert visited.shape == (3, 12, 2) and np.all(visited[-1, :, 0] >= 85)  # at the edge, +-5 of the start
+    sided = np.array(moves["rein_ead_sided_sweep"]["visited_states"]["clean"][0])
+    assert np.all(np.abs(sided[-1, :, 0]) >= 85) and sided[-1, :, 0].min() < 0 < sided[-1, :, 0].max()
     # the visible setting: its own run, its own table, in the region where the patch stays in sight
     visible = json.loads((out / "visible" / "results.json").read_text())
     assert visible["config"]["run"]["dynamics"]["yaw_range"] == [-35.0, 35.0]

@@ -98,7 +98,7 @@ coin picks per episode), and taking the learned policy's mean actions; Rein-EAD 
 them, a_t ~ pi(b_t), as the paper's framework executes its policy)."""
 
 DEMO_DEFENSES = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
-                 "rein_ead_mean", "rein_ead")
+                 "rein_ead_sided_sweep", "rein_ead_mean", "rein_ead")
 """The defenders a run alone can build (no baseline trained): the demo's and `reinead attack`'s."""
 
 
