@@ -230,11 +230,15 @@ def test_each_task_runs_in_the_paper_region_and_the_demo_also_in_the_visible_one
     assert demo.run.world.shades == 3 and demo.run.world.patch_fraction == 0.2
     assert demo.further_geometries == ("visible",)
     assert (demo.run.dynamics.yaw_range, demo.run.dynamics.pitch_range) == ((-90, 90), (0, 90))
+    policy = (demo.run.defender.sided, demo.run.defender.policy_input)
+    assert policy == (True, "state") and (preset("paper").defender.sided, preset("paper").defender.policy_input) == \
+        (False, "belief")
     regions = {"verification": ((-20, 20), (-14, 14)), "detection": ((-60, 60), (0, 30))}
     for task, region in regions.items():
         config = load_demo_config("demo", None, [], task)
         assert config.further_geometries == () and config.run.online.r_patch == 0.4
         assert (config.run.dynamics.yaw_range, config.run.dynamics.pitch_range) == region
+        assert (config.run.defender.sided, config.run.defender.policy_input) == (False, "belief")
     for name in GEOMETRIES:  # every edge two actions from the front view (visible: the demo's four)
         dynamics = with_geometry(OrbitDynamics(), name)
         actions = 4 if name == "visible" else 2

@@ -92,19 +92,23 @@ class TaskSettings:
         return apply_overrides(RunConfig, config, list(self.overrides))
 
 
+PAPER_POLICY = ("defender.sided=false", "defender.policy_input=belief")
+"""The paper's Gaussian policy pi(b_t), where a preset (the demo's) chose the sided, state-reading
+one beyond the paper, which has been measured on classification only."""
+
 TASK_SETTINGS: dict[str, TaskSettings] = {
     "classification": TaskSettings(),
-    "verification": TaskSettings("face", ("offline.r_patch=0.4", "online.r_patch=0.4")),
+    "verification": TaskSettings("face", ("offline.r_patch=0.4", "online.r_patch=0.4", *PAPER_POLICY)),
     "detection": TaskSettings("detection", ("offline.r_patch=0.4", "online.r_patch=0.4", "world.ground=true",
                                             "world.distractors=3", "world.patch_fraction=0.25",
-                                            "dynamics.initial_spread=[0, 0]")),
+                                            "dynamics.initial_spread=[0, 0]", *PAPER_POLICY)),
 }
 """Each task in the paper's region of its hyper-parameter table (`world.dynamics.GEOMETRIES`).
 Verification keeps the demo's horizon of 4 where the paper's Rein-EAD takes 16 steps (a budget
 cut: `--set dynamics.horizon=16` is the paper's). Both other tasks train on the paper's r_patch of
-0.4 (classification's is 0.8, the default). Detection scenes stand in a room among three
-distractors, with the paper's 25 % patch on the side the first view sees, every episode starting
-at the front view (the view whose box is the answer)."""
+0.4 (classification's is 0.8, the default), with the paper's policy (`PAPER_POLICY`). Detection
+scenes stand in a room among three distractors, with the paper's 25 % patch on the side the first
+view sees, every episode starting at the front view (the view whose box is the answer)."""
 
 
 def for_task(config: C, task: str) -> C:

@@ -17,3 +17,14 @@ online:
   # refresh, uniform random actions of the same perception model 29.7 %).
   # `--set online.refresh_every=0` is the paper's recipe.
   refresh_every: 20
+defender:
+  # Beyond the paper: the policy turns to one side per episode, a fair coin picking it, and its
+  # action head reads the camera state and last action instead of the belief b_t. The paper's
+  # Gaussian pi(b_t) has one mode, and the two sides' blind views average to the front. Under the
+  # four adaptive attacks at 200 iterations (the quick benchmark's scenes, docs/results.md, sessions
+  # 14 and 15) it was 11.4 and 11.7 points less robust than uniform actions of its own perception
+  # model on two training seeds; this policy was 3.4 to 11.8 points more robust on each of four. Measured on classification only: the
+  # other tasks keep the paper's policy (`train.run_config.TASK_SETTINGS`).
+  # `--set defender.sided=false --set defender.policy_input=belief` is the paper's policy.
+  sided: true
+  policy_input: state
