@@ -42,8 +42,10 @@ DYNAMICS = OrbitDynamics(yaw_range=(-90, 90), pitch_range=(0, 90), max_step=(30,
 
 class PeepholeWorld(World):
     """Observations are 3 x 2 x 2 codes: one-hot of the class shown plus noise. The class shown is
-    the true one from the side and for a clean scene; from the front a patched scene shows the
-    true class shifted by k (1..K-1), k read from the patch texture's mean (k / K)."""
+    the true one from the side (|yaw| > `side`) and for a clean scene; from the front a patched
+    scene shows the true class shifted by k (1..K-1), k read from the patch texture's mean (k / K)."""
+
+    side = SIDE
 
     def render(self, scenes, states, patch_textures=None, object_textures=None, camera_gradient=False):
         states = torch.as_tensor(np.asarray(states), dtype=torch.float32)
@@ -52,7 +54,7 @@ class PeepholeWorld(World):
         shift = torch.zeros(count, dtype=torch.long)
         if patch_textures is not None:
             shift = (patch_textures.flatten(1).mean(1) * classes).round().long()
-        shown = torch.where(states[:, 0].abs() > SIDE, labels, (labels + shift) % classes)
+        shown = torch.where(states[:, 0].abs() > self.side, labels, (labels + shift) % classes)
         noise = torch.rand(count, classes, generator=torch.Generator().manual_seed(int(states.abs().sum()) % 2**31))
         code = nn.functional.one_hot(shown, classes).float() + 0.5 * noise
         image = code[:, :3, None, None].expand(count, 3, 2, 2)
@@ -65,6 +67,8 @@ class SmoothPeepholeWorld(World):
     with w = sigmoid((|yaw| - SIDE) / 10), in torch, so the observation carries the gradient of a
     camera state that requires it (`camera_gradient`); a clean scene shows the true class."""
 
+    side = SIDE
+
     def render(self, scenes, states, patch_textures=None, object_textures=None, camera_gradient=False):
         yaw = (states if isinstance(states, torch.Tensor) else torch.as_tensor(np.asarray(states)))[:, 0].float()
         count, classes = len(scenes), len(CLASSES)
@@ -75,7 +79,7 @@ class SmoothPeepholeWorld(World):
         else:
             shift = (patch_textures.flatten(1).mean(1) * classes).round().long()
             decoy = nn.functional.one_hot((labels + shift) % classes, classes).float()
-            seen = torch.sigmoid((yaw.abs() - SIDE) / 10)[:, None]
+            seen = torch.sigmoid((yaw.abs() - self.side) / 10)[:, None]
             code = torch.where((shift > 0)[:, None], seen * truth + (1 - seen) * decoy, truth)
         noise = torch.rand(count, classes, generator=torch.Generator().manual_seed(int(yaw.detach().abs().sum())))
         image = (code + 0.5 * noise)[:, :3, None, None].expand(count, 3, 2, 2)
@@ -102,12 +106,13 @@ def decoy_patches(count: int) -> torch.Tensor:
     return (shifts.float() / len(CLASSES))[:, None, None, None].expand(count, 3, 4, 4).contiguous()
 
 
-def offline_trained(world: World) -> tuple:
-    """The world, its backbone, task and decoy bank, and a defender after the offline phase."""
+def offline_trained(world: World, config: DefenderConfig | None = None) -> tuple:
+    """The world, its backbone, task and decoy bank, and a defender (of `config`, by default the
+    paper's policy) after the offline phase."""
     count = world.num_scenes("train")
     bank = PatchBank(decoy_patches(count), torch.arange(count), torch.zeros(count, 2), torch.zeros(count), "pgd")
     torch.manual_seed(0)
-    config = DefenderConfig(transformer=TransformerConfig(d_model=32, layers=1, heads=2))
+    config = replace(config or DefenderConfig(), transformer=TransformerConfig(d_model=32, layers=1, heads=2))
     defender = ActiveDefender(Flatten.num_features, len(CLASSES), DYNAMICS.max_step, tuple(DYNAMICS.low),
                               tuple(DYNAMICS.high), config)
     rng, generator = np.random.default_rng(0), torch.Generator().manual_seed(0)
@@ -125,23 +130,26 @@ def peephole():
     return offline_trained(PeepholeWorld(WORLD))
 
 
-def judge(world: World, backbone: Backbone, task: Classification, defender: ActiveDefender) -> tuple[float, float]:
-    """Share of the patched test episodes that end beyond SIDE, and accuracy at t = H, with mean actions."""
+def judge(world: World, backbone: Backbone, task: Classification, defender: ActiveDefender,
+          generator: torch.Generator | None = None) -> tuple[float, float, torch.Tensor]:
+    """Share of the patched test episodes that end beyond the world's side, accuracy at t = H, with mean
+    actions, and the final yaws (a sided policy's sides drawn from `generator`)."""
     test = [world.scene("test", i) for i in range(world.num_scenes("test"))]
     labels = torch.from_numpy(world.library.labels("test"))
     start = DYNAMICS.initial_states(np.random.default_rng(5), len(test))
     with torch.no_grad():
         trajectory = rollout(world, backbone, defender, test, decoy_patches(len(test)), start, DYNAMICS, HORIZON,
-                             "mean")
-    beyond = (trajectory.states[-1, :, 0].abs() > SIDE).float().mean().item()
-    return beyond, task.correct(trajectory.outputs[-1], labels).float().mean().item()
+                             "mean", generator)
+    yaw = trajectory.states[-1, :, 0]
+    beyond = (yaw.abs() > world.side).float().mean().item()
+    return beyond, task.correct(trajectory.outputs[-1], labels).float().mean().item(), yaw
 
 
 def test_ppo_learns_to_turn_where_the_class_shows(peephole):
     world, backbone, task, bank, defender, rng, generator = peephole
 
     def judge_now() -> tuple[float, float]:
-        return judge(world, backbone, task, defender)
+        return judge(world, backbone, task, defender)[:2]
 
     offline_beyond, offline_accuracy = judge_now()
     assert offline_beyond < 0.2 and offline_accuracy < 0.5  # the untrained policy stays in front
@@ -155,14 +163,37 @@ def test_ppo_learns_to_turn_where_the_class_shows(peephole):
     assert np.mean(rewards[-5:]) > np.mean(rewards[:5])
 
 
+class FarPeepholeWorld(PeepholeWorld):
+    """The peephole opens only beyond 75 degrees: farther than a sided policy's untrained steps
+    (half the bound, 15 degrees, a step) take the camera in the horizon."""
+
+    side = 75.0
+
+
+def test_the_demos_sided_state_reading_policy_learns_to_turn_far_to_either_side():
+    """The demo's policy (beyond the paper: a fair coin per episode signs the yaw step, the action
+    head reads the camera state) learns a peephole that needs larger steps than it starts with,
+    and turns past it on both sides."""
+    config = DefenderConfig(sided=True, policy_input="state")
+    world, backbone, task, bank, defender, rng, generator = offline_trained(FarPeepholeWorld(WORLD), config)
+    offline_beyond, offline_accuracy, _ = judge(world, backbone, task, defender, torch.Generator().manual_seed(3))
+    assert offline_beyond < 0.2 and offline_accuracy < 0.5
+    train_online(world, backbone, defender, task, bank, DYNAMICS, HORIZON, OnlineConfig(iterations=60), rng,
+                 generator)  # at 20 iterations none had turned so far yet, at 40 two thirds
+    beyond, accuracy, yaw = judge(world, backbone, task, defender, torch.Generator().manual_seed(3))
+    assert beyond >= 0.9, f"{beyond:.0%} of the episodes turned past {world.side} degrees"
+    assert accuracy >= 0.6 and accuracy > offline_accuracy + 0.25
+    assert (yaw < -world.side).sum() >= 0.25 * len(yaw) and (yaw > world.side).sum() >= 0.25 * len(yaw)
+
+
 def test_ead_learns_to_turn_from_the_gradient_through_the_camera():
     world, backbone, task, bank, defender, rng, generator = offline_trained(SmoothPeepholeWorld(WORLD))
-    offline_beyond, offline_accuracy = judge(world, backbone, task, defender)
+    offline_beyond, offline_accuracy, _ = judge(world, backbone, task, defender)
     assert offline_beyond < 0.2 and offline_accuracy < 0.5
     logs = []
     config = EADConfig(iterations=80, batch=32, lr=1e-3)
     train_ead(world, backbone, defender, task, bank, DYNAMICS, HORIZON, config, rng, generator, logs.append)
-    beyond, accuracy = judge(world, backbone, task, defender)
+    beyond, accuracy, _ = judge(world, backbone, task, defender)
     assert beyond >= 0.9, f"{beyond:.0%} of the episodes turned past {SIDE} degrees"
     assert accuracy >= 0.6 and accuracy > offline_accuracy + 0.25
     objective = [entry["losses/perception"] for entry in logs]
