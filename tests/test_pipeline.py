@@ -12,7 +12,7 @@ import torch
 
 from conftest import DETECTION_RUN, SMALL_RUN, TINY_EVALUATION
 from reinead.config import apply_overrides
-from reinead.defenses.registry import DEMO_DEFENSES
+from reinead.defenses.registry import DEFENSES, DEMO_DEFENSES
 from reinead.errors import ConfigError
 from reinead.eval.demo import demo_preset, load_demo_config
 from reinead.eval.report import percent
@@ -379,7 +379,7 @@ def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, seed_stages, 
                      "--set", "test_limit=6", *settings, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((folder / "results.json").read_text())
-    assert report["task"] == task and len(report["defenders"]) == 16
+    assert report["task"] == task and list(report["defenders"]) == list(DEFENSES)
     columns = ({f"{mode}_{a}" for mode in ("impersonation", "dodging") for a in ("eot", "usp", "worst_case")}
                if task == "verification" else {"eot", "usp"})
     for figures in report["defenders"].values():
