@@ -1,11 +1,15 @@
-"""The backbone registry: the default CNN, local weights, refusals, and a timm model when timm loads."""
+"""The backbone registry: the default CNN, local weights, refusals, a timm model when timm loads, and
+ArcFace's cosine head and margin loss."""
+
+import math
 
 import pytest
 import torch
 
 from reinead.errors import ConfigError
-from reinead.models.backbone import create_backbone, freeze
+from reinead.models.backbone import CosineClassifier, create_backbone, freeze
 from reinead.models.defender import ActiveDefender
+from reinead.train.backbone import BackboneConfig, angular_margin_loss, build_backbone
 
 
 def test_small_cnn_shapes_and_frozen_parameters():
@@ -43,3 +47,37 @@ def test_a_small_timm_model_runs_through_the_defender():
     defender = ActiveDefender(backbone.num_features, 4, (10.0, 10.0), (-35.0, 0.0), (35.0, 30.0)).eval()
     out, _ = defender.step(features, torch.zeros(2, 2), torch.zeros(2, 2))
     assert out.outputs.shape == (2, 4) and out.action_mean.abs().max() <= 10
+
+
+def test_cosine_classifier_scores_by_the_cosine_with_each_class_weight():
+    torch.manual_seed(0)
+    inner = create_backbone("small_cnn", 4)
+    backbone = CosineClassifier(inner, scale=30.0)
+    images = torch.rand(3, 3, 64, 64)
+    features = inner.forward_features(images)
+    expected = torch.stack([torch.cosine_similarity(features, w[None], dim=-1) for w in inner.head.weight], 1)
+    assert torch.allclose(backbone(images) / 30.0, expected, atol=1e-5)
+    assert build_backbone(BackboneConfig(margin=0.3, scale=30.0), 4).scale == 30.0
+    assert not isinstance(build_backbone(BackboneConfig(), 4), CosineClassifier)  # no margin: the softmax head
+
+
+def test_angular_margin_loss_by_hand():
+    """Two classes at angles 0.5 and 1.0 from the features, the first true, s = 10, m = 0.3: the
+    true logit becomes 10 cos(0.8)."""
+    logits = 10 * torch.tensor([[math.cos(0.5), math.cos(1.0)]])
+    expected = -math.log(math.exp(10 * math.cos(0.8)) / (math.exp(10 * math.cos(0.8)) + math.exp(10 * math.cos(1.0))))
+    loss = angular_margin_loss(logits, torch.tensor([0]), 0.3, 10.0)
+    assert loss.item() == pytest.approx(expected, rel=1e-5)
+    assert loss.item() > torch.nn.functional.cross_entropy(logits, torch.tensor([0])).item()
+    # past pi - m the angle no longer widens by m: cos(theta) - m sin(m), still falling with theta
+    far = 10 * torch.tensor([[math.cos(3.0), 0.0]])
+    assert angular_margin_loss(far, torch.tensor([0]), 0.3, 10.0).item() == pytest.approx(
+        -math.log(math.exp(10 * (math.cos(3.0) - 0.3 * math.sin(0.3))) /
+                  (math.exp(10 * (math.cos(3.0) - 0.3 * math.sin(0.3))) + 1.0)), rel=1e-5)
+
+
+def test_margin_settings_are_checked():
+    with pytest.raises(ConfigError, match=r"backbone\.margin"):
+        BackboneConfig(margin=2.0)
+    with pytest.raises(ConfigError, match=r"backbone\.scale"):
+        BackboneConfig(margin=0.3, scale=0.0)

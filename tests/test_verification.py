@@ -163,3 +163,26 @@ def test_task_names_are_checked():
 def test_the_bound_task_is_verification(verification):
     task, embedder = verification
     assert isinstance(task, Verification) and task.num_outputs == embedder.num_features
+
+
+def test_an_arcface_backbone_trains_restores_and_embeds(small_world):
+    """A backbone pre-trained with the angular margin comes back from its checkpoint with the same
+    embeddings, and its identity classifier's logits are s times cosines; detection, with no
+    classes, refuses the margin."""
+    from reinead.tasks.detection import Detection
+    from reinead.train.backbone import BackboneConfig, train_backbone
+    from reinead.train.run_config import RunConfig
+    from reinead.train.stages import restore_backbone
+    from reinead.world.dynamics import OrbitDynamics
+
+    config = RunConfig(task="verification", backbone=BackboneConfig(epochs=1, views_per_instance=2, margin=0.3))
+    pretraining = create_task("verification", small_world)
+    torch.manual_seed(0)
+    backbone, _ = train_backbone(small_world, pretraining, OrbitDynamics(), config.backbone)
+    task, embedder, _ = restore_backbone({"state": backbone.state_dict(), "metrics": {}}, config, small_world, "cpu")
+    images = small_world.render([small_world.scene("test", 0, patched=False)], np.zeros((1, 2))).image
+    assert torch.allclose(embedder.backbone(images), backbone.eval()(images))
+    logits = task.logits(embedder(images))
+    assert logits.abs().max() <= config.backbone.scale + 1e-4
+    with pytest.raises(ConfigError, match="no classes"):
+        train_backbone(small_world, Detection(), OrbitDynamics(), config.backbone)

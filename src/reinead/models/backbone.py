@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from reinead.errors import ConfigError
@@ -35,6 +36,10 @@ class Backbone(nn.Module):
 
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:
         """B x num_outputs outputs of the features."""
+        raise NotImplementedError
+
+    def classifier_weight(self) -> torch.Tensor:
+        """num_outputs x num_features weight of the linear head (what `CosineClassifier` scores by)."""
         raise NotImplementedError
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
@@ -71,6 +76,9 @@ class SmallCNN(Backbone):
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:
         return self.head(features)
 
+    def classifier_weight(self) -> torch.Tensor:
+        return self.head.weight
+
 
 class TimmBackbone(Backbone):
     """Any timm model by name, built with pretrained=False and ImageNet normalisation."""
@@ -96,6 +104,37 @@ class TimmBackbone(Backbone):
 
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:
         return self.model.get_classifier()(features)
+
+    def classifier_weight(self) -> torch.Tensor:
+        return self.model.get_classifier().weight
+
+
+class CosineClassifier(Backbone):
+    """A backbone whose head scores the features by their cosine with each class's weight vector,
+    times `scale`, the classifier ArcFace trains (Deng et al., CVPR 2019; the paper's face-recognition
+    backbone is an IResNet-50 trained with it). Its logits divided by `scale` are cosines, which
+    `train.backbone.angular_margin_loss` widens by the margin. The wrapped head's bias is unused.
+
+    Args:
+        backbone: the feature extractor and its linear head's weight (`classifier_weight`).
+        scale: s, the logits' temperature (ArcFace's 64; 30 for the small world's 720 identities).
+    """
+
+    def __init__(self, backbone: Backbone, scale: float) -> None:
+        super().__init__()
+        self.backbone = backbone
+        self.scale = scale
+        self.num_features = backbone.num_features
+
+    def forward_features(self, images: torch.Tensor) -> torch.Tensor:
+        return self.backbone.forward_features(images)
+
+    def forward_head(self, features: torch.Tensor) -> torch.Tensor:
+        weight = F.normalize(self.classifier_weight(), dim=-1)
+        return self.scale * F.normalize(features, dim=-1) @ weight.T
+
+    def classifier_weight(self) -> torch.Tensor:
+        return self.backbone.classifier_weight()
 
 
 BACKBONES: dict[str, Callable[[int], Backbone]] = {"small_cnn": SmallCNN}

@@ -7,16 +7,19 @@ training instance (rendering is cheap next to the network), which is the augment
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
-from reinead.errors import check_at_least, check_positive
-from reinead.models.backbone import Backbone, create_backbone
+from reinead.errors import ConfigError, check_at_least, check_positive, check_within
+from reinead.models.backbone import Backbone, CosineClassifier, create_backbone
 from reinead.progress import progress
 from reinead.tasks.base import Task
+from reinead.tasks.classification import Classification
 from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
 
@@ -32,6 +35,10 @@ class BackboneConfig:
         batch_size: images per optimiser step.
         lr: AdamW learning rate (cosine decay to 0).
         weight_decay: AdamW weight decay.
+        margin: ArcFace's additive angular margin m (radians) on the true class, with a cosine
+            head (`CosineClassifier`); 0 trains the plain softmax. Classification-style
+            pre-training only (classification and verification's identities).
+        scale: ArcFace's s, the cosine head's temperature; used only with a margin.
         seed: seeds the views and the initialisation.
     """
 
@@ -41,13 +48,35 @@ class BackboneConfig:
     batch_size: int = 64
     lr: float = 2e-3
     weight_decay: float = 5e-4
+    margin: float = 0.0
+    scale: float = 30.0
     seed: int = 0
 
     def __post_init__(self) -> None:
         check_at_least(1, **{"backbone.epochs": self.epochs, "backbone.views_per_instance": self.views_per_instance,
                              "backbone.batch_size": self.batch_size})
-        check_positive(**{"backbone.lr": self.lr})
+        check_positive(**{"backbone.lr": self.lr, "backbone.scale": self.scale})
         check_at_least(0, **{"backbone.weight_decay": self.weight_decay})
+        check_within(0, math.pi / 2, **{"backbone.margin": self.margin})
+
+
+def build_backbone(config: BackboneConfig, num_outputs: int) -> Backbone:
+    """The untrained backbone `config` names, with a cosine head when it trains with a margin."""
+    backbone = create_backbone(config.name, num_outputs)
+    return CosineClassifier(backbone, config.scale) if config.margin > 0 else backbone
+
+
+def angular_margin_loss(logits: torch.Tensor, labels: torch.Tensor, margin: float, scale: float) -> torch.Tensor:
+    """ArcFace's loss, the mean over B samples: the softmax cross-entropy of a cosine head's B x C
+    logits s cos(theta_j) once the true class's angle is widened to theta_y + m. Where theta_y + m
+    would pass pi, cos(theta_y) - m sin(m) replaces cos(theta_y + m), as in ArcFace, so the true
+    class's logit keeps falling as its angle grows."""
+    cosine = (logits / scale).clamp(-1, 1)
+    true = cosine.gather(1, labels[:, None])
+    widened = torch.where(true > math.cos(math.pi - margin),
+                          torch.cos(torch.acos(true.clamp(-1 + 1e-7, 1 - 1e-7)) + margin),
+                          true - math.sin(margin) * margin)
+    return F.cross_entropy(scale * cosine.scatter(1, labels[:, None], widened), labels)
 
 
 def render_clean(world: World, split: str, indices: np.ndarray, states: np.ndarray,
@@ -112,6 +141,15 @@ def minibatch_epoch(count: int, batch_size: int, optimizer: torch.optim.Optimize
     return total / count
 
 
+def pretraining_loss(backbone: Backbone, task: Task, config: BackboneConfig, images: torch.Tensor,
+                     labels: torch.Tensor) -> torch.Tensor:
+    """The mean pre-training loss of a batch: the task's, or ArcFace's with a margin."""
+    outputs = backbone(images)
+    if config.margin > 0:
+        return angular_margin_loss(outputs, labels.to(outputs.device), config.margin, config.scale)
+    return task.loss(outputs, labels).mean()
+
+
 def train_backbone(world: World, task: Task, dynamics: OrbitDynamics, config: BackboneConfig,
                    log: Callable[[dict], None] | None = None,
                    device: str | torch.device = "cpu") -> tuple[Backbone, dict[str, float]]:
@@ -119,7 +157,10 @@ def train_backbone(world: World, task: Task, dynamics: OrbitDynamics, config: Ba
     fresh views of the task's held-out split (`clean_test_accuracy`)."""
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    backbone = create_backbone(config.name, task.num_outputs).to(device)
+    if config.margin > 0 and not isinstance(task, Classification):
+        raise ConfigError(f"backbone.margin trains a classifier of identities or classes; the {task.name} "
+                          "backbone has no classes to widen the margin of: set backbone.margin=0")
+    backbone = build_backbone(config, task.num_outputs).to(device)
     optimizer = torch.optim.AdamW(backbone.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     steps_per_epoch = -(-world.num_scenes("train") * config.views_per_instance // config.batch_size)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.lr, total_steps=config.epochs * steps_per_epoch)
@@ -128,7 +169,8 @@ def train_backbone(world: World, task: Task, dynamics: OrbitDynamics, config: Ba
                                       task.absent_share)
         backbone.train()
         loss = minibatch_epoch(len(images), config.batch_size, optimizer, schedule,
-                               lambda batch, x=images, y=labels: task.loss(backbone(x[batch]), y[batch]).mean())
+                               lambda batch, x=images, y=labels: pretraining_loss(backbone, task, config, x[batch],
+                                                                                  y[batch]))
         if log is not None:
             log({"phase": "backbone", "epoch": epoch, "loss": loss})
     test_images, test_labels = view_dataset(world, task, task.held_out_split, 4, dynamics,

@@ -26,11 +26,11 @@ from reinead.errors import ConfigError, warn
 from reinead.events import write_scalars
 from reinead.io import load_checkpoint, load_state, write_atomically
 from reinead.memory import PeakMemory
-from reinead.models.backbone import Backbone, create_backbone, freeze
+from reinead.models.backbone import Backbone, freeze
 from reinead.models.defender import ActiveDefender
 from reinead.tasks import Task, create_task
 from reinead.train.artefacts import Artefacts
-from reinead.train.backbone import train_backbone
+from reinead.train.backbone import build_backbone, train_backbone
 from reinead.train.checkpoint import Resumable, partial_every, saved_iterations
 from reinead.train.oapa import PatchBank, build_patch_bank
 from reinead.train.offline import train_offline
@@ -136,7 +136,7 @@ def restore_backbone(saved: dict, config: RunConfig, world: World, device: str) 
     """The task, the frozen backbone as the defenders use it (`Task.bind`) and the backbone's
     metrics, from the backbone checkpoint's state."""
     pretraining = create_task(config.task, world)
-    backbone = create_backbone(config.backbone.name, pretraining.num_outputs).to(device)
+    backbone = build_backbone(config.backbone, pretraining.num_outputs).to(device)
     backbone.load_state_dict(saved["state"])
     task, backbone = pretraining.bind(freeze(backbone), world)
     return task, backbone, saved["metrics"]
@@ -146,7 +146,7 @@ def perception_backbone(config: RunConfig, world: World) -> Backbone:
     """An untrained backbone of the run's architecture in the form the defenders use (`Task.bind`),
     to load a fine-tuned copy's weights into (DOA)."""
     pretraining = create_task(config.task, world)
-    return pretraining.bind(create_backbone(config.backbone.name, pretraining.num_outputs), world)[1]
+    return pretraining.bind(build_backbone(config.backbone, pretraining.num_outputs), world)[1]
 
 
 def trim_metrics(path: Path, checkpoints: Checkpoints) -> None:
