@@ -89,27 +89,6 @@ def test_held_out_labels_are_genuine_pairs_with_the_clean_front_view(small_world
         assert task.loss(embedder(front.image), targets).abs().max().item() < 1e-5
 
 
-def test_the_cosine_loss_trains_on_genuine_pairs_with_the_clean_front_view(small_world):
-    """Under the cosine training loss the training targets are genuine pairs against each training
-    identity's clean front view (a clean front view's loss is 0) and the held-out targets are
-    unchanged; the softmax loss keeps identity indices."""
-    torch.manual_seed(0)
-    backbone = freeze(SmallCNN(6))
-    task, embedder = create_task("verification", small_world, "cosine").bind(backbone, small_world)
-    targets = task.labels(small_world, "train")
-    assert targets.is_floating_point() and targets.shape == (6, 2 + embedder.num_features)
-    assert targets[:, 0].eq(1).all()
-    front = small_world.render([small_world.scene("train", i, patched=False) for i in range(6)], np.zeros((6, 2)))
-    with torch.no_grad():
-        assert task.loss(embedder(front.image), targets).abs().max().item() < 1e-5
-        assert task.loss(embedder(front.image), targets.roll(1, 0)).min().item() > 1e-3  # another identity's
-    softmax, _ = create_task("verification", small_world).bind(backbone, small_world)
-    assert torch.equal(task.labels(small_world, "test"), softmax.labels(small_world, "test"))
-    assert softmax.labels(small_world, "train").tolist() == list(range(6))
-    with pytest.raises(ConfigError, match="unknown verification_loss"):
-        create_task("verification", small_world, "triplet")
-
-
 def test_fuse_is_the_normalised_mean_direction(verification):
     task, _ = verification
     views = torch.tensor([[[2.0, 0.0]], [[0.0, 5.0]]])
@@ -179,8 +158,6 @@ def test_task_names_are_checked():
 
     with pytest.raises(ConfigError, match="unknown task"):
         RunConfig(task="segmentation")
-    with pytest.raises(ConfigError, match="unknown verification_loss"):
-        RunConfig(verification_loss="triplet")
 
 
 def test_the_bound_task_is_verification(verification):

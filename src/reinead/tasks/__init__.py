@@ -9,13 +9,12 @@ from reinead.tasks.verification import Identities, Verification
 TASKS = ("classification", "verification", "detection")
 
 
-def create_task(name: str, world, verification_loss: str = "softmax") -> Task:
-    """The task a run's backbone is pre-trained on; `Task.bind` gives the task the defenders use
-    (in verification, trained with `verification_loss`: `tasks.verification.VERIFICATION_LOSSES`)."""
+def create_task(name: str, world) -> Task:
+    """The task a run's backbone is pre-trained on; `Task.bind` gives the task the defenders use."""
     if name == "classification":
         return Classification(len(world.class_names))
     if name == "verification":
-        return Identities(world.num_scenes("train"), verification_loss)
+        return Identities(world.num_scenes("train"))
     if name == "detection":
         return Detection()
     raise ConfigError(f"unknown task {name!r}; choose from {', '.join(TASKS)}")

@@ -9,12 +9,9 @@ way, one identity per face.
 
 The defender's output y_t is an embedding in the backbone's feature space. Targets come in
 two kinds, told apart by their dtype:
-- training targets are identity indices (integers) under the paper's "softmax" training loss
-  (`VERIFICATION_LOSSES`): L is the softmax loss of the pre-trained backbone's frozen identity
-  classifier applied to y_t, as the paper maps the fused embedding to logits with a linear
-  layer, and H is that softmax's entropy. Under the "cosine" loss (beyond the paper) they are
-  genuine pair targets against the backbone's clean front-view embedding of the identity, so
-  the defender learns the dodging attack's own loss, 1 - cos, and OAPA's patches dodge;
+- training targets are identity indices (integers): L is the softmax loss of the pre-trained
+  backbone's frozen identity classifier applied to y_t, as the paper maps the fused
+  embedding to logits with a linear layer, and H is that softmax's entropy;
 - pair targets (floats, `pair_targets`) hold a reference embedding, whether the pair is
   genuine and the acceptance threshold: a pair is accepted when cos(y_t, reference) >=
   threshold. L is 1 - cos for a genuine pair and 1 + cos for an impostor pair, so an
@@ -32,10 +29,6 @@ from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone
 from reinead.tasks.base import Task
 from reinead.tasks.classification import Classification
-
-VERIFICATION_LOSSES = ("softmax", "cosine")
-"""The defender's training loss in verification: the paper's softmax over the training identities,
-or 1 - cos with the clean front-view embedding of the identity (a genuine pair's loss)."""
 
 DEFAULT_THRESHOLD = 0.5
 """The threshold of the pair targets `Verification.labels` gives held-out scenes, used only by
@@ -101,12 +94,8 @@ class Identities(Classification):
     name = "identities"
     held_out_split = "train"
 
-    def __init__(self, identities: int, verification_loss: str = "softmax") -> None:
-        if verification_loss not in VERIFICATION_LOSSES:
-            raise ConfigError(f"unknown verification_loss {verification_loss!r}; "
-                              f"choose from {', '.join(VERIFICATION_LOSSES)}")
+    def __init__(self, identities: int) -> None:
         super().__init__(identities)
-        self.verification_loss = verification_loss
 
     def labels(self, world, split: str) -> torch.Tensor:
         if split != "train":
@@ -114,10 +103,9 @@ class Identities(Classification):
         return torch.arange(world.num_scenes("train"))
 
     def bind(self, backbone: Backbone, world) -> tuple[Task, Backbone]:
-        fronts = front_embeddings(world, Embedder(backbone, torch.zeros(backbone.num_features)), "train")
-        centre = fronts.mean(0)
+        centre = front_embeddings(world, Embedder(backbone, torch.zeros(backbone.num_features)), "train").mean(0)
         embedder = Embedder(backbone, centre.to(backbone.device))
-        return Verification(embedder, fronts - centre if self.verification_loss == "cosine" else None), embedder
+        return Verification(embedder), embedder
 
 
 class Verification(Task):
@@ -126,25 +114,21 @@ class Verification(Task):
     Args:
         embedder: the frozen pre-trained backbone as an embedder; its classifier maps an
             embedding to the training identities' logits.
-        references: N x E embeddings of the training identities' clean front views, given under
-            the "cosine" training loss: the training targets are then genuine pairs against them.
     """
 
     name = "verification"
 
-    def __init__(self, embedder: Embedder, references: torch.Tensor | None = None) -> None:
+    def __init__(self, embedder: Embedder) -> None:
         self.embedder = embedder
         self.num_outputs = embedder.num_features
-        self.references = references
 
     def labels(self, world, split: str) -> torch.Tensor:
-        """On the training split, identity indices (softmax loss) or genuine pair targets against
-        `references` (cosine loss); on another split, genuine pair targets whose reference is the
-        backbone's embedding of the scene's clean front view (what an untargeted attack on a
-        held-out scene dodges)."""
-        if split == "train" and self.references is None:
+        """Identity indices on the training split; on another split, genuine pair targets whose
+        reference is the backbone's embedding of the scene's clean front view (what an untargeted
+        attack on a held-out scene dodges)."""
+        if split == "train":
             return torch.arange(world.num_scenes("train"))
-        references = self.references if split == "train" else front_embeddings(world, self.embedder, split)
+        references = front_embeddings(world, self.embedder, split)
         return pair_targets(references, torch.ones(len(references), dtype=torch.bool), DEFAULT_THRESHOLD)
 
     def logits(self, outputs: torch.Tensor) -> torch.Tensor:

@@ -18,7 +18,6 @@ from reinead.config import apply_overrides, from_dict, load_preset, load_yaml
 from reinead.errors import ConfigError, check_at_least
 from reinead.models.defender import DefenderConfig
 from reinead.tasks import TASKS
-from reinead.tasks.verification import VERIFICATION_LOSSES
 from reinead.train.backbone import BackboneConfig
 from reinead.train.oapa import OAPAConfig
 from reinead.train.offline import OfflineConfig
@@ -38,10 +37,6 @@ class RunConfig:
         backbone, oapa, defender, offline, online: the stages.
         seed: seeds everything not seeded by a stage's own config.
         task: classification, verification or detection (`reinead.tasks.TASKS`).
-        verification_loss: the defender's training loss in verification: "softmax" (the paper:
-            the fused embedding's logits by the frozen identity classifier) or "cosine" (beyond the
-            paper: 1 - cos with the identity's clean front-view embedding, the dodging attack's
-            loss, which OAPA's patches then raise); `tasks.verification.VERIFICATION_LOSSES`.
         cache_capacity: the most built assets, scenes and surroundings the world keeps in each of
             its caches (`world.cache`); it changes no result, so no stage's artefact depends on
             it, and lowering it bounds the memory of a run over a large mesh folder.
@@ -56,15 +51,11 @@ class RunConfig:
     online: OnlineConfig = field(default_factory=OnlineConfig)
     seed: int = 0
     task: str = "classification"
-    verification_loss: str = "softmax"
     cache_capacity: int = CAPACITY
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
             raise ConfigError(f"unknown task {self.task!r}; choose from {', '.join(TASKS)}")
-        if self.verification_loss not in VERIFICATION_LOSSES:
-            raise ConfigError(f"unknown verification_loss {self.verification_loss!r}; "
-                              f"choose from {', '.join(VERIFICATION_LOSSES)}")
         check_at_least(1, cache_capacity=self.cache_capacity)
 
 

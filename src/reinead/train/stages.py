@@ -72,10 +72,9 @@ def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) 
 
 STAGE_SECTIONS = {
     "backbone": ("task", "seed", "world", "dynamics", "backbone"),
-    "patch_bank": ("task", "verification_loss", "seed", "world", "dynamics", "backbone", "oapa"),
-    "offline": ("task", "verification_loss", "seed", "world", "dynamics", "backbone", "oapa", "defender", "offline"),
-    "online": ("task", "verification_loss", "seed", "world", "dynamics", "backbone", "oapa", "defender", "offline",
-               "online"),
+    "patch_bank": ("task", "seed", "world", "dynamics", "backbone", "oapa"),
+    "offline": ("task", "seed", "world", "dynamics", "backbone", "oapa", "defender", "offline"),
+    "online": ("task", "seed", "world", "dynamics", "backbone", "oapa", "defender", "offline", "online"),
 }
 
 
@@ -136,7 +135,7 @@ def saved_peak(saved: dict) -> float:
 def restore_backbone(saved: dict, config: RunConfig, world: World, device: str) -> tuple[Task, Backbone, dict]:
     """The task, the frozen backbone as the defenders use it (`Task.bind`) and the backbone's
     metrics, from the backbone checkpoint's state."""
-    pretraining = create_task(config.task, world, config.verification_loss)
+    pretraining = create_task(config.task, world)
     backbone = build_backbone(config.backbone, pretraining.num_outputs).to(device)
     backbone.load_state_dict(saved["state"])
     task, backbone = pretraining.bind(freeze(backbone), world)
@@ -146,7 +145,7 @@ def restore_backbone(saved: dict, config: RunConfig, world: World, device: str) 
 def perception_backbone(config: RunConfig, world: World) -> Backbone:
     """An untrained backbone of the run's architecture in the form the defenders use (`Task.bind`),
     to load a fine-tuned copy's weights into (DOA)."""
-    pretraining = create_task(config.task, world, config.verification_loss)
+    pretraining = create_task(config.task, world)
     return pretraining.bind(build_backbone(config.backbone, pretraining.num_outputs), world)[1]
 
 
@@ -199,7 +198,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
 
     torch.manual_seed(config.seed)
     world = World(config.world, config.cache_capacity)
-    pretraining = create_task(config.task, world, config.verification_loss)
+    pretraining = create_task(config.task, world)
     seconds: dict[str, float] = {}
     peaks: dict[str, float] = {}
 
