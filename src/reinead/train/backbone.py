@@ -37,7 +37,9 @@ class BackboneConfig:
         weight_decay: AdamW weight decay.
         margin: ArcFace's additive angular margin m (radians) on the true class, with a cosine
             head (`CosineClassifier`); 0 trains the plain softmax. Classification-style
-            pre-training only (classification and verification's identities).
+            pre-training only (classification and verification's identities). The paper's
+            face backbone was trained so; on the embedded world's identities 0.3 made
+            impersonation easier and left dodging as it was (docs/results.md, session 16).
         scale: ArcFace's s, the cosine head's temperature; used only with a margin.
         seed: seeds the views and the initialisation.
     """
