@@ -17,13 +17,6 @@ online:
   # refresh, uniform random actions of the same perception model 29.7 %).
   # `--set online.refresh_every=0` is the paper's recipe.
   refresh_every: 20
-  # Ten times the default rate of the action and value heads (the paper gives one rate, 1e-4). At
-  # 3e-4 PPO's approximate KL was about 0.0005 a round and no ratio was clipped: in the visible
-  # region the policy stayed at 6 to 7 degrees a step of 10 and read 30.0 % under USP against the
-  # sided sweep's 19.1. At 3e-3: 8.5 to 9.8 degrees, 21.4 against 17.6; paper region 14.9 against
-  # 16.4; at 200 iterations on seed 0, worst case 26.0 against 30.0 (docs/results.md, session 16).
-  # Measured on classification only. `--set online.policy_lr=3e-4` is the earlier default.
-  policy_lr: 3.0e-3
 defender:
   # Beyond the paper: the policy turns to one side per episode, a fair coin picking it, and its
   # action head reads the camera state and last action instead of the belief b_t. The paper's
