@@ -17,6 +17,13 @@ online:
   # refresh, uniform random actions of the same perception model 29.7 %).
   # `--set online.refresh_every=0` is the paper's recipe.
   refresh_every: 20
+  # Beyond the paper's one rate (1e-4, the `paper` preset): the action and value heads learn at
+  # 1e-3. At 3e-4 PPO hardly moved the policy in the demo's 6,400 episodes (approximate KL 0.0006 a
+  # round, no clip); at 1e-3 (KL 0.003 to 0.005) it leads uniform random actions of its own
+  # perception model by 10.5, 12.2 and 14.1 points on three training seeds of four and trails them
+  # by 5.6 on the fourth, under the four adaptive attacks at 200 iterations (docs/results.md,
+  # session 17); 3e-3 turned seed 1's policy into a sweep the full pipeline follows.
+  policy_lr: 1.0e-3
 defender:
   # Beyond the paper: the policy turns to one side per episode, a fair coin picking it, and its
   # action head reads the camera state and last action instead of the belief b_t. The paper's
