@@ -1,5 +1,5 @@
-# reinead evaluate's default, 25 minutes on 2 cores from nothing (session 13, before the sided sweep
-# joined; 11 of them training):
+# reinead evaluate's default, 24 min 42 s on 2 cores from nothing (session 17; 11 min 23 s of it
+# training):
 # 16 defenders against 14 attacks at the quick budgets (`reinead.attacks.presets.QUICK`) on 36
 # held-out scenes, with the demo's Rein-EAD run (`run: demo`, reused from reports/demo when it
 # matches). The rest is the default of `reinead.eval.evaluate_config.EvaluateConfig`; copy this
