@@ -24,6 +24,13 @@ online:
   # by 5.6 on the fourth, under the four adaptive attacks at 200 iterations (docs/results.md,
   # session 17); 3e-3 turned seed 1's policy into a sweep the full pipeline follows.
   policy_lr: 1.0e-3
+  # Beyond the paper's n = 2: four passes over each round's episodes (16 PPO steps a round with the
+  # 4 minibatches), since the demo's 6,400 episodes are 4 % of the paper's 150,000. On one training
+  # run from nothing (session 18, docs/results.md) the policy's worst case under USP fell from 22.7 %
+  # to 18.5 and its lead over uniform actions of its own perception model rose from 1.9 points to
+  # 8.8, for 35 s more of online phase (200 rounds at n = 2: 18.2 and 11.0, for 150 s more).
+  # `--set online.updates=2` is the paper's.
+  updates: 4
 defender:
   # Beyond the paper: the policy turns to one side per episode, a fair coin picking it, and its
   # action head reads the camera state and last action instead of the belief b_t. The paper's
