@@ -123,10 +123,10 @@ def test_policy_attack_stills_the_trained_policy(world, trained_run):
     """The policy attack's patches make the trained policy's mean actions smaller than its random
     start does (`rein_ead_mean`: Rein-EAD's sampled actions keep their std whatever the patch), and
     the bisection for c runs search_steps rounds of `steps` iterations."""
-    attack = create_attack("policy", steps=3, search_steps=2)
+    attack = create_attack("policy", steps=6, search_steps=2)
     target = make_target(world, trained_run[1]["rein_ead_mean"])
     result = attack.run(target)
-    assert result.cost.iterations == 6
+    assert result.cost.iterations == 12
     start = torch.rand(result.patches.shape, generator=torch.Generator().manual_seed(0))  # run()'s start
     with torch.no_grad():
         moved, stilled = (attack._movement(target, attack._respond(target, p)).mean() for p in (start, result.patches))
