@@ -28,8 +28,10 @@ online:
   # 4 minibatches), since the demo's 6,400 episodes are 4 % of the paper's 150,000. On one training
   # run from nothing (session 18, docs/results.md) the policy's worst case under USP fell from 22.7 %
   # to 18.5 and its lead over uniform actions of its own perception model rose from 1.9 points to
-  # 8.8, for 35 s more of online phase (200 rounds at n = 2: 18.2 and 11.0, for 150 s more).
-  # `--set online.updates=2` is the paper's.
+  # 8.8, for 35 s more of online phase (200 rounds at n = 2: 18.2 and 11.0, for 150 s more). On
+  # the quick benchmark's training seed 3 the lead went from -5.6 to 6.8 with the policy's own worst
+  # case unchanged (uniform actions of its perception model got worse: J_percep takes four passes
+  # too). `--set online.updates=2` is the paper's.
   updates: 4
 defender:
   # Beyond the paper: the policy turns to one side per episode, a fair coin picking it, and its
