@@ -24,15 +24,11 @@ online:
   # by 5.6 on the fourth, under the four adaptive attacks at 200 iterations (docs/results.md,
   # session 17); 3e-3 turned seed 1's policy into a sweep the full pipeline follows.
   policy_lr: 1.0e-3
-  # Beyond the paper's n = 2: four passes over each round's episodes (16 PPO steps a round with the
-  # 4 minibatches), since the demo's 6,400 episodes are 4 % of the paper's 150,000. On one training
-  # run from nothing (session 18, docs/results.md) the policy's worst case under USP fell from 22.7 %
-  # to 18.5 and its lead over uniform actions of its own perception model rose from 1.9 points to
-  # 8.8, for 35 s more of online phase (200 rounds at n = 2: 18.2 and 11.0, for 150 s more). On
-  # the quick benchmark's training seed 3 the lead went from -5.6 to 6.8 with the policy's own worst
-  # case unchanged (uniform actions of its perception model got worse: J_percep takes four passes
-  # too). `--set online.updates=2` is the paper's.
-  updates: 4
+  # updates stays at the paper's n = 2. Four passes a round (`--set online.updates=4`) widened the
+  # policy's lead over uniform actions of its perception model on three training runs of three
+  # (to 8.8, 13.8 and 6.8 points), but mostly by making uniform actions worse: the policy's own
+  # worst case moved by -4.2, +1.8 and -0.5 and clean accuracy fell on all three (docs/results.md,
+  # session 18).
 defender:
   # Beyond the paper: the policy turns to one side per episode, a fair coin picking it, and its
   # action head reads the camera state and last action instead of the belief b_t. The paper's
