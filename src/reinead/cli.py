@@ -381,8 +381,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from reinead.distributed import leave
 
     args = build_parser().parse_args(argv)
+    finished = False
     try:
         args.run(args)
+        finished = True
     except ReineadError as error:
         print(f"reinead {args.command}: error: {error}", file=sys.stderr)
         return 2
@@ -391,7 +393,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"reinead {args.command}: error: {error.strerror or error}{where}", file=sys.stderr)
         return 2
     finally:
-        leave()
+        leave(finished)
     return 0
 
 
