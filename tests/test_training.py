@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from reinead.errors import ConfigError
 from reinead.models.backbone import freeze
 from reinead.rollout import rollout
 from reinead.tasks import Classification
@@ -70,6 +71,32 @@ def test_online_training_keeps_what_the_offline_phase_learned(trained):
                  rng, generator, logs.append)
     assert {"losses/policy", "losses/value", "charts/mean_reward"} <= set(logs[-1])
     assert test_accuracy() > 0.5
+
+
+def test_passes_past_perception_updates_train_the_heads_alone(trained):
+    """A round of two passes whose second skips J_percep leaves the perception model where a round of
+    the first pass alone leaves it, and moves the action head further."""
+    world, task, dynamics, backbone, _ = trained
+    config = preset("tiny")
+
+    def one_round(updates: int, perception_updates: int | None):
+        defender = build_defender(world, backbone, config, task.num_outputs)
+        defender.load_state_dict(start)
+        train_online(world, backbone, defender, task, None, dynamics, 2,
+                     OnlineConfig(iterations=1, batch=8, updates=updates, perception_updates=perception_updates),
+                     np.random.default_rng(0), torch.Generator().manual_seed(0))
+        return defender
+
+    start = build_defender(world, backbone, config, task.num_outputs).state_dict()
+    first, heads_again, both_again = one_round(1, None), one_round(2, 1), one_round(2, None)
+    assert all(torch.equal(a, b) for a, b in zip(first.perception_parameters(),
+                                                 heads_again.perception_parameters(), strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(first.perception_parameters(),
+                                                     both_again.perception_parameters(), strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(first.policy_parameters(), heads_again.policy_parameters(),
+                                                     strict=True))
+    with pytest.raises(ConfigError, match="perception_updates"):
+        OnlineConfig(updates=2, perception_updates=3)
 
 
 def test_backbone_accuracy_helper_counts_right_answers(trained):

@@ -50,6 +50,10 @@ class OnlineConfig:
             gives one rate: the heads start from scratch where the perception model is already
             trained, and with the episode budget cut to fit 2 cores they need larger steps.
         updates: n, passes per round over the same episodes.
+        perception_updates: beyond the paper, which takes J_percep on every pass (None): the
+            number of the round's first passes that take it; the later ones train the action and
+            value heads alone, so the policy gets more steps from its episodes without the
+            perception model fitting them more often.
         minibatches: beyond the paper (one step a pass): each pass is split into this many
             minibatches of episodes, one optimiser step each, as CleanRL's PPO does, so a
             round takes updates x minibatches steps from the data it paid for.
@@ -77,6 +81,7 @@ class OnlineConfig:
     lr: float = 3e-4
     policy_lr: float = 3e-4
     updates: int = 2
+    perception_updates: int | None = None
     minibatches: int = 4
     gamma: float = 0.95
     gae_lambda: float = 0.95
@@ -109,6 +114,9 @@ class OnlineConfig:
                               f"{', '.join(PERCEPTION_STEPS)}")
         if self.reward not in REWARDS:
             raise ConfigError(f"unknown online.reward {self.reward!r}; choose from {', '.join(REWARDS)}")
+        if self.perception_updates is not None and not 1 <= self.perception_updates <= self.updates:
+            raise ConfigError(f"online.perception_updates must lie in [1, online.updates = {self.updates}], "
+                              f"got {self.perception_updates}")
         if self.minibatches > self.batch:
             raise ConfigError(f"online.minibatches ({self.minibatches}) cannot exceed online.batch ({self.batch})")
 
@@ -161,7 +169,9 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
                 config.gae_lambda)
             advantages = normalize_advantages(advantages)
         defender.train()
-        for _ in range(config.updates):
+        for update in range(config.updates):
+            learns_perception = config.perception_updates is None or update < config.perception_updates
+            learning = perception + policy if learns_perception else policy
             for rows in minibatch_rows(len(episodes.scenes), config.minibatches, generator):
                 part = trajectory.select(rows)
                 out = replay(defender, part)
@@ -171,12 +181,12 @@ def train_online(world: World, backbone: Backbone, defender: ActiveDefender, tas
                 critic = value_loss(out.value[:, :horizon], returns[:, rows].T)
                 percep = perception_objective(task, out.outputs.transpose(0, 1), episodes.labels[rows],
                                               config.entropy_weight, config.perception_steps)
-                optimizer.zero_grad()
-                _apply(perception, percep)
+                optimizer.zero_grad()  # a part without gradients this pass is left as it is by AdamW
+                if learns_perception:
+                    _apply(perception, percep)
                 _apply(policy, ppo + config.value_weight * critic)
-                average_gradients(defender.parameters())
-                check_finite("online", iteration, percep + ppo + config.value_weight * critic,
-                             list(defender.parameters()))
+                average_gradients(learning)
+                check_finite("online", iteration, percep + ppo + config.value_weight * critic, learning)
                 optimizer.step()
         defender.eval()
         snapshot(resumable, iteration + 1, defender, optimizer, rng, generator)
