@@ -24,11 +24,16 @@ online:
   # by 5.6 on the fourth, under the four adaptive attacks at 200 iterations (docs/results.md,
   # session 17); 3e-3 turned seed 1's policy into a sweep the full pipeline follows.
   policy_lr: 1.0e-3
-  # updates stays at the paper's n = 2. Four passes a round (`--set online.updates=4`) widened the
-  # policy's lead over uniform actions of its perception model on three training runs of three
-  # (to 8.8, 13.8 and 6.8 points), but mostly by making uniform actions worse: the policy's own
-  # worst case moved by -4.2, +1.8 and -0.5 and clean accuracy fell on all three (docs/results.md,
-  # session 18).
+  # Beyond the paper's n = 2 passes a round, each with J_percep: four passes, the last two for the
+  # action and value heads alone. Against two, on three training runs (the demo's stages under USP;
+  # seeds 3 and 0 of the quick benchmark's scenes under the four adaptive attacks at 200
+  # iterations), the policy's own worst case fell by 7.5, 11.4 and 9.6 points, its lead over uniform
+  # actions of its perception model went from 1.9, -5.6 and 10.5 to 7.9, 10.5 and 15.7, and clean
+  # accuracy moved by 0.0, -0.9 and -1.8 (one scene of 36 is 2.8; docs/results.md, session 19).
+  # Four passes that each take J_percep weakened uniform actions instead (session 18).
+  # `--set online.updates=2 --set online.perception_updates=null` is the paper's.
+  updates: 4
+  perception_updates: 2
 defender:
   # Beyond the paper: the policy turns to one side per episode, a fair coin picking it, and its
   # action head reads the camera state and last action instead of the belief b_t. The paper's
