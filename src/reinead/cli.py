@@ -381,20 +381,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     from reinead.distributed import leave
 
     args = build_parser().parse_args(argv)
-    finished = False
+    status = 2
     try:
         args.run(args)
-        finished = True
+        status = 0
     except ReineadError as error:
         print(f"reinead {args.command}: error: {error}", file=sys.stderr)
-        return 2
     except OSError as error:  # the file system refused: say what and where, in one line
         where = f": {error.filename}" if error.filename else ""
         print(f"reinead {args.command}: error: {error.strerror or error}{where}", file=sys.stderr)
-        return 2
     finally:
-        leave(finished)
-    return 0
+        leave(finished=status == 0)
+    return status
 
 
 if __name__ == "__main__":
