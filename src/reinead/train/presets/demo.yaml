@@ -25,12 +25,13 @@ online:
   # session 17); 3e-3 turned seed 1's policy into a sweep the full pipeline follows.
   policy_lr: 1.0e-3
   # Beyond the paper's n = 2 passes a round, each with J_percep: four passes, the last two for the
-  # action and value heads alone. Against two, on four training runs (the demo's stages under USP;
-  # seeds 3, 0 and 1 of the quick benchmark's scenes under the four adaptive attacks at 200
-  # iterations), the policy's own worst case fell by 7.5, 11.4, 9.6 and 11.1 points, its lead over
-  # uniform actions of its perception model went from 1.9, -5.6, 10.5 and 12.2 to 7.9, 10.5, 15.7
-  # and 12.8, and clean accuracy moved by 0.0, -0.9, -1.8 and 0.0 (one scene of 36 is 2.8). In the
-  # demo's visible region, one run, it read 35.2 against 28.4 (docs/results.md, session 19).
+  # action and value heads alone. Against two, on five training runs (the demo's stages under USP;
+  # seeds 0 to 3 of the quick benchmark's scenes under the four adaptive attacks at 200
+  # iterations), the policy's own worst case fell by 7.5 to 11.4 points on four and rose by 5.8 on
+  # seed 2, whose policy the full pipeline followed to the edge; over the seeds its mean is 27.3
+  # (33.8) and the mean lead over uniform actions of its perception model 10.1 (7.8). Clean accuracy
+  # moved by 0.0 to -2.7. The demo's visible region, one run, read 35.2 against 28.4
+  # (docs/results.md, session 19).
   # Four passes that each take J_percep weakened uniform actions instead (session 18).
   # `--set online.updates=2 --set online.perception_updates=null` is the paper's.
   updates: 4
