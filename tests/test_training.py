@@ -87,14 +87,14 @@ def test_passes_past_perception_updates_train_the_heads_alone(trained):
                      np.random.default_rng(0), torch.Generator().manual_seed(0))
         return defender
 
+    def same(ours: list[torch.Tensor], theirs: list[torch.Tensor]) -> bool:
+        return all(torch.equal(a, b) for a, b in zip(ours, theirs, strict=True))
+
     start = build_defender(world, backbone, config, task.num_outputs).state_dict()
     first, heads_again, both_again = one_round(1, None), one_round(2, 1), one_round(2, None)
-    assert all(torch.equal(a, b) for a, b in zip(first.perception_parameters(),
-                                                 heads_again.perception_parameters(), strict=True))
-    assert not all(torch.equal(a, b) for a, b in zip(first.perception_parameters(),
-                                                     both_again.perception_parameters(), strict=True))
-    assert not all(torch.equal(a, b) for a, b in zip(first.policy_parameters(), heads_again.policy_parameters(),
-                                                     strict=True))
+    assert same(first.perception_parameters(), heads_again.perception_parameters())
+    assert not same(first.perception_parameters(), both_again.perception_parameters())
+    assert not same(first.policy_parameters(), heads_again.policy_parameters())
     with pytest.raises(ConfigError, match="perception_updates"):
         OnlineConfig(updates=2, perception_updates=3)
 
