@@ -30,8 +30,6 @@ def reinead(*args, cwd=None):
 @pytest.mark.slow
 def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stages):
     out = seed_stages(tmp_path / "demo", overrides=SMALL_RUN)  # seeded to the offline phase; the command trains on
-    visible = [f"dynamics.{field}={json.dumps(list(value))}" for field, value in GEOMETRIES["visible"].items()]
-    seed_stages(out / "visible", overrides=(*SMALL_RUN, *visible))
     (out / "grid").mkdir()
     (out / "grid" / "cells.jsonl").write_text("an evaluation's cells\n")  # a demo judges afresh beside them
     result = reinead("demo", "--preset", "tiny", "--out", str(out), "--set", "world.image_size=32",
@@ -77,9 +75,16 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stage
     assert visited.shape == (3, 12, 2) and np.all(visited[-1, :, 0] >= 85)  # at the edge, +-5 of the start
     sided = np.array(moves["rein_ead_sided_sweep"]["visited_states"]["clean"][0])
     assert np.all(np.abs(sided[-1, :, 0]) >= 85) and sided[-1, :, 0].min() < 0 < sided[-1, :, 0].max()
-    # the visible setting: its own run, its own table, in the region where the patch stays in sight
+    # the visible setting: its own run and table, in the region where the patch stays in sight, on
+    # the backbone and bank of the paper region's run, and its own offline and online phases
     visible = json.loads((out / "visible" / "results.json").read_text())
     assert visible["config"]["run"]["dynamics"]["yaw_range"] == [-35.0, 35.0]
+    assert visible["config"]["run"]["pretraining_dynamics"] == report["config"]["run"]["dynamics"]
+    for name in ("backbone", "patch_bank"):
+        assert (out / "visible" / "checkpoints" / f"{name}.pt").read_bytes() == \
+            (out / "checkpoints" / f"{name}.pt").read_bytes()
+    offline = [torch.load(folder / "checkpoints" / "defender_offline.pt")["state"] for folder in (out, out / "visible")]
+    assert any(not torch.equal(offline[0][key], offline[1][key]) for key in offline[0])
     assert "Geometry visible" in (out / "results.md").read_text() and "Geometry visible" in result.stdout
     assert report["config"]["run"]["dynamics"]["yaw_range"] == [-90.0, 90.0]
     # TensorBoard: the training curves of the phases the command trained, and the report's pictures

@@ -49,7 +49,8 @@ class EvaluateConfig:
         block_limit: held-out scenes of each further block, spread over the classes (None:
             test_limit's).
         further_geometries: names of `world.dynamics.GEOMETRIES` also trained and judged (each a
-            whole evaluation of its own in the sub-folder of its name, its table a section here).
+            whole evaluation of its own in the sub-folder of its name, its table a section here),
+            on the main run's backbone and OAPA bank (`RunConfig.pretraining_dynamics`).
     """
 
     run: RunConfig = field(default_factory=lambda: run_preset("demo"))

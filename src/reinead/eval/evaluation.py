@@ -39,7 +39,7 @@ from reinead.eval.view_map import plot_view_map, view_map, view_map_table
 from reinead.io import load_checkpoint, write_json
 from reinead.tasks import Task
 from reinead.train.baselines import Baselines, train_baselines
-from reinead.train.stages import Trained, defense_parts, reusable, train_stages
+from reinead.train.stages import Trained, defense_parts, reusable, share_stages, train_stages
 from reinead.world.dynamics import with_geometry
 
 
@@ -183,28 +183,34 @@ def evaluate_blocks(config: EvaluateConfig, defenses: list[Defense], task: Task,
 
 
 def further_geometries(config: EvaluateConfig, folder: Path, resume: bool, device: str, log: Callable[[str], None],
-                       reuse: Path | None, fresh: bool) -> tuple[dict[str, str], dict[str, float]]:
+                       reuse: Path | None, fresh: bool, stages: Path) -> tuple[dict[str, str], dict[str, float]]:
     """Each of `config.further_geometries` evaluated on its own in `folder/NAME` (its stages from
-    `reuse/NAME` when they match): its table as a report section, and its seconds."""
+    `reuse/NAME` when they match), on the backbone and OAPA bank of the main run (trained in
+    `stages`), with its own offline and online phases: its table as a report section, and its
+    seconds."""
     sections, seconds = {}, {}
     for name in config.further_geometries:
         log(f"further geometry: {name} ({folder / name})")
-        run = replace(config.run, dynamics=with_geometry(config.run.dynamics, name))
+        run = replace(config.run, dynamics=with_geometry(config.run.dynamics, name),
+                      pretraining_dynamics=config.run.pretraining)
         further = replace(config, run=run, further_geometries=())
         outcome = run_evaluation(further, folder / name, resume, device, log,
-                                 None if reuse is None else reuse / name, fresh)
+                                 None if reuse is None else reuse / name, fresh, pretrained=stages)
         dynamics = run.dynamics
         sections[f"Geometry {name}: yaw {list(dynamics.yaw_range)}, pitch {list(dynamics.pitch_range)}, "
-                 f"step {list(dynamics.max_step)} (own training, {folder / name})"] = outcome["table"]
+                 f"step {list(dynamics.max_step)} (the main run's backbone and OAPA bank, its own offline and "
+                 f"online phases, {folder / name})"] = outcome["table"]
         seconds[f"geometry_{name}"] = outcome["seconds"]["total"]
     return sections, seconds
 
 
 def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, device: str = "cpu",
-                   log: Callable[[str], None] = print, reuse: Path | None = None, fresh: bool = False) -> dict:
+                   log: Callable[[str], None] = print, reuse: Path | None = None, fresh: bool = False,
+                   pretrained: Path | None = None) -> dict:
     """Train what is missing, run the grid, the further blocks and the sweeps, write the report
     into `folder`. The Rein-EAD stages come from `reuse` (a demo's run folder) when it holds them
-    made with `config.run`, else they are trained, or reused, in `folder` beside the baselines.
+    made with `config.run`, else they are trained, or reused, in `folder` beside the baselines,
+    taking what of them the run in `pretrained` made with the same settings (`share_stages`).
     `fresh` judges afresh, its cells in `folder/cells` (`prepare_output`, `cell_folder`)."""
     prepare_output(folder, config, resume, fresh)
     barrier()  # every rank has checked before rank 0 writes the config
@@ -214,6 +220,8 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
         table = run_ablation(config.run, folder, config.attacks, config.test_limit, config.seeds, device, log)
         return {"table": table, "seconds": {"total": time.perf_counter() - start}}
     stages = reuse if reuse is not None and reusable(reuse, config.run) else folder
+    if pretrained is not None and stages == folder:
+        on_main(lambda: share_stages(pretrained, folder, config.run))
     log(f"Rein-EAD stages from {stages}")
     trained = train_stages(config.run, stages, log, device)
     baselines = train_baselines(trained, config.run, config.baselines, config.defenders, folder / "checkpoints",
@@ -233,7 +241,8 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     if views is not None:
         sections[VIEW_MAP_TITLE] = view_map_table(views)
     seconds = {"training": {**trained.seconds, **baselines.seconds}, "evaluation": time.perf_counter() - judging}
-    geometry_sections, geometry_seconds = further_geometries(config, folder, resume, device, log, reuse, fresh)
+    geometry_sections, geometry_seconds = further_geometries(config, folder, resume, device, log, reuse, fresh,
+                                                             stages)
     if not ranks().main:  # rank 0 writes the report
         return {"table": "", "results": results, "seconds": {"total": time.perf_counter() - start}}
     overhead = {name: {"parameters": parameter_count(d), **training_cost(name, trained, baselines),

@@ -34,6 +34,10 @@ class RunConfig:
     Attributes:
         world: the objects, the image size and the patch.
         dynamics: feasible region, action bound, horizon H.
+        pretraining_dynamics: the region whose views pretrain the backbone and make the OAPA bank
+            (`pretraining`); None: `dynamics`. A further geometry of an evaluation takes its main
+            run's (`eval.evaluation.further_geometries`), so both tables judge one backbone and
+            one bank, trained once.
         backbone, oapa, defender, offline, online: the stages.
         seed: seeds everything not seeded by a stage's own config.
         task: classification, verification or detection (`reinead.tasks.TASKS`).
@@ -52,11 +56,17 @@ class RunConfig:
     seed: int = 0
     task: str = "classification"
     cache_capacity: int = CAPACITY
+    pretraining_dynamics: OrbitDynamics | None = None
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
             raise ConfigError(f"unknown task {self.task!r}; choose from {', '.join(TASKS)}")
         check_at_least(1, cache_capacity=self.cache_capacity)
+
+    @property
+    def pretraining(self) -> OrbitDynamics:
+        """The dynamics in whose region the backbone and the OAPA bank are made."""
+        return self.dynamics if self.pretraining_dynamics is None else self.pretraining_dynamics
 
 
 PRESET_FOLDER = Path(__file__).parent / "presets"

@@ -73,9 +73,24 @@ def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) 
 STAGE_SECTIONS = {
     "backbone": ("task", "seed", "world", "dynamics", "backbone"),
     "patch_bank": ("task", "seed", "world", "dynamics", "backbone", "oapa"),
-    "offline": ("task", "seed", "world", "dynamics", "backbone", "oapa", "defender", "offline"),
-    "online": ("task", "seed", "world", "dynamics", "backbone", "oapa", "defender", "offline", "online"),
+    "offline": ("task", "seed", "world", "dynamics", "pretraining_dynamics", "backbone", "oapa", "defender",
+                "offline"),
+    "online": ("task", "seed", "world", "dynamics", "pretraining_dynamics", "backbone", "oapa", "defender",
+               "offline", "online"),
 }
+"""The run sections each stage depends on. The backbone and the bank are made in the pretraining
+region (`RunConfig.pretraining`): their "dynamics" is that one, so a run that takes another run's
+region for them (a further geometry of an evaluation) reuses that run's checkpoints."""
+
+PRETRAINING_STAGES = ("backbone", "patch_bank")
+
+
+def stage_config(config: RunConfig, stage: str) -> dict:
+    """The parts of the run's config that the stage's result depends on (`STAGE_SECTIONS`)."""
+    sections = to_dict(config)
+    if stage in PRETRAINING_STAGES:
+        sections["dynamics"] = to_dict(config.pretraining)
+    return {section: sections[section] for section in STAGE_SECTIONS[stage]}
 
 
 RUN_DEFAULTS = to_dict(RunConfig())
@@ -89,14 +104,14 @@ class Checkpoints:
     with other settings for later stages reuses the earlier ones."""
 
     def __init__(self, folder: Path, config: RunConfig) -> None:
-        self.store, self.config = Artefacts(folder, RUN_DEFAULTS), to_dict(config)
+        self.store, self.config = Artefacts(folder, RUN_DEFAULTS), config
 
     def path(self, name: str) -> Path:
         return self.store.path(name)
 
     def stage_config(self, stage: str) -> dict:
         """The parts of the config that the stage's result depends on."""
-        return {section: self.config[section] for section in STAGE_SECTIONS[stage]}
+        return stage_config(self.config, stage)
 
     def load(self, name: str, stage: str) -> dict | None:
         """The stage's saved state, or None; refuses one made with other settings."""
@@ -203,7 +218,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     peaks: dict[str, float] = {}
 
     def make_backbone() -> dict:
-        made, metrics = train_backbone(world, pretraining, config.dynamics, config.backbone, record, device)
+        made, metrics = train_backbone(world, pretraining, config.pretraining, config.backbone, record, device)
         return {"state": made.state_dict(), "metrics": metrics}
 
     saved = checkpoints.made_once("backbone", "backbone", make_backbone)
@@ -213,7 +228,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
         f"{100 * backbone_metrics['clean_test_accuracy']:.1f} % "
         f"({seconds['backbone']:.0f} s)")
     saved = checkpoints.made_once("patch_bank", "patch_bank", lambda: {"bank": build_patch_bank(
-        world, backbone, task, config.dynamics, config.oapa).state()})
+        world, backbone, task, config.pretraining, config.oapa).state()})
     bank = PatchBank(**saved["bank"])
     seconds["oapa"], peaks["oapa"] = saved_seconds(saved), saved_peak(saved)
     done(f"OAPA: {len(bank.patches)} {bank.attack} patches, mean backbone loss {bank.losses.mean():.2f} "
