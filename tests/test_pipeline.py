@@ -290,6 +290,29 @@ def test_the_cache_capacity_bounds_the_run_world_and_no_artefact_depends_on_it(t
     assert trained.world.cache_capacity == 3 and (copy / "metrics.jsonl").read_text() == log
 
 
+def test_a_run_with_another_seed_reuses_the_backbone_and_bank_even_from_an_older_checkpoint(tiny_run, tmp_path):
+    """The backbone and OAPA stages do not depend on the run's seed (`STAGE_SECTIONS`): a run that
+    differs in it alone takes them, also from checkpoints saved when their key held the seed
+    (`RETIRED_SECTIONS`), and trains its own offline phase."""
+    from reinead.train.stages import Checkpoints, share_stages
+
+    config = load_run_config("tiny", None, [*SMALL_RUN, "online.iterations=2"])
+    older = tmp_path / "older"
+    shutil.copytree(tiny_run / "checkpoints", older / "checkpoints")
+    for name in ("backbone", "patch_bank"):  # as session 19 saved them: the run's seed in the key
+        path = older / "checkpoints" / f"{name}.pt"
+        saved = torch.load(path, weights_only=True)
+        saved["config"] = {**saved["config"], "seed": 0}
+        torch.save(saved, path)
+    reseeded = dataclasses.replace(config, seed=1)
+    share_stages(older, tmp_path / "reseeded", reseeded)
+    copied = sorted(path.name for path in (tmp_path / "reseeded" / "checkpoints").iterdir())
+    assert copied == ["backbone.pt", "patch_bank.pt"]  # the offline phase depends on the seed
+    assert Checkpoints(older / "checkpoints", reseeded).load("backbone", "backbone") is not None
+    with pytest.raises(ConfigError, match="another config"):  # a stage that depends on the seed
+        Checkpoints(older / "checkpoints", reseeded).load("defender_offline", "offline")
+
+
 def test_attack_lists_the_registry(capsys):
     from reinead.attacks import ATTACKS
     from reinead.cli import main

@@ -46,6 +46,21 @@ def test_oapa_bank_patch_raises_the_backbone_loss(trained, tmp_path):
     assert torch.equal(PatchBank.load(path).patches, bank.patches)
 
 
+def test_the_backbone_and_the_bank_are_seeded_by_their_own_settings_not_the_run_seed(trained):
+    """What lets runs that differ only in `RunConfig.seed` share these two stages' checkpoints
+    (`train.stages.STAGE_SECTIONS`): the same weights and patches whatever the global seed."""
+    world, task, dynamics, backbone, _ = trained
+    made = []
+    for run_seed in (0, 1):
+        torch.manual_seed(run_seed)  # what train_stages seeds before the backbone stage
+        weights, _ = train_backbone(world, task, dynamics, BackboneConfig(epochs=1, views_per_instance=2))
+        bank = build_patch_bank(world, backbone, task, dynamics, OAPAConfig(steps=2, batch_size=16))
+        made.append((weights.state_dict(), bank.patches))
+    (weights_0, patches_0), (weights_1, patches_1) = made
+    assert all(torch.equal(weights_0[key], weights_1[key]) for key in weights_0)
+    assert torch.equal(patches_0, patches_1)
+
+
 def test_online_training_keeps_what_the_offline_phase_learned(trained):
     """The offline phase lifts the defender far above chance and the online phase, which trains the
     perception further beside the policy, keeps it there and logs its losses. That PPO learns a

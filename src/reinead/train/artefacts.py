@@ -15,7 +15,7 @@ store too (`train.checkpoint.Resumable`).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import torch
@@ -44,18 +44,27 @@ def same_config(saved: object, current: object, defaults: object) -> bool:
 
 class Artefacts:
     """A folder of artefacts, each saved with the config it depends on; `defaults` is that config's
-    structure with every default (`same_config`), or None to require equal configs."""
+    structure with every default (`same_config`), or None to require equal configs; `retired`
+    names, by artefact, the sections it was once saved with and no longer depends on (left out
+    of the saved config before it is compared, so older artefacts still match)."""
 
-    def __init__(self, folder: Path, defaults: dict | None = None) -> None:
-        self.folder, self.defaults = folder, defaults or {}
+    def __init__(self, folder: Path, defaults: dict | None = None,
+                 retired: Mapping[str, tuple[str, ...]] | None = None) -> None:
+        self.folder, self.defaults, self.retired = folder, defaults or {}, retired or {}
 
     def path(self, name: str) -> Path:
         return self.folder / f"{name}.pt"
 
+    def _same(self, name: str, saved: dict, config: dict) -> bool:
+        """Whether the artefact `name`, saved with config `saved`, was made with `config`."""
+        if isinstance(saved, dict):
+            saved = {key: value for key, value in saved.items() if key not in self.retired.get(name, ())}
+        return same_config(saved, config, self.defaults)
+
     def matches(self, name: str, config: dict) -> bool:
         """Whether the artefact is saved and was made with this config: `load`'s check, answered
         instead of refused (what a run asks before it copies another run's artefact)."""
-        return self.path(name).is_file() and same_config(self.read(name)["config"], config, self.defaults)
+        return self.path(name).is_file() and self._same(name, self.read(name)["config"], config)
 
     def read(self, name: str, keys: tuple[str, ...] = ()) -> dict:
         """The saved artefact, whatever config made it (with `keys` and its config required), or a
@@ -64,7 +73,7 @@ class Artefacts:
 
     def checked(self, name: str, state: dict, config: dict) -> dict:
         """The artefact's state read by `read`, refused when another config made it."""
-        if not same_config(state["config"], config, self.defaults):
+        if not self._same(name, state["config"], config):
             raise ConfigError(f"{self.path(name)} was made with another config: use another output folder or delete it")
         return state
 

@@ -93,8 +93,11 @@ def train_baselines(trained: Trained, run: RunConfig, settings: BaselinesConfig,
     store `folder`; each is saved with the run sections it builds on (the backbone's, or the
     offline phase's for EAD) and its own settings."""
     world, task, backbone = trained.world, trained.task, trained.backbone
-    sections = to_dict(run)  # a segmenter learns in the run's own region, on the backbone of its pretraining one
-    after = {stage: {section: sections[section] for section in {*STAGE_SECTIONS[stage], "pretraining_dynamics"}}
+    # A segmenter learns in the run's own region, on the backbone of its pretraining one; the run's
+    # seed stays in the key, as the models were saved with it before the backbone stage dropped it.
+    sections = to_dict(run)
+    after = {stage: {section: sections[section] for section in {*STAGE_SECTIONS[stage], "pretraining_dynamics",
+                                                                "seed"}}
              for stage in ("backbone", "offline")}
 
     def segmenter(key: str) -> tuple:

@@ -71,8 +71,8 @@ def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) 
 
 
 STAGE_SECTIONS = {
-    "backbone": ("task", "seed", "world", "dynamics", "backbone"),
-    "patch_bank": ("task", "seed", "world", "dynamics", "backbone", "oapa"),
+    "backbone": ("task", "world", "dynamics", "backbone"),
+    "patch_bank": ("task", "world", "dynamics", "backbone", "oapa"),
     "offline": ("task", "seed", "world", "dynamics", "pretraining_dynamics", "backbone", "oapa", "defender",
                 "offline"),
     "online": ("task", "seed", "world", "dynamics", "pretraining_dynamics", "backbone", "oapa", "defender",
@@ -80,9 +80,15 @@ STAGE_SECTIONS = {
 }
 """The run sections each stage depends on. The backbone and the bank are made in the pretraining
 region (`RunConfig.pretraining`): their "dynamics" is that one, so a run that takes another run's
-region for them (a further geometry of an evaluation) reuses that run's checkpoints."""
+region for them (a further geometry of an evaluation) reuses that run's checkpoints. They are
+seeded by their own sections (`backbone.seed`, `oapa.seed`), not by the run's seed, so runs that
+differ in it alone share them."""
 
 PRETRAINING_STAGES = ("backbone", "patch_bank")
+
+RETIRED_SECTIONS = {"backbone": ("seed",), "patch_bank": ("seed",)}
+"""The sections a stage's checkpoint was once saved with and no longer depends on (the run's seed,
+before session 20): left out when an older checkpoint is compared, so it is still reused."""
 
 
 def stage_config(config: RunConfig, stage: str) -> dict:
@@ -104,7 +110,7 @@ class Checkpoints:
     with other settings for later stages reuses the earlier ones."""
 
     def __init__(self, folder: Path, config: RunConfig) -> None:
-        self.store, self.config = Artefacts(folder, RUN_DEFAULTS), config
+        self.store, self.config = Artefacts(folder, RUN_DEFAULTS, RETIRED_SECTIONS), config
 
     def path(self, name: str) -> Path:
         return self.store.path(name)
@@ -274,7 +280,7 @@ def share_stages(source: Path, target: Path, config: RunConfig) -> None:
     run in `target` when they were made with the settings `config` gives those stages, so runs
     that differ only in later stages (the ablation's variants) train them once. A copied offline
     stage carries its random generators, so the online phase continues exactly as after training."""
-    mine, theirs = Checkpoints(target / "checkpoints", config), Artefacts(source / "checkpoints", RUN_DEFAULTS)
+    mine, theirs = Checkpoints(target / "checkpoints", config), Checkpoints(source / "checkpoints", config).store
     for name, stage in (("backbone", "backbone"), ("patch_bank", "patch_bank"), ("defender_offline", "offline")):
         path = theirs.path(name)
         if not mine.path(name).is_file() and theirs.matches(name, mine.stage_config(stage)):
