@@ -54,6 +54,7 @@ def test_the_backbone_and_the_bank_are_seeded_by_their_own_settings_not_the_run_
     for run_seed in (0, 1):
         torch.manual_seed(run_seed)  # what train_stages seeds before the backbone stage
         weights, _ = train_backbone(world, task, dynamics, BackboneConfig(epochs=1, views_per_instance=2))
+        torch.manual_seed(run_seed)  # as after a backbone loaded from its checkpoint
         bank = build_patch_bank(world, backbone, task, dynamics, OAPAConfig(steps=2, batch_size=16))
         made.append((weights.state_dict(), bank.patches))
     (weights_0, patches_0), (weights_1, patches_1) = made
