@@ -161,13 +161,15 @@ def test_a_checkpoint_older_than_a_setting_matches_while_the_setting_keeps_its_d
 @pytest.mark.parametrize("attack", ["usp", "full_pipeline"])
 def test_the_bank_refresh_remakes_count_patches_that_the_defender_finds_harder(trained_run, attack):
     """`count` patches are re-made against the defender, the rest and every scene index kept, and
-    the defender's loss at its last step (from the front, its own policy) is higher on the new
-    patches than on plain grey ones of the same scenes."""
+    the defender's loss at its last step (from the front, its own policy, the same draws) is higher
+    on the new patches than on plain grey ones of the same scenes. At 5 steps the two were within
+    a few per cent of each other (0.0075 against 0.0077 on one CI machine); at 20 the new patches'
+    loss was above 1 and the grey ones' below 0.01."""
     from reinead.train.oapa import refresh_patch_bank
 
     trained, defenses = trained_run
     bank, defense = trained.bank, defenses["rein_ead"]
-    refreshed = refresh_patch_bank(bank, trained.world, defense, 6, 5, np.random.default_rng(0),
+    refreshed = refresh_patch_bank(bank, trained.world, defense, 6, 20, np.random.default_rng(0),
                                    torch.Generator().manual_seed(0), attack)
     changed = (refreshed.patches != bank.patches).flatten(1).any(1)
     assert int(changed.sum()) == 6 and torch.equal(refreshed.scenes, bank.scenes)
@@ -178,7 +180,7 @@ def test_the_bank_refresh_remakes_count_patches_that_the_defender_finds_harder(t
 
     def final_loss(patches: torch.Tensor) -> float:
         with torch.no_grad():
-            outputs = defense.predict(scenes, patches, front)[-1]
+            outputs = defense.predict(scenes, patches, front, torch.Generator().manual_seed(0))[-1]
         return defense.task.loss(outputs, labels).mean().item()
 
     assert final_loss(refreshed.patches[rows]) > final_loss(torch.full_like(refreshed.patches[rows], 0.5))
