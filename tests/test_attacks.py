@@ -119,6 +119,27 @@ def test_full_pipeline_gradient_is_the_same_with_checkpointing(world, rein_ead):
     torch.testing.assert_close(gradients[0], gradients[1])
 
 
+def test_eot_over_more_views_than_memory_holds_keeps_one_views_graph_for_the_same_gradient(
+        world, undefended, monkeypatch):
+    """Past `VIEWS_IN_MEMORY` scene views the objective over views recomputes each view in the
+    backward pass: the forward pass keeps under a tenth of the bytes for its backward pass (what the
+    graph outside the views saves: their losses), and the gradient is the same."""
+    from reinead.attacks import ascent
+
+    patches = torch.rand(4, 3, 32, 32, generator=torch.Generator().manual_seed(1))
+
+    def kept_and_gradient(budget: int) -> tuple[int, torch.Tensor]:
+        monkeypatch.setattr(ascent, "VIEWS_IN_MEMORY", budget)
+        leaf, saved = patches.clone().requires_grad_(True), []
+        with torch.autograd.graph.saved_tensors_hooks(lambda t: saved.append(t.nbytes) or t, lambda t: t):
+            value = create_attack("eot", samples=3).objective(make_target(world, undefended), leaf)
+        return sum(saved), torch.autograd.grad(value.sum(), leaf)[0]
+
+    (kept, gradient), (kept_recomputed, recomputed) = kept_and_gradient(10**6), kept_and_gradient(0)
+    assert gradient.abs().sum() > 0 and kept_recomputed < kept / 10
+    torch.testing.assert_close(gradient, recomputed)
+
+
 def test_policy_attack_stills_the_trained_policy(world, trained_run):
     """The policy attack's patches make the trained policy's mean actions smaller than its random
     start does (`rein_ead_mean`: Rein-EAD's sampled actions keep their std whatever the patch), and

@@ -14,6 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 import torch
+from torch.utils.checkpoint import checkpoint
 
 from reinead.attacks.base import Attack, AttackTarget, Optimised
 from reinead.errors import ConfigError
@@ -110,9 +111,24 @@ def backbone_loss(target: AttackTarget, patches: torch.Tensor, states: np.ndarra
     return target.defense.task.attack_loss(outputs, target.labels)
 
 
+VIEWS_IN_MEMORY = 1024
+"""The most scene views whose graphs an objective over views keeps for its backward pass, about
+1 MiB each at 64 x 64. The paper's EoT (M = 128) on 72 scenes kept 9.0 GiB and took 42 s a step;
+recomputed, 0.36 GiB and 37 s (on 180 scenes it would have outgrown this machine's 24 GiB). At the
+demo's 4 views of 72 scenes recomputing took 1.9 times as long, so below the budget it is not done:
+the demo's, quick's and standard's budgets stay under it (docs/results.md, session 21)."""
+
+
 def over_views(target: AttackTarget, samples: int, value: Callable[[np.ndarray], torch.Tensor]) -> torch.Tensor:
-    """The mean of value(states) -> B over `samples` draws of views (`AttackTarget.views`)."""
-    return torch.stack([value(states) for states in target.views(samples)]).mean(0)
+    """The mean of value(states) -> B over `samples` draws of views (`AttackTarget.views`).
+
+    Where a gradient is wanted through more than `VIEWS_IN_MEMORY` scene views, each view's render
+    and networks keep no activations and run again in the backward pass (Chen et al. 2016), so
+    memory holds one view's graph instead of M."""
+    views = target.views(samples)
+    if samples * len(target.scenes) <= VIEWS_IN_MEMORY or not torch.is_grad_enabled():
+        return torch.stack([value(states) for states in views]).mean(0)
+    return torch.stack([checkpoint(value, states, use_reentrant=False) for states in views]).mean(0)
 
 
 def over_trajectories(target: AttackTarget, samples: int, value: Callable[[torch.Tensor], torch.Tensor]
