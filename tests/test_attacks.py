@@ -119,11 +119,13 @@ def test_full_pipeline_gradient_is_the_same_with_checkpointing(world, rein_ead):
     torch.testing.assert_close(gradients[0], gradients[1])
 
 
-def test_eot_over_more_views_than_memory_holds_keeps_one_views_graph_for_the_same_gradient(
-        world, undefended, monkeypatch):
-    """Past `VIEWS_IN_MEMORY` scene views the objective over views recomputes each view in the
-    backward pass: the forward pass keeps under a tenth of the bytes for its backward pass (what the
-    graph outside the views saves: their losses), and the gradient is the same."""
+@pytest.mark.parametrize("name", ["eot", "eot2d"])
+def test_an_expectation_over_more_draws_than_memory_holds_keeps_one_draws_graph_for_the_same_gradient(
+        world, undefended, monkeypatch, name):
+    """Past `VIEWS_IN_MEMORY` scene draws (views, 2-D transformations) an expectation recomputes
+    each draw in the backward pass: the forward pass keeps under a tenth of the bytes for its
+    backward pass (what stays is the graph outside the draws: eot2d's one render), and the
+    gradient is the same."""
     from reinead.attacks import ascent
 
     patches = torch.rand(4, 3, 32, 32, generator=torch.Generator().manual_seed(1))
@@ -132,7 +134,7 @@ def test_eot_over_more_views_than_memory_holds_keeps_one_views_graph_for_the_sam
         monkeypatch.setattr(ascent, "VIEWS_IN_MEMORY", budget)
         leaf, saved = patches.clone().requires_grad_(True), []
         with torch.autograd.graph.saved_tensors_hooks(lambda t: saved.append(t.nbytes) or t, lambda t: t):
-            value = create_attack("eot", samples=3).objective(make_target(world, undefended), leaf)
+            value = create_attack(name, samples=3).objective(make_target(world, undefended), leaf)
         return sum(saved), torch.autograd.grad(value.sum(), leaf)[0]
 
     (kept, gradient), (kept_recomputed, recomputed) = kept_and_gradient(10**6), kept_and_gradient(0)
@@ -210,16 +212,16 @@ def test_eot2d_shifts_rotates_and_flips_the_rendered_image():
     """Without shift or rotation each image comes back as itself or its mirror, both about half the
     time; with shifts of up to a quarter of the side, a dot at the centre moves, keeps its mass,
     and moves no farther than the bound allows."""
-    from reinead.attacks.eot2d import augment
+    from reinead.attacks.eot2d import augment, random_transforms
 
     images = torch.zeros(64, 3, 16, 16)
     images[:, :, 8, 8] = 1.0
     generator = torch.Generator().manual_seed(0)
-    still = augment(images, 0.0, 0.0, generator)
+    still = augment(images, random_transforms(64, 0.0, 0.0, generator))
     same = (still - images).abs().amax((1, 2, 3)) < 1e-5
     mirrored = (still - images.flip(-1)).abs().amax((1, 2, 3)) < 1e-5
     assert (same | mirrored).all() and 16 < same.sum() < 48
-    moved = augment(images, 0.25, 1e-3, generator)[:, 0]
+    moved = augment(images, random_transforms(64, 0.25, 1e-3, generator))[:, 0]
     assert torch.allclose(moved.sum((1, 2)), torch.ones(64), atol=1e-3)
     grid = torch.arange(16.0)
     centre = torch.stack([(moved.sum(2) * grid).sum(1), (moved.sum(1) * grid).sum(1)], 1)

@@ -10,7 +10,8 @@ views or trajectories are noisy, and their last iterate is often not their stron
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 import numpy as np
 import torch
@@ -22,6 +23,7 @@ from reinead.models.backbone import Backbone
 from reinead.rollout import uniform_actions
 
 Objective = Callable[[torch.Tensor], torch.Tensor]
+T = TypeVar("T")
 
 
 def sign_gradient_ascent(objective: Objective, patches: torch.Tensor, mask: torch.Tensor, steps: int, alpha: float,
@@ -112,23 +114,29 @@ def backbone_loss(target: AttackTarget, patches: torch.Tensor, states: np.ndarra
 
 
 VIEWS_IN_MEMORY = 1024
-"""The most scene views whose graphs an objective over views keeps for its backward pass, about
-1 MiB each at 64 x 64. The paper's EoT (M = 128) on 72 scenes kept 9.0 GiB and took 42 s a step;
-recomputed, 0.36 GiB and 37 s (on 180 scenes it would have outgrown this machine's 24 GiB). At the
-demo's 4 views of 72 scenes recomputing took 1.9 times as long, so below the budget it is not done:
-the demo's, quick's and standard's budgets stay under it (docs/results.md, session 21)."""
+"""The most scene views whose graphs an expectation keeps for its backward pass, about 1 MiB each
+at 64 x 64, mostly the backbone's activations. The paper's EoT (M = 128 views) on 72 scenes kept
+9.0 GiB and took 42 s a step; recomputed, 0.36 GiB and 37 s (on 180 scenes it would have outgrown
+this machine's 24 GiB). At the demo's 4 views of 72 scenes recomputing took 1.9 times as long, so
+below the budget it is not done: the demo's, quick's and standard's budgets stay under it
+(docs/results.md, session 21)."""
+
+
+def expectation(draws: Sequence[T], value: Callable[[T], torch.Tensor], scenes: int) -> torch.Tensor:
+    """The mean of value(draw) -> B (`scenes`) over the draws (views, image transformations).
+
+    Where a gradient is wanted through more than `VIEWS_IN_MEMORY` scene draws, each draw's
+    render and networks keep no activations and run again in the backward pass (Chen et al.
+    2016), so memory holds one draw's graph instead of M. The draws are made before, so the
+    recomputation sees the same ones."""
+    if len(draws) * scenes <= VIEWS_IN_MEMORY or not torch.is_grad_enabled():
+        return torch.stack([value(draw) for draw in draws]).mean(0)
+    return torch.stack([checkpoint(value, draw, use_reentrant=False) for draw in draws]).mean(0)
 
 
 def over_views(target: AttackTarget, samples: int, value: Callable[[np.ndarray], torch.Tensor]) -> torch.Tensor:
-    """The mean of value(states) -> B over `samples` draws of views (`AttackTarget.views`).
-
-    Where a gradient is wanted through more than `VIEWS_IN_MEMORY` scene views, each view's render
-    and networks keep no activations and run again in the backward pass (Chen et al. 2016), so
-    memory holds one view's graph instead of M."""
-    views = target.views(samples)
-    if samples * len(target.scenes) <= VIEWS_IN_MEMORY or not torch.is_grad_enabled():
-        return torch.stack([value(states) for states in views]).mean(0)
-    return torch.stack([checkpoint(value, states, use_reentrant=False) for states in views]).mean(0)
+    """The mean of value(states) -> B over `samples` draws of views (`AttackTarget.views`)."""
+    return expectation(target.views(samples), value, len(target.scenes))
 
 
 def over_trajectories(target: AttackTarget, samples: int, value: Callable[[torch.Tensor], torch.Tensor]

@@ -18,23 +18,27 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from reinead.attacks.ascent import SignGradientAttack
+from reinead.attacks.ascent import SignGradientAttack, expectation
 from reinead.attacks.base import AttackTarget, register
 from reinead.errors import ConfigError, check_positive
 
 
-def augment(images: torch.Tensor, shift: float, rotation: float, generator: torch.Generator) -> torch.Tensor:
-    """B x 3 x H x W images each shifted by up to `shift` of its side in x and y, rotated by up to
-    `rotation` degrees about its centre and flipped left-right with probability 1/2, all drawn
-    uniformly per image; bilinear, with the border colour repeated, differentiable in the images."""
-    batch = len(images)
+def random_transforms(batch: int, shift: float, rotation: float, generator: torch.Generator) -> torch.Tensor:
+    """B x 2 x 3 affine maps (`F.affine_grid`'s theta): each image shifted by up to `shift` of its
+    side in x and y, rotated by up to `rotation` degrees about its centre and flipped left-right
+    with probability 1/2, all drawn uniformly per image."""
     angle = (2 * torch.rand(batch, generator=generator) - 1) * math.radians(rotation)
     offset = (2 * torch.rand(batch, 2, generator=generator) - 1) * 2 * shift  # grid units span 2 per side
     flip = torch.where(torch.rand(batch, generator=generator) < 0.5, -1.0, 1.0)
     cos, sin = angle.cos(), angle.sin()
-    theta = torch.stack([torch.stack([cos * flip, -sin, offset[:, 0]], 1),
-                         torch.stack([sin * flip, cos, offset[:, 1]], 1)], 1).to(images)
-    grid = F.affine_grid(theta, list(images.shape), align_corners=False)
+    return torch.stack([torch.stack([cos * flip, -sin, offset[:, 0]], 1),
+                        torch.stack([sin * flip, cos, offset[:, 1]], 1)], 1)
+
+
+def augment(images: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:
+    """B x 3 x H x W images moved by their B x 2 x 3 affine maps (`random_transforms`); bilinear,
+    with the border colour repeated, differentiable in the images."""
+    grid = F.affine_grid(theta.to(images), list(images.shape), align_corners=False)
     return F.grid_sample(images, grid, mode="bilinear", padding_mode="border", align_corners=False)
 
 
@@ -63,7 +67,7 @@ class EoT2D(SignGradientAttack):
     def objective(self, target: AttackTarget, patches: torch.Tensor) -> torch.Tensor:
         defense = target.defense
         images = defense.world.render(target.scenes, target.initial_states, patches).image
-        losses = [defense.task.attack_loss(defense.backbone(augment(images, self.max_shift, self.max_rotation,
-                                                                    target.generator)), target.labels)
-                  for _ in range(self.samples)]
-        return torch.stack(losses).mean(0)
+        transforms = [random_transforms(len(images), self.max_shift, self.max_rotation, target.generator)
+                      for _ in range(self.samples)]
+        return expectation(transforms, lambda theta: defense.task.attack_loss(defense.backbone(augment(images, theta)),
+                                                                              target.labels), len(images))
