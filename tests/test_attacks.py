@@ -119,12 +119,12 @@ def test_full_pipeline_gradient_is_the_same_with_checkpointing(world, rein_ead):
     torch.testing.assert_close(gradients[0], gradients[1])
 
 
-@pytest.mark.parametrize("name", ["eot", "eot2d"])
-def test_an_expectation_over_more_draws_than_memory_holds_keeps_one_draws_graph_for_the_same_gradient(
-        world, undefended, monkeypatch, name):
-    """Past `VIEWS_IN_MEMORY` scene draws (views, 2-D transformations) an expectation recomputes
-    each draw in the backward pass: the forward pass keeps under a tenth of the bytes for its
-    backward pass (what stays is the graph outside the draws: eot2d's one render), and the
+@pytest.mark.parametrize("name, defender", [("eot", "undefended"), ("eot2d", "undefended"), ("usp", "rein_ead")])
+def test_an_expectation_over_more_views_than_memory_holds_keeps_one_draws_graph_for_the_same_gradient(
+        world, trained_run, monkeypatch, name, defender):
+    """Past `VIEWS_IN_MEMORY` views an expectation (over views, 2-D transformations, trajectories)
+    recomputes each draw in the backward pass: the forward pass keeps under a tenth of the bytes
+    for its backward pass (what stays is the graph outside the draws: eot2d's one render), and the
     gradient is the same."""
     from reinead.attacks import ascent
 
@@ -134,7 +134,7 @@ def test_an_expectation_over_more_draws_than_memory_holds_keeps_one_draws_graph_
         monkeypatch.setattr(ascent, "VIEWS_IN_MEMORY", budget)
         leaf, saved = patches.clone().requires_grad_(True), []
         with torch.autograd.graph.saved_tensors_hooks(lambda t: saved.append(t.nbytes) or t, lambda t: t):
-            value = create_attack(name, samples=3).objective(make_target(world, undefended), leaf)
+            value = create_attack(name, samples=3).objective(make_target(world, trained_run[1][defender]), leaf)
         return sum(saved), torch.autograd.grad(value.sum(), leaf)[0]
 
     (kept, gradient), (kept_recomputed, recomputed) = kept_and_gradient(10**6), kept_and_gradient(0)

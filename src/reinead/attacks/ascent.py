@@ -113,23 +113,24 @@ def backbone_loss(target: AttackTarget, patches: torch.Tensor, states: np.ndarra
     return target.defense.task.attack_loss(outputs, target.labels)
 
 
-VIEWS_IN_MEMORY = 1024
-"""The most scene views whose graphs an expectation keeps for its backward pass, about 1 MiB each
-at 64 x 64, mostly the backbone's activations. The paper's EoT (M = 128 views) on 72 scenes kept
+VIEWS_IN_MEMORY = 4096
+"""The most views whose graphs an expectation keeps for its backward pass, about 1 MiB each at
+64 x 64, mostly the backbone's activations. The paper's EoT (M = 128 views) on 72 scenes kept
 9.0 GiB and took 42 s a step; recomputed, 0.36 GiB and 37 s (on 180 scenes it would have outgrown
 this machine's 24 GiB). At the demo's 4 views of 72 scenes recomputing took 1.9 times as long, so
 below the budget it is not done: the demo's, quick's and standard's budgets stay under it
 (docs/results.md, session 21)."""
 
 
-def expectation(draws: Sequence[T], value: Callable[[T], torch.Tensor], scenes: int) -> torch.Tensor:
-    """The mean of value(draw) -> B (`scenes`) over the draws (views, image transformations).
+def expectation(draws: Sequence[T], value: Callable[[T], torch.Tensor], views_per_draw: int) -> torch.Tensor:
+    """The mean of value(draw) -> B over the draws (views, image transformations, trajectories),
+    each draw rendering `views_per_draw` views.
 
-    Where a gradient is wanted through more than `VIEWS_IN_MEMORY` scene draws, each draw's
-    render and networks keep no activations and run again in the backward pass (Chen et al.
-    2016), so memory holds one draw's graph instead of M. The draws are made before, so the
-    recomputation sees the same ones."""
-    if len(draws) * scenes <= VIEWS_IN_MEMORY or not torch.is_grad_enabled():
+    Where a gradient is wanted through more than `VIEWS_IN_MEMORY` views, each draw's renders and
+    networks keep no activations and run again in the backward pass (Chen et al. 2016), so memory
+    holds one draw's graph instead of M. The draws are made before, so the recomputation sees the
+    same ones."""
+    if len(draws) * views_per_draw <= VIEWS_IN_MEMORY or not torch.is_grad_enabled():
         return torch.stack([value(draw) for draw in draws]).mean(0)
     return torch.stack([checkpoint(value, draw, use_reentrant=False) for draw in draws]).mean(0)
 
@@ -143,6 +144,6 @@ def over_trajectories(target: AttackTarget, samples: int, value: Callable[[torch
                       ) -> torch.Tensor:
     """The mean of value(actions) -> B over `samples` draws of H x B x 2 actions uniform over the
     action bounds: the uniform superset policy of appendix C.3."""
-    defense = target.defense
-    return torch.stack([value(uniform_actions(target.generator, defense.horizon, len(target.scenes),
-                                              defense.dynamics)) for _ in range(samples)]).mean(0)
+    defense, scenes = target.defense, len(target.scenes)
+    draws = [uniform_actions(target.generator, defense.horizon, scenes, defense.dynamics) for _ in range(samples)]
+    return expectation(draws, value, scenes * (defense.horizon + 1))
