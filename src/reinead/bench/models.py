@@ -88,7 +88,9 @@ def untrained(train_instances: int, test_instances: int, horizon: int) -> tuple:
 @dataclass(frozen=True)
 class AttackBenchmark:
     """Figures of `bench attacks`: the full-pipeline attack's memory with and without gradient
-    checkpointing, and the seconds one iteration of every attack takes."""
+    checkpointing, EoT's over `eot_views` views of `eot_scenes` scenes with their graphs kept and
+    recomputed (`attacks.ascent.VIEWS_IN_MEMORY`), and the seconds one iteration of every attack
+    takes."""
 
     batch: int
     horizon: int
@@ -96,6 +98,10 @@ class AttackBenchmark:
     peak_mib_checkpointing: float
     seconds_plain: float
     seconds_checkpointing: float
+    eot_scenes: int
+    eot_views: int
+    peak_mib_eot: dict[str, float]
+    seconds_eot: dict[str, float]
     seconds_per_iteration: dict[str, float]
 
 
@@ -133,9 +139,30 @@ def pipeline_iteration(batch: int, horizon: int, checkpointing: bool) -> tuple[f
     return memory.mib, time.perf_counter() - start
 
 
-def bench_attacks(batch: int = 16, horizon: int = 8, iterations: int = 2) -> AttackBenchmark:
-    """Memory of the full-pipeline attack at `horizon` steps (each case in its own process),
-    then seconds per iteration of every attack with its quick preset, at horizon 4."""
+def eot_iteration(batch: int, views: int, recomputed: bool) -> tuple[float, float]:
+    """Peak MiB and seconds of one gradient of EoT's objective over `views` views, their graphs
+    kept or recomputed in the backward pass; run it in a fresh process, as `pipeline_iteration`."""
+    from reinead.attacks import ascent, create_attack
+    from reinead.memory import PeakMemory
+
+    ascent.VIEWS_IN_MEMORY = 0 if recomputed else batch * views
+    target = _bench_target(batch, 4)  # EoT attacks the backbone: the horizon does not matter
+    attack = create_attack("eot", samples=views)
+    patches = torch.rand(batch, 3, 32, 32)
+    with torch.no_grad():
+        attack.objective(target, patches)  # builds the scenes' ray casters before measuring
+    start = time.perf_counter()
+    with PeakMemory() as memory:
+        leaf = patches.clone().requires_grad_(True)
+        torch.autograd.grad(attack.objective(target, leaf).sum(), leaf)
+    return memory.mib, time.perf_counter() - start
+
+
+def bench_attacks(batch: int = 16, horizon: int = 8, iterations: int = 2, eot_scenes: int = 16,
+                  eot_views: int = 128) -> AttackBenchmark:
+    """Memory of the full-pipeline attack at `horizon` steps and of EoT over `eot_views` views
+    (the paper's M) of `eot_scenes` scenes (kept, about 2 GiB; each case in its own process), then
+    seconds per iteration of every attack with its quick preset, at horizon 4."""
     import multiprocessing
 
     from reinead.attacks import ATTACKS, create_attack
@@ -144,6 +171,8 @@ def bench_attacks(batch: int = 16, horizon: int = 8, iterations: int = 2) -> Att
 
     with multiprocessing.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
         plain, checkpointed = (pool.apply(pipeline_iteration, (batch, horizon, flag)) for flag in (False, True))
+        eot = {kind: pool.apply(eot_iteration, (eot_scenes, eot_views, kind == "recomputed"))
+               for kind in ("kept", "recomputed")}
     target = _bench_target(batch, 4)
     seconds = {}
     for name in progress(sorted(ATTACKS), "attacks"):
@@ -155,7 +184,9 @@ def bench_attacks(batch: int = 16, horizon: int = 8, iterations: int = 2) -> Att
         attack = hand_surrogate(create_attack(name, **params), target.defense)  # training outside the timing
         result = attack.run(target)
         seconds[name] = result.cost.seconds / max(1, result.cost.iterations)
-    return AttackBenchmark(batch, horizon, plain[0], checkpointed[0], plain[1], checkpointed[1], seconds)
+    return AttackBenchmark(batch, horizon, plain[0], checkpointed[0], plain[1], checkpointed[1], eot_scenes, eot_views,
+                           {kind: mib for kind, (mib, _) in eot.items()},
+                           {kind: second for kind, (_, second) in eot.items()}, seconds)
 
 
 @dataclass(frozen=True)
