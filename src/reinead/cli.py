@@ -253,9 +253,7 @@ def command_bench(args: argparse.Namespace) -> None:
         print(f"  full pipeline, H = {figures.horizon}, one gradient: plain {figures.peak_mib_plain:7.0f} MiB "
               f"{figures.seconds_plain:6.2f} s; checkpointing {figures.peak_mib_checkpointing:7.0f} MiB "
               f"{figures.seconds_checkpointing:6.2f} s")
-        eot = "; ".join(f"{kind} {mib:7.0f} MiB {figures.seconds_eot[kind]:6.2f} s"
-                        for kind, mib in figures.peak_mib_eot.items())
-        print(f"  EoT over {figures.eot_views} views of {figures.eot_scenes} scenes, one gradient: {eot}")
+        print(f"  {figures.eot_summary()}")
         print("  seconds per iteration (quick preset, H = 4):")
         for name, seconds in figures.seconds_per_iteration.items():
             print(f"    {name:14s} {seconds:8.3f}")

@@ -104,6 +104,12 @@ class AttackBenchmark:
     seconds_eot: dict[str, float]
     seconds_per_iteration: dict[str, float]
 
+    def eot_summary(self) -> str:
+        """The EoT gradient's peak memory and seconds, kept and recomputed, in one line."""
+        costs = "; ".join(f"{kind} {mib:7.0f} MiB {self.seconds_eot[kind]:6.2f} s"
+                          for kind, mib in self.peak_mib_eot.items())
+        return f"EoT over {self.eot_views} views of {self.eot_scenes} scenes, one gradient: {costs}"
+
 
 def _bench_target(batch: int, horizon: int):
     """An untrained Rein-EAD (speed and memory do not depend on the weights) on `batch` test
