@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -14,6 +15,9 @@ import torch
 from reinead.bench.timing import median_seconds
 from reinead.progress import progress
 from reinead.world.world import World, WorldConfig
+
+if TYPE_CHECKING:
+    from reinead.attacks.base import Attack, AttackTarget
 
 
 @dataclass(frozen=True)
@@ -127,41 +131,36 @@ def _bench_target(batch: int, horizon: int):
     return AttackTarget(defense, scenes, labels, states, world.patch_mask(), torch.Generator().manual_seed(0))
 
 
-def pipeline_iteration(batch: int, horizon: int, checkpointing: bool) -> tuple[float, float]:
-    """Peak MiB and seconds of one full-pipeline gradient; run it in a fresh process so that no
-    earlier work has raised the memory the measurement starts from."""
-    from reinead.attacks import create_attack
+def gradient_cost(attack: Attack, target: AttackTarget) -> tuple[float, float]:
+    """Peak MiB and seconds of one gradient of the attack's objective on random patches, after a
+    pass without gradient that builds the scenes' ray casters; run it in a fresh process so that
+    no earlier work has raised the memory the measurement starts from."""
     from reinead.memory import PeakMemory
 
-    target = _bench_target(batch, horizon)
-    attack = create_attack("full_pipeline", checkpointing=checkpointing)
-    patches = torch.rand(batch, 3, 32, 32)
+    patches = torch.rand(len(target.scenes), 3, 32, 32)
     with torch.no_grad():
-        attack.objective(target, patches)  # builds the scenes' ray casters before measuring
+        attack.objective(target, patches)
     start = time.perf_counter()
     with PeakMemory() as memory:
         leaf = patches.clone().requires_grad_(True)
         torch.autograd.grad(attack.objective(target, leaf).sum(), leaf)
     return memory.mib, time.perf_counter() - start
+
+
+def pipeline_iteration(batch: int, horizon: int, checkpointing: bool) -> tuple[float, float]:
+    """`gradient_cost` of the full pipeline at `horizon` steps, with or without checkpointing."""
+    from reinead.attacks import create_attack
+
+    return gradient_cost(create_attack("full_pipeline", checkpointing=checkpointing), _bench_target(batch, horizon))
 
 
 def eot_iteration(batch: int, views: int, recomputed: bool) -> tuple[float, float]:
-    """Peak MiB and seconds of one gradient of EoT's objective over `views` views, their graphs
-    kept or recomputed in the backward pass; run it in a fresh process, as `pipeline_iteration`."""
+    """`gradient_cost` of EoT over `views` views, their graphs kept or recomputed in the backward
+    pass (the horizon does not matter: EoT attacks the backbone)."""
     from reinead.attacks import ascent, create_attack
-    from reinead.memory import PeakMemory
 
     ascent.VIEWS_IN_MEMORY = 0 if recomputed else batch * views
-    target = _bench_target(batch, 4)  # EoT attacks the backbone: the horizon does not matter
-    attack = create_attack("eot", samples=views)
-    patches = torch.rand(batch, 3, 32, 32)
-    with torch.no_grad():
-        attack.objective(target, patches)  # builds the scenes' ray casters before measuring
-    start = time.perf_counter()
-    with PeakMemory() as memory:
-        leaf = patches.clone().requires_grad_(True)
-        torch.autograd.grad(attack.objective(target, leaf).sum(), leaf)
-    return memory.mib, time.perf_counter() - start
+    return gradient_cost(create_attack("eot", samples=views), _bench_target(batch, 4))
 
 
 def bench_attacks(batch: int = 16, horizon: int = 8, iterations: int = 2, eot_scenes: int = 16,
