@@ -239,7 +239,7 @@ def test_sign_gradient_ascent_returns_each_scenes_best_iterate():
 
     start = torch.full((2, 3, 4, 4), 0.05)
     start[1] = 0.15
-    best, value, history = sign_gradient_ascent(objective, start, torch.ones(1, 4, 4), 6, 0.1, 1.0)
+    best, value, history = sign_gradient_ascent(objective, start, torch.ones(1, 4, 4), 6, 0.1, 1.0, "test")
     assert history[-1] < max(history)  # the last iterate is not the best one
     assert torch.allclose(value, torch.full((2,), -0.0025), atol=1e-6)
     assert torch.allclose((best.mean(dim=(1, 2, 3)) - 0.3).abs(), torch.full((2,), 0.05), atol=1e-6)

@@ -321,7 +321,8 @@ def test_attack_lists_the_registry(capsys):
 
 
 @pytest.mark.slow
-def test_attack_a_trained_defender_writes_patches_success_and_cost(tiny_run, tmp_path):
+def test_attack_a_trained_defender_writes_patches_success_and_cost(tiny_run, tmp_path, monkeypatch):
+    monkeypatch.setenv("REINEAD_PROGRESS_SECONDS", "1e-9")  # a progress line after every step
     out = tmp_path / "pgd"
     result = reinead("attack", "--attack", "pgd", "--run", str(tiny_run), "--preset", "quick", "--limit", "4",
                      "--out", str(out))
@@ -336,6 +337,7 @@ def test_attack_a_trained_defender_writes_patches_success_and_cost(tiny_run, tmp
     saved = torch.load(out / "patches.pt", weights_only=True)
     assert saved["patches"].shape == (4, 3, 32, 32)
     assert (out / "patches.png").is_file() and "| pgd | rein_ead | 4 |" in result.stdout
+    assert "pgd steps: 10/10 (100 %)" in result.stderr
 
     star = tmp_path / "star"
     result = reinead("attack", "--attack", "usp", "--defender",  # the flag's older name still works

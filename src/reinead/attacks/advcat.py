@@ -90,7 +90,8 @@ class AdvCaT(ParametrisedEoT):
             return torch.where(mask, texture, patches)
 
         groups = [{"params": [points], "lr": self.lr_points}, {"params": [seeds], "lr": self.lr_seeds}]
-        history = adam_ascent(lambda: self.objective(target, patch(soft=True)), groups, self.steps)
+        history = adam_ascent(lambda: self.objective(target, patch(soft=True)), groups, self.steps,
+                              f"{self.name} steps")
         with torch.no_grad():
             final_patches = patch(soft=False)
         return self.finish(target, final_patches, history)

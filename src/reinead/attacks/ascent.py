@@ -20,6 +20,7 @@ from torch.utils.checkpoint import checkpoint
 from reinead.attacks.base import Attack, AttackTarget, Optimised
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone
+from reinead.progress import progress
 from reinead.rollout import uniform_actions
 
 Objective = Callable[[torch.Tensor], torch.Tensor]
@@ -27,16 +28,18 @@ T = TypeVar("T")
 
 
 def sign_gradient_ascent(objective: Objective, patches: torch.Tensor, mask: torch.Tensor, steps: int, alpha: float,
-                         momentum: float) -> tuple[torch.Tensor, torch.Tensor, list[float]]:
+                         momentum: float, description: str
+                         ) -> tuple[torch.Tensor, torch.Tensor, list[float]]:
     """Maximise objective(patches) -> B values; returns, for each scene, the best patch of the
     climb (the iterate whose objective was highest, the start included, not merely the last:
     with sampled views or trajectories the last step can undo a better one), its objective, and
-    the mean objective before every step and after the last."""
+    the mean objective before every step and after the last. The steps show their `progress`
+    under `description` (an attack at the paper's budget runs for minutes to hours)."""
     patches = patches.clone()
     velocity = torch.zeros_like(patches)
     best, best_value = patches.clone(), None
     history = []
-    for _ in range(steps):
+    for _ in progress(range(steps), description):
         patches.requires_grad_(True)
         value = objective(patches)
         history.append(value.mean().item())
@@ -62,13 +65,15 @@ def keep_best(best: torch.Tensor, best_value: torch.Tensor | None, patches: torc
     return torch.where(better.view(-1, 1, 1, 1), patches, best), torch.where(better, value, best_value)
 
 
-def adam_ascent(objective: Callable[[], torch.Tensor], groups: list[dict], steps: int) -> list[float]:
+def adam_ascent(objective: Callable[[], torch.Tensor], groups: list[dict], steps: int, description: str
+                ) -> list[float]:
     """Maximise objective() -> B values over the parameters of Adam's `groups` (each with its
-    learning rate) for `steps` steps; returns the mean objective before every step. The attacks
-    that search a parametrised space of patches (a generator's latent, a camouflage) share it."""
+    learning rate) for `steps` steps, shown as `progress` under `description`; returns the mean
+    objective before every step. The attacks that search a parametrised space of patches (a
+    generator's latent, a camouflage) share it."""
     optimizer = torch.optim.Adam(groups)
     history = []
-    for _ in range(steps):
+    for _ in progress(range(steps), description):
         value = objective()
         history.append(value.mean().item())
         optimizer.zero_grad()
@@ -101,7 +106,7 @@ class SignGradientAttack(Attack):
 
     def optimise(self, target, patches):
         patches, value, history = sign_gradient_ascent(lambda p: self.objective(target, p), patches, target.mask,
-                                                       self.steps, self.alpha, self.momentum)
+                                                       self.steps, self.alpha, self.momentum, f"{self.name} steps")
         return Optimised(patches, value, history, self.steps, (self.steps + 1) * self.samples)
 
 

@@ -79,7 +79,7 @@ class GenAP(ParametrisedEoT):
             return torch.where(mask, generator(z), patches)
 
         history = adam_ascent(lambda: self.objective(target, patch(latent)), [{"params": [latent], "lr": self.lr}],
-                              self.steps)
+                              self.steps, f"{self.name} steps")
         with torch.no_grad():
             final_patches = patch(latent)
         return self.finish(target, final_patches, history)

@@ -15,6 +15,7 @@ import torch
 from reinead.attacks.base import register
 from reinead.attacks.query import QueryAttack
 from reinead.errors import ConfigError
+from reinead.progress import progress
 
 
 def to_patch(mu: torch.Tensor) -> torch.Tensor:
@@ -40,7 +41,7 @@ class NAttack(QueryAttack):
         mask = target.mask.bool()
         mu = torch.atanh((2 * patches - 1).clamp(-1 + 1e-6, 1 - 1e-6))
         history = []
-        for _ in range(self.iterations):
+        for _ in progress(range(self.iterations), f"{self.name} iterations"):
             noise = torch.randn(self.samples, *patches.shape, generator=target.generator)
             scores = self.probe(target, torch.where(mask, to_patch(mu + self.sigma * noise), patches))
             history.append(scores.mean().item())

@@ -16,6 +16,7 @@ import torch
 from reinead.attacks.ascent import keep_best
 from reinead.attacks.base import register
 from reinead.attacks.query import QueryAttack
+from reinead.progress import progress
 
 
 @register
@@ -35,7 +36,7 @@ class RGF(QueryAttack):
         mask = target.mask.bool()
         history = []
         best, best_value = patches, None
-        for _ in range(self.iterations):
+        for _ in progress(range(self.iterations), f"{self.name} iterations"):
             score = self.objective(target, patches)
             history.append(score.mean().item())
             best, best_value = keep_best(best, best_value, patches, score)
