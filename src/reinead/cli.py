@@ -66,10 +66,12 @@ def _add_sheet_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pitch-range", type=float, nargs=2, default=(0.0, 30.0), metavar=("MIN", "MAX"))
 
 
-def _task_argument(parser: argparse.ArgumentParser) -> None:
+def _task_arguments(parser: argparse.ArgumentParser) -> None:
+    """--task and --device, which the commands that train or judge a run share."""
     parser.add_argument("--task", default="classification", choices=("classification", "verification", "detection"),
                         help="what the defender perceives (verification: the face-recognition protocol; "
                         "detection: the object's box in a room among distractors)")
+    parser.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
 
 
 def command_render(args: argparse.Namespace) -> None:
@@ -308,11 +310,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--config", help="YAML file of config sections on top of the preset")
     demo.add_argument("--out", help="report folder, checkpoints kept inside (default reports/demo, or "
                       "reports/demo-TASK for another task)")
-    _task_argument(demo)
+    _task_arguments(demo)
     demo.add_argument("--preset", default="demo", help="demo, paper, full or tiny (the files of reinead/train/presets)")
     demo.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override a config field, e.g. --set online.iterations=50")
-    demo.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
     demo.set_defaults(run=command_demo)
 
     train = commands.add_parser("train", help="train the backbone, OAPA bank and Rein-EAD defender")
@@ -322,9 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                        help="override a config field, e.g. --set online.iterations=50")
     train.add_argument("--out", default="runs/train", help="run folder: checkpoints/ and metrics.jsonl")
-    _task_argument(train)
+    _task_arguments(train)
     train.add_argument("--resume", action="store_true", help="continue the run in --out where it stopped")
-    train.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
     train.set_defaults(run=command_train)
 
     evaluate = commands.add_parser("evaluate", help="every defender against every attack: the paper's tables "
@@ -337,11 +337,10 @@ def build_parser() -> argparse.ArgumentParser:
                           help="override a config field, e.g. --set seeds=5 or --set run.online.iterations=50")
     evaluate.add_argument("--out", help="report folder, its grid resumes there (default reports/evaluate, or "
                           "reports/evaluate-TASK for another task)")
-    _task_argument(evaluate)
+    _task_arguments(evaluate)
     evaluate.add_argument("--resume", action="store_true", help="finish the evaluation in --out where it stopped")
     evaluate.add_argument("--demo", help="a demo run whose checkpoints to reuse when they match (default: the "
                           "task's demo folder)")
-    evaluate.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
     evaluate.set_defaults(run=command_evaluate)
 
     render = commands.add_parser("render", help="a contact sheet: classes x views, with and without patch")
