@@ -154,3 +154,25 @@ def test_the_overhead_counts_every_network_a_defender_runs(undefended, trained_r
     assert parameter_count(undefended) == count(undefended.backbone) > 0
     trained, defenses = trained_run
     assert parameter_count(defenses["rein_ead"]) == count(trained.backbone) + count(trained.defender)
+
+
+def test_a_demo_judges_afresh_unless_it_resumes_its_own_run(tmp_path):
+    """The demo's cells (`fresh`) are deleted by a new run; `--resume` keeps them for the same config
+    and refuses another, without touching them."""
+    from reinead.config import to_dict
+    from reinead.errors import ConfigError
+    from reinead.eval.evaluate_config import EvaluateConfig
+    from reinead.eval.evaluation import cell_folder, prepare_output
+    from reinead.io import write_json
+
+    config, cells = EvaluateConfig(), cell_folder(tmp_path, fresh=True) / "grid"
+    cells.mkdir(parents=True)
+    (cells / "cells.jsonl").write_text("a finished cell\n")
+    write_json(tmp_path / "config.json", to_dict(config))
+    prepare_output(tmp_path, config, resume=True, fresh=True)
+    assert (cells / "cells.jsonl").read_text() == "a finished cell\n"
+    with pytest.raises(ConfigError, match="another config"):
+        prepare_output(tmp_path, EvaluateConfig(seeds=config.seeds + 1), resume=True, fresh=True)
+    assert (cells / "cells.jsonl").is_file()
+    prepare_output(tmp_path, config, resume=False, fresh=True)
+    assert not cells.exists()

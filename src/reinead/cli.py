@@ -92,7 +92,7 @@ def command_demo(args: argparse.Namespace) -> None:
     config = load_demo_config(args.preset, Path(args.config) if args.config else None, args.set, args.task)
     check_output_folder(folder)
     write_sheet(config.run.world, config.run.dynamics, folder / "contact_sheet.png", seed=config.run.seed)
-    outcome = run_evaluation(config, folder, device=device, fresh=True)
+    outcome = run_evaluation(config, folder, args.resume, device, fresh=True)
     finish_report(folder, f"reinead demo --preset {args.preset} --task {args.task}")
     print()
     print(outcome["table"])
@@ -314,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--preset", default="demo", help="demo, paper, full or tiny (the files of reinead/train/presets)")
     demo.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                       help="override a config field, e.g. --set online.iterations=50")
+    demo.add_argument("--resume", action="store_true", help="finish the demo in --out where it stopped (same config)")
     demo.set_defaults(run=command_demo)
 
     train = commands.add_parser("train", help="train the backbone, OAPA bank and Rein-EAD defender")

@@ -150,9 +150,10 @@ def cell_folder(folder: Path, fresh: bool) -> Path:
 
 def prepare_output(folder: Path, config: EvaluateConfig, resume: bool, fresh: bool) -> None:
     """Refuse to mix runs: an existing evaluation needs `resume` and the same config; with `fresh`
-    (the demo's way) it is judged afresh instead: the cells an earlier fresh run kept are deleted."""
+    (the demo's way) it is judged afresh instead: the cells an earlier fresh run kept are deleted,
+    unless `resume` finishes that run (the same config) with them."""
     saved = folder / "config.json"
-    if fresh:
+    if fresh and not resume:
         on_main(lambda: shutil.rmtree(cell_folder(folder, fresh), ignore_errors=True))
         return
     if not saved.is_file():
