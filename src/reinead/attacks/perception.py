@@ -14,30 +14,20 @@ from dataclasses import dataclass
 
 import torch
 
-from reinead.attacks.ascent import SignGradientAttack, over_trajectories
 from reinead.attacks.base import register
+from reinead.attacks.usp import UniformSuperset
 
 
 @register
 @dataclass
-class Perception(SignGradientAttack):
+class Perception(UniformSuperset):
     """||b_H - b_H^+||^2 averaged over M uniform random trajectories."""
 
     name = "perception"
-    threat = "adaptive"
-    drives_the_camera = True
-    steps: int = 100
-    alpha: float = 8 / 255
-    momentum: float = 1.0
-    samples: int = 10
 
-    def objective(self, target, patches):
+    def trajectory_objective(self, target, patches, actions):
         defense = target.defense
-
-        def distance(actions: torch.Tensor) -> torch.Tensor:
-            attacked = defense.respond(target.scenes, patches, target.initial_states, actions=actions).beliefs[-1]
-            with torch.no_grad():
-                benign = defense.respond(target.clean_scenes, None, target.initial_states, actions=actions).beliefs[-1]
-            return (attacked - benign).pow(2).sum(-1)
-
-        return over_trajectories(target, self.samples, distance)
+        attacked = defense.respond(target.scenes, patches, target.initial_states, actions=actions).beliefs[-1]
+        with torch.no_grad():
+            benign = defense.respond(target.clean_scenes, None, target.initial_states, actions=actions).beliefs[-1]
+        return (attacked - benign).pow(2).sum(-1)

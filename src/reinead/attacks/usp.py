@@ -9,20 +9,21 @@ through the perception model (BPDA for the policy).
 
 from __future__ import annotations
 
+from abc import abstractmethod
 from dataclasses import dataclass
 
 import torch
 
 from reinead.attacks.ascent import SignGradientAttack, over_trajectories
-from reinead.attacks.base import register
+from reinead.attacks.base import AttackTarget, register
 
 
-@register
 @dataclass
-class USP(SignGradientAttack):
-    """The defender's final loss, averaged over M uniform random trajectories."""
+class UniformSuperset(SignGradientAttack):
+    """An adaptive attack whose objective is averaged over M trajectories of uniform random actions,
+    the superset policy (paper: N = 100 steps, alpha 8/255, mu 1, M = 10); a subclass says what
+    each trajectory scores (`trajectory_objective`)."""
 
-    name = "usp"
     threat = "adaptive"
     drives_the_camera = True
     steps: int = 100
@@ -31,10 +32,22 @@ class USP(SignGradientAttack):
     samples: int = 10
 
     def objective(self, target, patches):
-        defense = target.defense
+        return over_trajectories(target, self.samples,
+                                 lambda actions: self.trajectory_objective(target, patches, actions))
 
-        def loss(actions: torch.Tensor) -> torch.Tensor:
-            response = defense.respond(target.scenes, patches, target.initial_states, actions=actions)
-            return defense.task.attack_loss(response.outputs[-1], target.labels)
+    @abstractmethod
+    def trajectory_objective(self, target: AttackTarget, patches: torch.Tensor, actions: torch.Tensor
+                             ) -> torch.Tensor:
+        """B values of the patches along the trajectories of `actions`, for the attack to raise."""
 
-        return over_trajectories(target, self.samples, loss)
+
+@register
+@dataclass
+class USP(UniformSuperset):
+    """The defender's final loss, averaged over M uniform random trajectories."""
+
+    name = "usp"
+
+    def trajectory_objective(self, target, patches, actions):
+        response = target.defense.respond(target.scenes, patches, target.initial_states, actions=actions)
+        return target.defense.task.attack_loss(response.outputs[-1], target.labels)
