@@ -86,3 +86,19 @@ def test_bench_training_compares_a_ppo_round_with_an_ead_step():
     assert figures["ead_to_rein_ead_seconds"] == pytest.approx(figures["seconds_per_step"]["ead"]
                                                                / figures["seconds_per_step"]["rein_ead"])
     assert "EAD step (through the camera)" in result.stdout
+
+
+def test_bench_names_its_benchmarks_when_asked_for_another(capsys):
+    from reinead.cli import main
+
+    assert main(["bench", "speed"]) == 2
+    error = capsys.readouterr().err
+    assert "unknown benchmark 'speed'; choose from: render, defender, attacks, training, scale, memory" in error
+
+
+def test_bench_defender_says_how_many_runs_its_medians_take():
+    result = reinead("bench", "defender", "--json", "--runs", "2")
+    assert result.returncode == 0, result.stderr
+    assert "defender benchmark: median of 2 runs" in result.stdout
+    figures = json.loads(result.stdout.strip().splitlines()[-1])
+    assert figures["runs"] == 2 and len(figures["step_ms_by_t"]) == 32

@@ -222,84 +222,12 @@ def command_evaluate(args: argparse.Namespace) -> None:
 
 
 def command_bench(args: argparse.Namespace) -> None:
-    from reinead.bench.memory import bench_memory
-    from reinead.bench.models import bench_attacks, bench_defender, bench_scale, bench_training
-    from reinead.bench.render import bench_render
+    from reinead.bench import run_benchmark
 
-    if args.what == "defender":
-        figures = bench_defender(runs=args.runs)
-        print(f"defender benchmark: median of {args.runs} runs, untrained weights")
-        for batch in (1, 64):
-            backbone = getattr(figures, f"backbone_ms_batch{batch}")
-            both = getattr(figures, f"defender_ms_batch{batch}")
-            print(f"  batch {batch:2d}: backbone {backbone:7.2f} ms, backbone + defender step {both:7.2f} ms, "
-                  f"ratio {both / backbone:.2f}")
-        print("  step t with the cache (ms):   " + " ".join(f"{v:.2f}" for v in figures.step_ms_by_t[::4]))
-        print("  prefix 0..t without it (ms):  " + " ".join(f"{v:.2f}" for v in figures.prefix_ms_by_t[::4]))
-        if args.json:
-            print(json.dumps(asdict(figures)))
-        return
-    if args.what == "scale":
-        figures = bench_scale()
-        print(f"scale benchmark: offline phase, {figures.iterations} iterations of {figures.batch} episodes, "
-              f"H = {figures.horizon}, gloo on this machine's CPU cores")
-        for size, rate in figures.episodes_per_second.items():
-            print(f"  {size} process{'es' if size > 1 else ''}: {rate:7.1f} episodes per second")
-        print(f"  speed-up with 2 processes: {figures.speedup:.2f}")
-        if args.json:
-            print(json.dumps(asdict(figures)))
-        return
-    if args.what == "attacks":
-        figures = bench_attacks(batch=args.batch)
-        print(f"attack benchmark: batch {figures.batch}, untrained Rein-EAD")
-        print(f"  full pipeline, H = {figures.horizon}, one gradient: plain {figures.peak_mib_plain:7.0f} MiB "
-              f"{figures.seconds_plain:6.2f} s; checkpointing {figures.peak_mib_checkpointing:7.0f} MiB "
-              f"{figures.seconds_checkpointing:6.2f} s")
-        print(f"  {figures.eot_summary()}")
-        print("  seconds per iteration (quick preset, H = 4):")
-        for name, seconds in figures.seconds_per_iteration.items():
-            print(f"    {name:14s} {seconds:8.3f}")
-        if args.json:
-            print(json.dumps(asdict(figures)))
-        return
-    if args.what == "training":
-        figures = bench_training(batch=args.batch, runs=args.runs)
-        print(f"training benchmark: batch {figures.batch}, H = {figures.horizon}, median of {figures.runs} steps, "
-              "untrained networks, each in its own process")
-        for kind, label in (("rein_ead", "Rein-EAD online round (PPO)"), ("ead", "EAD step (through the camera)")):
-            print(f"  {label:32s} {figures.seconds_per_step[kind]:7.2f} s  peak {figures.peak_mib[kind]:7.0f} MiB")
-        print(f"  EAD / Rein-EAD seconds: {figures.ead_to_rein_ead_seconds:.2f}")
-        if args.json:
-            print(json.dumps(asdict(figures)))
-        return
-    if args.what == "memory":
-        figures = bench_memory()
-        print(f"memory benchmark: {figures.scenes} distinct scenes of the demo's world rendered once each; "
-              f"resident MiB after each block (caches of {figures.capacity} entries against room for all)")
-        for count, bounded, unbounded in zip(figures.checkpoints, figures.bounded_mib, figures.unbounded_mib,
-                                             strict=True):
-            print(f"  {count:5d} scenes: bounded {bounded:7.0f}  unbounded {unbounded:7.0f}")
-        if args.json:
-            print(json.dumps(asdict(figures)))
-        return
-    if args.what != "render":
-        raise ConfigError(f"unknown benchmark {args.what!r}; choose from: render, defender, attacks, training, scale, "
-                          "memory")
-    result = bench_render(batch=args.batch, image_size=args.size, runs=args.runs)
-    print(f"render benchmark: batch {result.batch}, {result.image_size} x {result.image_size}, "
-          f"median of {result.runs} runs, {result.threads} worker threads")
-    print(f"  full observation      {result.seconds_per_batch * 1000:8.1f} ms per batch")
-    print(f"  raw Embree ray cast   {result.raycast_seconds_per_batch * 1000:8.1f} ms per batch (same threads, "
-          "in turn with the renders)")
-    print(f"  observations/second   {result.observations_per_second:8.0f}")
-    print(f"  ratio to ray casting  {result.ratio_to_raycast:8.2f}")
-    print(f"  raw Embree, one process a core  {result.raycast_processes_seconds_per_batch * 1000:8.1f} ms per batch "
-          f"(ratio {result.ratio_to_raycast_processes:.2f})")
-    print(f"  with the patch's gradient  {result.texture_gradient_seconds_per_batch * 1000:8.1f} ms per batch")
-    print(f"  and the camera's too       {result.camera_gradient_seconds_per_batch * 1000:8.1f} ms per batch "
-          f"({result.camera_gradient_ratio:.2f} times)")
+    figures = run_benchmark(args.what, batch=args.batch, size=args.size, runs=args.runs)
+    print("\n".join(figures.report()))
     if args.json:
-        print(json.dumps(asdict(result)))
+        print(json.dumps(asdict(figures)))
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -23,6 +23,14 @@ class MemoryBenchmark:
     bounded_mib: list[float]
     unbounded_mib: list[float]
 
+    def report(self) -> list[str]:
+        """What `reinead bench memory` prints."""
+        rows = zip(self.checkpoints, self.bounded_mib, self.unbounded_mib, strict=True)
+        return [f"memory benchmark: {self.scenes} distinct scenes of the demo's world rendered once each; "
+                f"resident MiB after each block (caches of {self.capacity} entries against room for all)",
+                *(f"  {count:5d} scenes: bounded {bounded:7.0f}  unbounded {unbounded:7.0f}"
+                  for count, bounded, unbounded in rows)]
+
 
 def resident_mib() -> float:
     """This process's resident memory now (Linux's /proc), in MiB."""

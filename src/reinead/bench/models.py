@@ -32,6 +32,17 @@ class DefenderBenchmark:
     latency_ratio_batch64: float
     step_ms_by_t: list[float]
     prefix_ms_by_t: list[float]
+    runs: int
+
+    def report(self) -> list[str]:
+        """What `reinead bench defender` prints."""
+        lines = [f"defender benchmark: median of {self.runs} runs, untrained weights"]
+        for batch in (1, 64):
+            backbone, both = getattr(self, f"backbone_ms_batch{batch}"), getattr(self, f"defender_ms_batch{batch}")
+            lines.append(f"  batch {batch:2d}: backbone {backbone:7.2f} ms, backbone + defender step {both:7.2f} ms, "
+                         f"ratio {both / backbone:.2f}")
+        return [*lines, "  step t with the cache (ms):   " + " ".join(f"{v:.2f}" for v in self.step_ms_by_t[::4]),
+                "  prefix 0..t without it (ms):  " + " ".join(f"{v:.2f}" for v in self.prefix_ms_by_t[::4])]
 
 
 def bench_defender(runs: int = 21, steps: int = 32, image_size: int = 64) -> DefenderBenchmark:
@@ -68,7 +79,7 @@ def bench_defender(runs: int = 21, steps: int = 32, image_size: int = 64) -> Def
             prefix_ms.append(1000 * median_seconds(
                 lambda t=t: defender(features[:, :t + 1], states[:, :t + 1], actions[:, :t + 1]), 5))
             _, cache = defender.step(features[:, t], states[:, t], actions[:, t], cache)
-    return DefenderBenchmark(*figures[1], *figures[64], step_ms, prefix_ms)
+    return DefenderBenchmark(*figures[1], *figures[64], step_ms, prefix_ms, runs)
 
 
 def untrained(train_instances: int, test_instances: int, horizon: int) -> tuple:
@@ -113,6 +124,15 @@ class AttackBenchmark:
         costs = "; ".join(f"{kind} {mib:7.0f} MiB {self.seconds_eot[kind]:6.2f} s"
                           for kind, mib in self.peak_mib_eot.items())
         return f"EoT over {self.eot_views} views of {self.eot_scenes} scenes, one gradient: {costs}"
+
+    def report(self) -> list[str]:
+        """What `reinead bench attacks` prints."""
+        return [f"attack benchmark: batch {self.batch}, untrained Rein-EAD",
+                f"  full pipeline, H = {self.horizon}, one gradient: plain {self.peak_mib_plain:7.0f} MiB "
+                f"{self.seconds_plain:6.2f} s; checkpointing {self.peak_mib_checkpointing:7.0f} MiB "
+                f"{self.seconds_checkpointing:6.2f} s",
+                f"  {self.eot_summary()}", "  seconds per iteration (quick preset, H = 4):",
+                *(f"    {name:14s} {seconds:8.3f}" for name, seconds in self.seconds_per_iteration.items())]
 
 
 def _bench_target(batch: int, horizon: int):
@@ -208,6 +228,15 @@ class TrainingBenchmark:
     peak_mib: dict[str, float]
     ead_to_rein_ead_seconds: float
 
+    def report(self) -> list[str]:
+        """What `reinead bench training` prints."""
+        labels = (("rein_ead", "Rein-EAD online round (PPO)"), ("ead", "EAD step (through the camera)"))
+        return [f"training benchmark: batch {self.batch}, H = {self.horizon}, median of {self.runs} steps, "
+                "untrained networks, each in its own process",
+                *(f"  {label:32s} {self.seconds_per_step[kind]:7.2f} s  peak {self.peak_mib[kind]:7.0f} MiB"
+                  for kind, label in labels),
+                f"  EAD / Rein-EAD seconds: {self.ead_to_rein_ead_seconds:.2f}"]
+
 
 def training_step(kind: str, batch: int, horizon: int, runs: int) -> tuple[float, float]:
     """Peak MiB above the start and median seconds of one step of `kind` ("rein_ead": an online
@@ -255,6 +284,14 @@ class ScaleBenchmark:
     horizon: int
     episodes_per_second: dict[int, float]
     speedup: float
+
+    def report(self) -> list[str]:
+        """What `reinead bench scale` prints."""
+        return [f"scale benchmark: offline phase, {self.iterations} iterations of {self.batch} episodes, "
+                f"H = {self.horizon}, gloo on this machine's CPU cores",
+                *(f"  {size} process{'es' if size > 1 else ''}: {rate:7.1f} episodes per second"
+                  for size, rate in self.episodes_per_second.items()),
+                f"  speed-up with 2 processes: {self.speedup:.2f}"]
 
 
 def _scale_worker(rank: int, size: int, port: int, iterations: int, batch: int, horizon: int, out: str) -> None:

@@ -34,6 +34,21 @@ class RenderBenchmark:
     camera_gradient_seconds_per_batch: float
     camera_gradient_ratio: float
 
+    def report(self) -> list[str]:
+        """What `reinead bench render` prints."""
+        return [f"render benchmark: batch {self.batch}, {self.image_size} x {self.image_size}, "
+                f"median of {self.runs} runs, {self.threads} worker threads",
+                f"  full observation      {self.seconds_per_batch * 1000:8.1f} ms per batch",
+                f"  raw Embree ray cast   {self.raycast_seconds_per_batch * 1000:8.1f} ms per batch (same threads, "
+                "in turn with the renders)",
+                f"  observations/second   {self.observations_per_second:8.0f}",
+                f"  ratio to ray casting  {self.ratio_to_raycast:8.2f}",
+                f"  raw Embree, one process a core  {self.raycast_processes_seconds_per_batch * 1000:8.1f} ms per "
+                f"batch (ratio {self.ratio_to_raycast_processes:.2f})",
+                f"  with the patch's gradient  {self.texture_gradient_seconds_per_batch * 1000:8.1f} ms per batch",
+                f"  and the camera's too       {self.camera_gradient_seconds_per_batch * 1000:8.1f} ms per batch "
+                f"({self.camera_gradient_ratio:.2f} times)"]
+
 
 def _bench_batch(batch: int, image_size: int, seed: int) -> tuple[World, list, np.ndarray, torch.Tensor]:
     """The render benchmark's world, scenes, camera states and patch textures (the same in every
