@@ -75,6 +75,10 @@ def test_bench_render_prints_json_on_the_last_line():
                                                                   / figures["raycast_processes_seconds_per_batch"])
     assert figures["camera_gradient_ratio"] == pytest.approx(figures["camera_gradient_seconds_per_batch"]
                                                              / figures["texture_gradient_seconds_per_batch"])
+    # the render's CPU by thread (Linux): the pool's workers cast and interpolate, the main thread shades
+    shares = [figures[f"cpu_{part}_seconds_per_batch"] for part in ("main", "workers", "other")]
+    assert min(shares) >= 0 and shares[0] + shares[1] > 0
+    assert "CPU per batch: main thread" in result.stdout
 
 
 def test_bench_training_compares_a_ppo_round_with_an_ead_step():

@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import math
+import os
 import statistics
+import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from reinead.bench.timing import interleaved_medians, median_seconds
-from reinead.world.raycast import worker_count, worker_pool
+from reinead.world.raycast import WORKER_PREFIX, worker_count, worker_pool
 from reinead.world.world import World, WorldConfig
 
 
@@ -18,7 +23,9 @@ from reinead.world.world import World, WorldConfig
 class RenderBenchmark:
     """Figures of `bench render`. The ray casting is timed twice: on the renderer's thread pool,
     in turn with the renders, and in one process a core, alone (`raycast_processes`): the most
-    this machine's cores cast, no interpreter or cache shared with a render."""
+    this machine's cores cast, no interpreter or cache shared with a render. A render's CPU is
+    split by thread (`cpu_by_thread`, NaN off Linux): the calling one, the pool's workers, and the
+    others, where torch's OpenMP workers spin after each parallel region (docs/results.md)."""
 
     batch: int
     image_size: int
@@ -33,6 +40,9 @@ class RenderBenchmark:
     texture_gradient_seconds_per_batch: float
     camera_gradient_seconds_per_batch: float
     camera_gradient_ratio: float
+    cpu_main_seconds_per_batch: float
+    cpu_workers_seconds_per_batch: float
+    cpu_other_seconds_per_batch: float
 
     def report(self) -> list[str]:
         """What `reinead bench render` prints."""
@@ -47,7 +57,44 @@ class RenderBenchmark:
                 f"batch (ratio {self.ratio_to_raycast_processes:.2f})",
                 f"  with the patch's gradient  {self.texture_gradient_seconds_per_batch * 1000:8.1f} ms per batch",
                 f"  and the camera's too       {self.camera_gradient_seconds_per_batch * 1000:8.1f} ms per batch "
-                f"({self.camera_gradient_ratio:.2f} times)"]
+                f"({self.camera_gradient_ratio:.2f} times)",
+                f"  CPU per batch: main thread {self.cpu_main_seconds_per_batch * 1000:.1f} ms, render workers "
+                f"{self.cpu_workers_seconds_per_batch * 1000:.1f}, other threads "
+                f"{self.cpu_other_seconds_per_batch * 1000:.1f} (torch's OpenMP workers among them)"]
+
+
+def thread_cpu_seconds() -> dict[int, float] | None:
+    """CPU seconds (user and system) each thread of this process has spent, by native thread id,
+    from Linux's /proc; None where there is none."""
+    tasks = Path("/proc/self/task")
+    if not tasks.is_dir():
+        return None
+    tick, spent = os.sysconf("SC_CLK_TCK"), {}
+    for task in tasks.iterdir():
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:  # the thread ended meanwhile
+            continue
+        spent[int(task.name)] = (int(fields[11]) + int(fields[12])) / tick
+    return spent
+
+
+def cpu_by_thread(work: Callable[[], object], runs: int) -> tuple[float, float, float]:
+    """CPU seconds a call of `work` spends on the calling thread, on the render pool's workers and on
+    every other thread of the process, over `runs` calls (the clock ticks in hundredths of a second,
+    so enough calls to make that small); NaN each where /proc is missing."""
+    before = thread_cpu_seconds()
+    for _ in range(runs):
+        work()
+    after = thread_cpu_seconds()
+    if before is None or after is None:
+        return math.nan, math.nan, math.nan
+    spent = {thread: seconds - before.get(thread, 0.0) for thread, seconds in after.items()}
+    main = threading.get_native_id()
+    workers = {t.native_id for t in threading.enumerate() if t.name.startswith(WORKER_PREFIX)}
+    shares = (spent.get(main, 0.0), sum(spent.get(t, 0.0) for t in workers),
+              sum(s for t, s in spent.items() if t != main and t not in workers))
+    return shares[0] / runs, shares[1] / runs, shares[2] / runs
 
 
 def _bench_batch(batch: int, image_size: int, seed: int) -> tuple[World, list, np.ndarray, torch.Tensor]:
@@ -101,6 +148,10 @@ def raycast_in_processes(batch: int, image_size: int, seed: int, runs: int) -> f
     return statistics.median(max(round_times) for round_times in zip(*times, strict=True))
 
 
+CPU_RUNS = 30
+"""Renders over which `bench render` splits the CPU by thread (0.3 to 0.5 ms a batch of resolution)."""
+
+
 def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int = 0) -> RenderBenchmark:
     """Observations per second of full renders (rays, Embree, interpolation, textures, patch)
     against raw Embree ray casting of the same rays, on the same thread pool (timed in turn with
@@ -125,4 +176,4 @@ def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int
     processes = raycast_in_processes(batch, image_size, seed, runs)
     texture, camera = (median_seconds(lambda camera=camera: backward(camera), runs) for camera in (False, True))
     return RenderBenchmark(batch, image_size, runs, worker_count(), full, raw, batch / full, full / raw, processes,
-                           full / processes, texture, camera, camera / texture)
+                           full / processes, texture, camera, camera / texture, *cpu_by_thread(render, CPU_RUNS))

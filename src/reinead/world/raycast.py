@@ -177,7 +177,11 @@ def worker_count() -> int:
     return max(1, (os.cpu_count() or 1) // int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
 
 
+WORKER_PREFIX = "reinead-render"
+"""The names of the pool's threads begin with it (`bench render` counts their CPU)."""
+
+
 @cache
 def worker_pool() -> ThreadPoolExecutor:
     """The process-wide pool the renderer spreads its per-scene work over."""
-    return ThreadPoolExecutor(max_workers=worker_count(), thread_name_prefix="reinead-render")
+    return ThreadPoolExecutor(max_workers=worker_count(), thread_name_prefix=WORKER_PREFIX)
