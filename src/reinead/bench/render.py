@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import statistics
 import threading
@@ -24,7 +23,7 @@ class RenderBenchmark:
     """Figures of `bench render`. The ray casting is timed twice: on the renderer's thread pool,
     in turn with the renders, and in one process a core, alone (`raycast_processes`): the most
     this machine's cores cast, no interpreter or cache shared with a render. A render's CPU is
-    split by thread (`cpu_by_thread`, NaN off Linux): the calling one, the pool's workers, and the
+    split by thread (`cpu_by_thread`, None off Linux): the calling one, the pool's workers, and the
     others, where torch's OpenMP workers spin after each parallel region (docs/results.md)."""
 
     batch: int
@@ -40,12 +39,14 @@ class RenderBenchmark:
     texture_gradient_seconds_per_batch: float
     camera_gradient_seconds_per_batch: float
     camera_gradient_ratio: float
-    cpu_main_seconds_per_batch: float
-    cpu_workers_seconds_per_batch: float
-    cpu_other_seconds_per_batch: float
+    cpu_main_seconds_per_batch: float | None
+    cpu_workers_seconds_per_batch: float | None
+    cpu_other_seconds_per_batch: float | None
 
     def report(self) -> list[str]:
         """What `reinead bench render` prints."""
+        cpu = [self.cpu_main_seconds_per_batch, self.cpu_workers_seconds_per_batch, self.cpu_other_seconds_per_batch]
+        main, workers, other = ("n/a" if value is None else f"{value * 1000:.1f}" for value in cpu)
         return [f"render benchmark: batch {self.batch}, {self.image_size} x {self.image_size}, "
                 f"median of {self.runs} runs, {self.threads} worker threads",
                 f"  full observation      {self.seconds_per_batch * 1000:8.1f} ms per batch",
@@ -58,9 +59,8 @@ class RenderBenchmark:
                 f"  with the patch's gradient  {self.texture_gradient_seconds_per_batch * 1000:8.1f} ms per batch",
                 f"  and the camera's too       {self.camera_gradient_seconds_per_batch * 1000:8.1f} ms per batch "
                 f"({self.camera_gradient_ratio:.2f} times)",
-                f"  CPU per batch: main thread {self.cpu_main_seconds_per_batch * 1000:.1f} ms, render workers "
-                f"{self.cpu_workers_seconds_per_batch * 1000:.1f}, other threads "
-                f"{self.cpu_other_seconds_per_batch * 1000:.1f} (torch's OpenMP workers among them)"]
+                f"  CPU per batch: main thread {main} ms, render workers {workers}, other threads {other} "
+                "(torch's OpenMP workers among them)"]
 
 
 def thread_cpu_seconds() -> dict[int, float] | None:
@@ -79,16 +79,16 @@ def thread_cpu_seconds() -> dict[int, float] | None:
     return spent
 
 
-def cpu_by_thread(work: Callable[[], object], runs: int) -> tuple[float, float, float]:
+def cpu_by_thread(work: Callable[[], object], runs: int) -> tuple[float | None, float | None, float | None]:
     """CPU seconds a call of `work` spends on the calling thread, on the render pool's workers and on
     every other thread of the process, over `runs` calls (the clock ticks in hundredths of a second,
-    so enough calls to make that small); NaN each where /proc is missing."""
+    so enough calls to make that small); None each where /proc is missing."""
     before = thread_cpu_seconds()
     for _ in range(runs):
         work()
     after = thread_cpu_seconds()
     if before is None or after is None:
-        return math.nan, math.nan, math.nan
+        return None, None, None
     spent = {thread: seconds - before.get(thread, 0.0) for thread, seconds in after.items()}
     main = threading.get_native_id()
     workers = {t.native_id for t in threading.enumerate() if t.name.startswith(WORKER_PREFIX)}
@@ -149,7 +149,7 @@ def raycast_in_processes(batch: int, image_size: int, seed: int, runs: int) -> f
 
 
 CPU_RUNS = 30
-"""Renders over which `bench render` splits the CPU by thread (0.3 to 0.5 ms a batch of resolution)."""
+"""Renders over which `bench render` splits the CPU by thread (a clock tick, 10 ms, is 0.33 ms a batch)."""
 
 
 def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int = 0) -> RenderBenchmark:
