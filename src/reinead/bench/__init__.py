@@ -10,12 +10,10 @@ from __future__ import annotations
 
 from reinead.errors import ConfigError
 
-BENCHMARKS = ("render", "defender", "attacks", "training", "scale", "memory")
-
 
 def run_benchmark(what: str, batch: int, size: int, runs: int):
-    """The figures of the benchmark `what` (one of `BENCHMARKS`; each has `report()`, its lines), with
-    the batch, image size and number of runs where it takes them."""
+    """The figures of the benchmark `what` (render, defender, attacks, training, scale or memory; each
+    has `report()`, its lines), with the batch, image size and number of runs where it takes them."""
     from reinead.bench.memory import bench_memory
     from reinead.bench.models import bench_attacks, bench_defender, bench_scale, bench_training
     from reinead.bench.render import bench_render
@@ -25,5 +23,5 @@ def run_benchmark(what: str, batch: int, size: int, runs: int):
                   "training": lambda: bench_training(batch=batch, runs=runs), "scale": bench_scale,
                   "memory": bench_memory}
     if what not in benchmarks:
-        raise ConfigError(f"unknown benchmark {what!r}; choose from: {', '.join(BENCHMARKS)}")
+        raise ConfigError(f"unknown benchmark {what!r}; choose from: {', '.join(benchmarks)}")
     return benchmarks[what]()
