@@ -221,6 +221,15 @@ def command_evaluate(args: argparse.Namespace) -> None:
     log(f"evaluate: report written to {folder} ({files}) in {outcome['seconds']['total']:.0f} s")
 
 
+def command_compare(args: argparse.Namespace) -> None:
+    from reinead.eval.paired import compare_reports, load_attack_report
+
+    comparison = compare_reports(load_attack_report(Path(args.a)), load_attack_report(Path(args.b)))
+    print("\n".join(comparison.report()))
+    if args.json:
+        print(json.dumps(asdict(comparison)))
+
+
 def command_bench(args: argparse.Namespace) -> None:
     from reinead.bench import run_benchmark
 
@@ -295,6 +304,13 @@ def build_parser() -> argparse.ArgumentParser:
     attack.add_argument("--out", help="report folder (default reports/attack/ATTACK-DEFENSE)")
     attack.add_argument("--device", default="cpu", help="where the networks run: cpu, cuda, cuda:1, ...")
     attack.set_defaults(run=command_attack)
+
+    compare = commands.add_parser("compare", help="two attack reports on the same scenes, scene by scene, "
+                                  "with the paired sign test")
+    compare.add_argument("a", help="a reinead attack report: its folder or results.json")
+    compare.add_argument("b", help="another report on the same scenes")
+    compare.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
+    compare.set_defaults(run=command_compare)
 
     bench = commands.add_parser("bench", help="benchmarks that print figures")
     bench.add_argument("what", help="what to measure: render, defender, attacks, training, scale or memory")

@@ -1,0 +1,108 @@
+"""Two attack reports on the same scenes, compared scene by scene (`reinead compare`).
+
+Two defenders judged on the same held-out scenes differ by less than their intervals show: the
+Wilson interval of each ASR counts every scene as independent, while most scenes fall the same way
+under both. What tells them apart are the scenes broken under one only; under the hypothesis that
+neither is more robust, each such scene is a fair coin's toss, so their split is judged by the
+exact two-sided sign test (McNemar's exact test). It is how the README's claims that the learned
+policy beats uniform actions "beyond chance" are checked.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from reinead.errors import ConfigError
+from reinead.eval.intervals import wilson_interval
+
+
+def sign_test(only_a: int, only_b: int) -> float:
+    """Two-sided exact p-value of a split of only_a + only_b discordant scenes, each side equally
+    likely under the null: twice the binomial tail of the smaller side, at most 1."""
+    count = only_a + only_b
+    if count == 0:
+        return 1.0
+    tail = sum(math.comb(count, k) for k in range(min(only_a, only_b) + 1)) / 2**count
+    return min(1.0, 2 * tail)
+
+
+def load_attack_report(path: Path) -> dict:
+    """The results.json of a `reinead attack` report (its folder or the file itself)."""
+    file = path / "results.json" if path.is_dir() else path
+    if not file.is_file():
+        raise ConfigError(f"{path} holds no attack report (results.json of reinead attack)")
+    try:
+        report = json.loads(file.read_text())
+    except json.JSONDecodeError as error:
+        raise ConfigError(f"{file} is not JSON: {error}") from error
+    if not isinstance(report, dict) or not isinstance(report.get("scenes"), list):
+        raise ConfigError(f"{file} has no per-scene outcomes ('scenes'): is it a reinead attack report?")
+    return report
+
+
+@dataclass(frozen=True)
+class Side:
+    """One report's figures: its name (attack against defense), ASR among its clean-correct
+    scenes with the 95 % Wilson interval, and its counts."""
+
+    name: str
+    asr: float
+    interval: list[float]
+    broken: int
+    clean_correct: int
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """Two reports on the same scenes: each one's ASR, the scenes broken under both and under each
+    alone (broken: clean-correct and turned wrong), and the sign test's p-value on the latter."""
+
+    scenes: int
+    a: Side
+    b: Side
+    broken_both: int
+    broken_a_only: int
+    broken_b_only: int
+    p_value: float
+
+    def report(self) -> list[str]:
+        """What `reinead compare` prints."""
+        def side(label: str, s: Side) -> str:
+            low, high = (100 * x for x in s.interval)
+            return (f"  {label}: {s.name}: ASR {100 * s.asr:.1f} % [{low:.1f}, {high:.1f}] "
+                    f"({s.broken} of {s.clean_correct} clean-correct)")
+
+        return [f"paired comparison on {self.scenes} scenes", side("A", self.a), side("B", self.b),
+                f"  B minus A: {100 * (self.b.asr - self.a.asr):+.1f} points",
+                f"  broken under both {self.broken_both}, under A only {self.broken_a_only}, "
+                f"under B only {self.broken_b_only}: sign test p = {self.p_value:.3g} (two-sided)"]
+
+
+def _side(report: dict) -> Side:
+    scenes = report["scenes"]
+    clean = sum(bool(s["clean_correct"]) for s in scenes)
+    broken = sum(bool(s["success"]) for s in scenes)
+    name = f"{report.get('attack', '?')} against {report.get('defense', '?')}"
+    return Side(name, broken / clean if clean else 0.0, wilson_interval(broken, clean), broken, clean)
+
+
+def compare_reports(a: dict, b: dict) -> PairedComparison:
+    """Compare two attack reports (`load_attack_report`) that judged the same scenes."""
+    broken = []
+    for report in (a, b):
+        names = [s["scene"] for s in report["scenes"]]
+        if len(set(names)) != len(names):
+            raise ConfigError("an attack report names a scene twice")
+        broken.append({s["scene"]: bool(s["success"]) for s in report["scenes"]})
+    if broken[0].keys() != broken[1].keys():
+        missing = sorted(broken[0].keys() ^ broken[1].keys())
+        raise ConfigError(f"the reports judged different scenes ({len(missing)} in one only, e.g. {missing[0]}): "
+                          "a paired comparison needs the same scenes")
+    pairs = [(broken[0][name], broken[1][name]) for name in broken[0]]
+    only_a = sum(x and not y for x, y in pairs)
+    only_b = sum(y and not x for x, y in pairs)
+    return PairedComparison(len(pairs), _side(a), _side(b), sum(x and y for x, y in pairs), only_a, only_b,
+                            sign_test(only_a, only_b))
