@@ -43,6 +43,8 @@ defender:
   # four adaptive attacks at 200 iterations (the quick benchmark's scenes, docs/results.md, sessions
   # 14 and 15) it was 11.4 and 11.7 points less robust than uniform actions of its own perception
   # model on two training seeds; this policy was 3.4 to 11.8 points more robust on each of four.
+  # On all 180 held-out scenes under USP, four seeds lead uniform actions by 8.7 to 15.1 points
+  # (mean 11.8, docs/results.md, session 24).
   # Measured on classification only: the other tasks keep the paper's policy
   # (`train.run_config.TASK_SETTINGS`).
   # `--set defender.sided=false --set defender.policy_input=belief` is the paper's policy.
