@@ -55,3 +55,6 @@ def test_reinead_compare_prints_and_refuses_other_scenes(tmp_path, capsys):
     assert "judged different scenes" in capsys.readouterr().err
     assert main(["compare", str(a), str(tmp_path / "missing")]) == 2
     assert "holds no attack report" in capsys.readouterr().err
+    (other / "results.json").write_text(json.dumps({"scenes": [{"scene": "scene/0"}]}))
+    assert main(["compare", str(a), str(other)]) == 2
+    assert "every scene needs scene, clean_correct, success" in capsys.readouterr().err

@@ -40,6 +40,9 @@ def load_attack_report(path: Path) -> dict:
         raise ConfigError(f"{file} is not JSON: {error}") from error
     if not isinstance(report, dict) or not isinstance(report.get("scenes"), list):
         raise ConfigError(f"{file} has no per-scene outcomes ('scenes'): is it a reinead attack report?")
+    fields = ("scene", "clean_correct", "success")
+    if not all(isinstance(scene, dict) and all(f in scene for f in fields) for scene in report["scenes"]):
+        raise ConfigError(f"{file}: every scene needs {', '.join(fields)}")
     return report
 
 
