@@ -58,3 +58,6 @@ def test_reinead_compare_prints_and_refuses_other_scenes(tmp_path, capsys):
     (other / "results.json").write_text(json.dumps({"scenes": [{"scene": "scene/0"}]}))
     assert main(["compare", str(a), str(other)]) == 2
     assert "every scene needs scene, clean_correct, success" in capsys.readouterr().err
+    (other / "results.json").write_text(json.dumps(_report("x", outcomes[:2], ["scene/0", "scene/0"])))
+    assert main(["compare", str(a), str(other)]) == 2
+    assert "names a scene twice" in capsys.readouterr().err

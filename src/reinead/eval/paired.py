@@ -43,6 +43,9 @@ def load_attack_report(path: Path) -> dict:
     fields = ("scene", "clean_correct", "success")
     if not all(isinstance(scene, dict) and all(f in scene for f in fields) for scene in report["scenes"]):
         raise ConfigError(f"{file}: every scene needs {', '.join(fields)}")
+    names = [scene["scene"] for scene in report["scenes"]]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{file} names a scene twice")
     return report
 
 
@@ -94,12 +97,7 @@ def _side(report: dict) -> Side:
 
 def compare_reports(a: dict, b: dict) -> PairedComparison:
     """Compare two attack reports (`load_attack_report`) that judged the same scenes."""
-    broken = []
-    for report in (a, b):
-        names = [s["scene"] for s in report["scenes"]]
-        if len(set(names)) != len(names):
-            raise ConfigError("an attack report names a scene twice")
-        broken.append({s["scene"]: bool(s["success"]) for s in report["scenes"]})
+    broken = [{s["scene"]: bool(s["success"]) for s in report["scenes"]} for report in (a, b)]
     if broken[0].keys() != broken[1].keys():
         missing = sorted(broken[0].keys() ^ broken[1].keys())
         raise ConfigError(f"the reports judged different scenes ({len(missing)} in one only, e.g. {missing[0]}): "
