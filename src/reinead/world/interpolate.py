@@ -4,9 +4,10 @@ The renderer's second stage (nvdiffrast's `interpolate`, with the texture lookup
 gradient folded in). For every ray that hit, it reads the hit face's tables (`SceneGeometry`) at
 Embree's barycentrics: the texture coordinates, the vertex colours, Lambert plus ambient light on
 the side the camera sees, and the bilinear lookup of the object's texture (or the surroundings'
-layer), which it draws, shaded, into the scene's slice of the batch's image. What has a gradient
-(the patch's texels, or everything when the camera or the object texture is differentiated) is
-left to torch (`render.shade`), which paints it over.
+layer, and the patch's where no gradient of it is wanted), which it draws, shaded, into the
+scene's slice of the batch's image. What has a gradient (the patch's texels, or everything when
+the camera or the object texture is differentiated) is left to torch (`render.shade`), which
+paints it over.
 
 Why compiled (numba): in numpy these stages were some thirty passes over the batch's hits, each
 allocating its temporary, and took about as long as the ray casting. One loop per scene reads each
@@ -59,14 +60,16 @@ class SceneFragments:
 
 def scene_fragments(geometry: SceneGeometry, hits: Hits, camera: np.ndarray, light: np.ndarray, ambient: float,
                     masks: np.ndarray, texture: np.ndarray | None = None, canvas: np.ndarray | None = None,
-                    background: np.ndarray | None = None, layers: np.ndarray | None = None) -> SceneFragments:
+                    background: np.ndarray | None = None, layers: np.ndarray | None = None,
+                    patch: np.ndarray | None = None) -> SceneFragments:
     """Interpolate and shade a scene's hits, and write its `masks` (3 x N float32: the target's
     coverage, the visible patch's, the target's depth; 0 where they are not). With its object
     `texture` (T x T x 3 float32), also draw the object's hits into `canvas` (3 x N float32, the
     scene's slice of the batch's image), and its surroundings' hits from their texture `layers`
     (L x T x T x 3 float32, when it has surroundings), over `background` (3 float32) where no ray
-    hits; the patch's hits are left as background, for torch to paint, and only they are returned
-    (the drawn ones need nothing more, and the batch's main thread then gathers a few hits, not all).
+    hits; the patch's hits are drawn from its `patch` texels (h x w x 3 float32) when they are given,
+    else left as background, for torch to paint, and only they are returned (the drawn ones need
+    nothing more, and the batch's main thread then gathers a few hits, not all).
 
     A face is lit on the side the camera sees (for a planar triangle one side for all its points),
     so open meshes are lit on both sides; the patch is printed on its front only: where a sticker
@@ -82,14 +85,15 @@ def scene_fragments(geometry: SceneGeometry, hits: Hits, camera: np.ndarray, lig
                               geometry.face_normals, geometry.position_planes, geometry.face_layers,
                               geometry.object_faces, camera, light, ambient, masks, draw,
                               texture if draw else NO_TEXTURE, NO_LAYERS if layers is None else layers,
-                              canvas if draw else NO_IMAGE, background if draw else NO_BACKGROUND)
+                              canvas if draw else NO_IMAGE, background if draw else NO_BACKGROUND,
+                              draw and patch is not None, NO_TEXTURE if patch is None else patch)
     return SceneFragments(*fields)
 
 
 @njit(nogil=True, cache=True)
 def _scene_fragments(face_index, u, v, distance, grid_planes, tint_planes, normals, positions, layers, object_faces,
-                     camera, light, ambient, masks, draw, texture, surroundings, image, background
-                     ):  # pragma: no cover - compiled
+                     camera, light, ambient, masks, draw, texture, surroundings, image, background, draw_patch,
+                     patch_texture):  # pragma: no cover - compiled
     """`scene_fragments`'s loop, its arguments unpacked into arrays for numba: a count of the hits,
     then one pass over the rays."""
     count = 0
@@ -134,18 +138,26 @@ def _scene_fragments(face_index, u, v, distance, grid_planes, tint_planes, norma
         grid[hit, 0], grid[hit, 1], layer[hit] = gx, gy, layers[f]
         if layers[f] < 0:
             masks[0, ray], masks[1, ray], masks[2, ray] = 1.0, np.float32(on_patch), distance[ray]
-        if draw and not on_patch:
-            _draw_texel(texture if layers[f] < 0 else surroundings[layers[f]], gx, gy, shading[hit], image, ray)
+        if draw and (draw_patch or not on_patch):
+            # Each source named apart, not picked into one variable: a view made in the loop costs
+            # numba a reference count a hit.
+            if on_patch:
+                _draw_texel(patch_texture, 0, gx, gy, shading, hit, image, ray)
+            elif layers[f] < 0:
+                _draw_texel(texture, 0, gx, gy, shading, hit, image, ray)
+            else:
+                _draw_texel(surroundings, layers[f], gx, gy, shading, hit, image, ray)
             continue  # drawn: its slot is the next hit's
         hit += 1
     return pixel[:hit], face[:hit], facing[:hit], grid[:hit], patch[:hit], layer[:hit], shading[:hit]
 
 
 @njit(nogil=True, cache=True)
-def _draw_texel(texture, gx, gy, shading, image, ray):  # pragma: no cover - compiled
-    """image[:, ray] = the bilinear lookup at (gx, gy) times the shading, in `sample_bilinear`'s
-    float32 arithmetic (grid_sample, border padding, align_corners=False)."""
-    height, width = texture.shape[0], texture.shape[1]
+def _draw_texel(textures, which, gx, gy, shading, hit, image, ray):  # pragma: no cover - compiled
+    """image[:, ray] = the bilinear lookup at (gx, gy) of texture `which` of `textures` (H x W x 3,
+    or K x H x W x 3) times the hit's `shading`, in `sample_bilinear`'s float32 arithmetic
+    (grid_sample, border padding, align_corners=False)."""
+    height, width = textures.shape[-3], textures.shape[-2]
     one, two = np.float32(1.0), np.float32(2.0)
     x = min(max(((gx + one) * np.float32(width) - one) / two, np.float32(0.0)), np.float32(width - 1))
     y = min(max(((gy + one) * np.float32(height) - one) / two, np.float32(0.0)), np.float32(height - 1))
@@ -153,8 +165,13 @@ def _draw_texel(texture, gx, gy, shading, image, ray):  # pragma: no cover - com
     wx, wy = x - x0, y - y0
     left, top = int(x0), int(y0)
     right, bottom = min(left + 1, width - 1), min(top + 1, height - 1)
-    weights = ((one - wx) * (one - wy), wx * (one - wy), (one - wx) * wy, wx * wy)
+    w00, w01, w10, w11 = (one - wx) * (one - wy), wx * (one - wy), (one - wx) * wy, wx * wy
+    gray = shading.shape[1] == 1
     for c in range(3):
-        color = (texture[top, left, c] * weights[0] + texture[top, right, c] * weights[1]
-                 + texture[bottom, left, c] * weights[2] + texture[bottom, right, c] * weights[3])
-        image[c, ray] = color * shading[0 if shading.shape[0] == 1 else c]
+        if textures.ndim == 3:
+            color = (textures[top, left, c] * w00 + textures[top, right, c] * w01
+                     + textures[bottom, left, c] * w10 + textures[bottom, right, c] * w11)
+        else:
+            color = (textures[which, top, left, c] * w00 + textures[which, top, right, c] * w01
+                     + textures[which, bottom, left, c] * w10 + textures[which, bottom, right, c] * w11)
+        image[c, ray] = color * shading[hit, 0 if gray else c]

@@ -3,8 +3,9 @@
 The split is nvdiffrast's. Visibility is found by Embree (`raycast`), which is exact and fast
 on the CPU but has no gradient; interpolation of the hit triangles' tables, their shading and the
 object texture's lookups are a compiled loop per scene (`interpolate`), run with the ray casting
-on the worker threads, over only the samples that hit something. Only the last stages run in
-torch, where the gradient is needed: bilinear texture lookup of the patch textures (and of the
+on the worker threads, over only the samples that hit something; so are the patch's lookups when
+no gradient of the patch is wanted (an observation). Only the last stages run in torch, where the
+gradient is needed: bilinear texture lookup of the patch textures (and of the
 surroundings' layers; of everything when the object texture or the camera is differentiated:
 `sample_bilinear`, grid_sample's arithmetic on the hit samples only), shading, painting over the
 objects' drawn hits and the background, and the supersampling average. So the image is
@@ -36,7 +37,7 @@ from reinead.errors import ConfigError
 from reinead.world.camera import Camera, pixel_directions
 from reinead.world.follow import HitTables, follow_camera
 from reinead.world.interpolate import SceneFragments, scene_fragments
-from reinead.world.raycast import worker_pool
+from reinead.world.raycast import worker_count, worker_pool
 from reinead.world.scene import Scene, corner_planes
 
 
@@ -116,31 +117,44 @@ class RenderOutput:
     depth: torch.Tensor
 
 
-def cast_rays(scenes: Sequence[Scene], directions: np.ndarray, cameras: np.ndarray, lights: np.ndarray,
-              settings: RenderSettings, masks: np.ndarray, canvas: np.ndarray | None) -> list[SceneFragments]:
-    """Every scene's hits, interpolated and shaded, and their 3 x B x N `masks`: one task per scene
-    on the worker threads, Embree's ray casting then the compiled `interpolate` stage, neither of
-    which holds the GIL. With a `canvas` (B x 3 x N float32), each scene also draws its object's and
-    its surroundings' hits there.
+def cast_rays(scenes: Sequence[Scene], local: np.ndarray, rotations: np.ndarray, cameras: np.ndarray,
+              lights: np.ndarray, settings: RenderSettings, masks: np.ndarray, canvas: np.ndarray | None,
+              patches: np.ndarray | None = None) -> list[SceneFragments]:
+    """Every scene's hits, interpolated and shaded, and their 3 x B x N `masks`, on the worker
+    threads: one task a worker, each taking every k-th scene (a task a scene cost a sixth of the
+    casting in the pool's hand-overs), which turns the camera's rays into the world, casts them
+    with Embree and runs the compiled `interpolate` stage, none of which holds the GIL. With a
+    `canvas` (B x 3 x N float32), each scene also draws its object's and its surroundings' hits
+    there, and its patch's from `patches` (1 or B x h x w x 3 float32 texels) when they are given.
 
     Args:
-        directions: B x N x 3 float32 the rays' directions in the world; cameras, lights: B x 3
-            float64 the camera positions and the world directions towards the light.
+        local: N x 3 float32 the rays' directions in the camera's frame; rotations: B x 3 x 3
+            float64 the camera-to-world rotations; cameras, lights: B x 3 float64 the camera
+            positions and the world directions towards the light.
     """
     background = np.asarray(settings.background, np.float32)
+    turns = rotations.transpose(0, 2, 1).astype(np.float32)
 
     def cast(row: int) -> SceneFragments:
-        origins = np.broadcast_to(cameras[row].astype(np.float32), directions[row].shape)
+        directions = np.matmul(local, turns[row])
+        origins = np.broadcast_to(cameras[row].astype(np.float32), directions.shape)
         geometry = scenes[row].geometry
-        hits = geometry.caster.cast(origins, directions[row])
+        hits = geometry.caster.cast(origins, directions)
         if canvas is None:
             return scene_fragments(geometry, hits, cameras[row], lights[row], settings.ambient, masks[:, row])
         around = scenes[row].surroundings
         return scene_fragments(geometry, hits, cameras[row], lights[row], settings.ambient, masks[:, row],
                                scenes[row].texture.numpy(), canvas[row], background,
-                               None if around is None else around.textures)
+                               None if around is None else around.textures,
+                               None if patches is None else patches[0 if len(patches) == 1 else row])
 
-    return list(worker_pool().map(cast, range(len(scenes))))
+    workers = min(worker_count(), len(scenes))
+    shares = worker_pool().map(lambda first: [cast(row) for row in range(first, len(scenes), workers)],
+                               range(workers))
+    pieces: list[SceneFragments] = [None] * len(scenes)  # type: ignore[list-item]
+    for first, share in enumerate(shares):
+        pieces[first::workers] = share
+    return pieces
 
 
 def hit_tables(scenes: Sequence[Scene], pieces: Sequence[SceneFragments]) -> HitTables:
@@ -159,7 +173,7 @@ def hit_tables(scenes: Sequence[Scene], pieces: Sequence[SceneFragments]) -> Hit
 
 
 def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, settings: RenderSettings,
-              tables: bool = False, canvas: np.ndarray | None = None) -> Fragments:
+              tables: bool = False, canvas: np.ndarray | None = None, patches: np.ndarray | None = None) -> Fragments:
     """Cast one ray per sample for every scene and interpolate what it hits (the stages without
     gradient); with `tables`, keep what `follow_camera` needs; with a `canvas` (B x 3 x N float32),
     draw the objects' and the surroundings' hits there from their own textures, over the
@@ -167,11 +181,10 @@ def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, setti
     local = pixel_directions(camera, camera.image_size * settings.supersample)
     rotations = np.stack([camera.rotation(yaw, pitch) for yaw, pitch in states])
     cameras = -camera.distance * rotations[:, :, 2]  # Camera.position of each state
-    directions = np.matmul(local[None], rotations.transpose(0, 2, 1).astype(np.float32))
     light = np.asarray(settings.light, dtype=np.float64)
     lights = rotations @ (light / np.linalg.norm(light))
     masks = np.empty((3, len(scenes), len(local)), np.float32)
-    pieces = cast_rays(scenes, directions, cameras, lights, settings, masks, canvas)
+    pieces = cast_rays(scenes, local, rotations, cameras, lights, settings, masks, canvas, patches)
     samples = len(local)
     index = np.concatenate([p.pixel + row * samples for row, p in enumerate(pieces)])
     scene = np.repeat(np.arange(len(scenes)), [len(p.pixel) for p in pieces])
@@ -213,6 +226,15 @@ def _textures_for(textures: torch.Tensor, batch: int, name: str) -> tuple[torch.
     if textures.dim() == 4 and textures.shape[0] == batch and textures.shape[1] == 3:
         return textures.permute(0, 2, 3, 1), torch.arange(batch)
     raise ConfigError(f"{name} must be 3 x h x w or {batch} x 3 x h x w, got {tuple(textures.shape)}")
+
+
+def constant_texels(textures: torch.Tensor | None, batch: int) -> np.ndarray | None:
+    """1 or B x h x w x 3 float32 texels of patch textures for the compiled stage to draw, where
+    no gradient of them is wanted; None where one is (or there are none)."""
+    if textures is None or (torch.is_grad_enabled() and textures.requires_grad):
+        return None
+    texels, _ = _textures_for(textures, batch, "patch textures")
+    return np.ascontiguousarray(texels.detach().cpu().numpy())  # numpy's copy: no OpenMP region
 
 
 def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tensor] | None,
@@ -317,7 +339,9 @@ class Renderer:
         if len(states) != len(scenes):
             raise ConfigError(f"got {len(scenes)} scenes but {len(states)} states")
         # The objects' and surroundings' lookups need no gradient: rasterize draws them on a canvas,
-        # shade paints the patch over them.
+        # shade paints the patch over them; and the patch too where no gradient of it is wanted, so
+        # that an observation's render runs no torch operation that would wake torch's OpenMP
+        # workers (they would spin through the next render's ray casting: docs/results.md).
         draw = object_textures is None and not camera_gradient
         side = self.camera.image_size * self.settings.supersample
         canvas = np.empty((len(scenes), 3, side * side), np.float32) if draw else None
@@ -328,7 +352,8 @@ class Renderer:
         else:
             textures, texture_of = _textures_for(object_textures, len(scenes), "object textures")
             textures = (textures, torch.zeros(len(scenes), dtype=torch.long) if texture_of is None else texture_of)
-        fragments = rasterize(scenes, states, self.camera, self.settings, camera_gradient, canvas)
+        patches = constant_texels(patch_textures, len(scenes)) if draw else None
+        fragments = rasterize(scenes, states, self.camera, self.settings, camera_gradient, canvas, patches)
         followed = (follow_camera(fragments, tensor.reshape(-1, 2).cpu(), self.camera, self.settings)
                     if camera_gradient else None)
         surroundings = None if draw else surroundings_textures(scenes)

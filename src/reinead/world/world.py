@@ -108,10 +108,13 @@ def check_texture_values(textures: torch.Tensor, name: str) -> None:
     if not isinstance(textures, torch.Tensor) or not textures.is_floating_point():
         raise ConfigError(f"{name} must be a float tensor, got {type(textures).__name__}"
                           + (f" of {textures.dtype}" if isinstance(textures, torch.Tensor) else ""))
-    with torch.no_grad():
-        if not torch.isfinite(textures).all():
-            raise ConfigError(f"{name} hold NaN or infinite values")
-        low, high = float(textures.min()), float(textures.max())
+    # In numpy, whose reductions run on this thread: torch's would wake its OpenMP workers, which
+    # then spin through the render's ray casting (docs/results.md, session 23). NaN propagates
+    # through min and max, and so does an infinity.
+    values = textures.detach().cpu().numpy()
+    low, high = float(values.min()), float(values.max())
+    if not np.isfinite([low, high]).all():
+        raise ConfigError(f"{name} hold NaN or infinite values")
     if low < 0 or high > 1:
         raise ConfigError(f"{name} must lie in [0, 1], got values in [{low:.3g}, {high:.3g}]")
 
