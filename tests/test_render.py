@@ -368,3 +368,15 @@ def test_the_camera_gradient_is_the_same_run_to_run(small_world):
         torch.set_num_threads(threads)
     assert gradients[0].abs().max() > 0
     assert all(torch.equal(gradient, gradients[0]) for gradient in gradients)
+
+
+@pytest.mark.parametrize("count", [1, 2, 7])
+def test_map_shares_gives_every_result_in_order_from_the_pool(count):
+    # One task a worker, each taking every k-th index: the results must come back in index order.
+    import threading
+
+    from reinead.world.raycast import WORKER_PREFIX, map_shares
+
+    results = map_shares(lambda index: (index * index, threading.current_thread().name), count)
+    assert [square for square, _ in results] == [index * index for index in range(count)]
+    assert all(name.startswith(WORKER_PREFIX) for _, name in results)

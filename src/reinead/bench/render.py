@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from reinead.bench.timing import interleaved_medians, median_seconds
-from reinead.world.raycast import WORKER_PREFIX, worker_count, worker_pool
+from reinead.world.raycast import WORKER_PREFIX, map_shares, worker_count
 from reinead.world.world import World, WorldConfig
 
 
@@ -164,8 +164,8 @@ def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int
         with torch.no_grad():
             world.render(scenes, states, textures)
 
-    def raycast() -> None:
-        list(worker_pool().map(lambda i: scenes[i].geometry.caster.cast(origins[i], directions[i]), range(batch)))
+    def raycast() -> None:  # shared out over the pool as the renderer shares its scenes
+        map_shares(lambda i: scenes[i].geometry.caster.cast(origins[i], directions[i]), batch)
 
     def backward(camera: bool) -> None:
         patches = textures.clone().requires_grad_(True)

@@ -3,8 +3,8 @@
 Embree finds, for every ray, the first triangle it hits and the barycentric coordinates of the
 hit. Its C API is called directly: scenes are built through ctypes, and rays are traced by a
 compiled loop (numba) that calls `rtcIntersect1` without holding the GIL. The renderer casts the
-rays of a batch's scenes on a small thread pool, one task per scene (followed by that scene's
-compiled `interpolate` stage), so the cores work together. The library is the one the embreex
+rays of a batch's scenes on a small thread pool, each scene followed by its compiled `interpolate`
+stage, one task a thread (`map_shares`), so the cores work together. The library is the one the embreex
 wheel ships (a system `libembree4` otherwise). embreex's own Python loop held the GIL for part of
 every cast: on the 2-core development machine its two threads cast a batch in 16 ms where one
 process a core takes 8.5; this loop takes about 9 on the two threads, with the same hits to the
@@ -18,14 +18,18 @@ import ctypes.util
 import importlib.metadata
 import os
 import weakref
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cache
+from typing import TypeVar
 
 import numpy as np
 from numba import njit
 
 from reinead.errors import ConfigError
+
+Result = TypeVar("Result")
 
 # Embree 4's constants (rtcore_common.h, rtcore_buffer.h, rtcore_geometry.h, rtcore_scene.h).
 SCENE_FLAG_ROBUST = 1 << 2  # as embreex builds its scenes: rays through shared edges do not slip through
@@ -185,3 +189,15 @@ WORKER_PREFIX = "reinead-render"
 def worker_pool() -> ThreadPoolExecutor:
     """The process-wide pool the renderer spreads its per-scene work over."""
     return ThreadPoolExecutor(max_workers=worker_count(), thread_name_prefix=WORKER_PREFIX)
+
+
+def map_shares(work: Callable[[int], Result], count: int) -> list[Result]:
+    """[work(0), ..., work(count - 1)], computed on the worker pool in one task a worker, each
+    taking every k-th index: a task an index (a scene of a render) cost a sixth of a batch's ray
+    casting in the pool's hand-overs (64 scenes: 8.4 ms against 6.9 on 2 cores, session 25)."""
+    workers = min(worker_count(), count)
+    shares = worker_pool().map(lambda first: [work(index) for index in range(first, count, workers)], range(workers))
+    results: list[Result] = [None] * count  # type: ignore[list-item]
+    for first, share in enumerate(shares):
+        results[first::workers] = share
+    return results

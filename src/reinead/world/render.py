@@ -37,7 +37,7 @@ from reinead.errors import ConfigError
 from reinead.world.camera import Camera, pixel_directions
 from reinead.world.follow import HitTables, follow_camera
 from reinead.world.interpolate import SceneFragments, scene_fragments
-from reinead.world.raycast import worker_count, worker_pool
+from reinead.world.raycast import map_shares
 from reinead.world.scene import Scene, corner_planes
 
 
@@ -121,9 +121,8 @@ def cast_rays(scenes: Sequence[Scene], local: np.ndarray, rotations: np.ndarray,
               lights: np.ndarray, settings: RenderSettings, masks: np.ndarray, canvas: np.ndarray | None,
               patches: np.ndarray | None = None) -> list[SceneFragments]:
     """Every scene's hits, interpolated and shaded, and their 3 x B x N `masks`, on the worker
-    threads: one task a worker, each taking every k-th scene (a task a scene cost a sixth of the
-    casting in the pool's hand-overs), which turns the camera's rays into the world, casts them
-    with Embree and runs the compiled `interpolate` stage, none of which holds the GIL. With a
+    threads (`map_shares`): for each scene, the camera's rays turned into the world, Embree's ray
+    casting and the compiled `interpolate` stage, none of which holds the GIL. With a
     `canvas` (B x 3 x N float32), each scene also draws its object's and its surroundings' hits
     there, and its patch's from `patches` (1 or B x h x w x 3 float32 texels) when they are given.
 
@@ -148,13 +147,7 @@ def cast_rays(scenes: Sequence[Scene], local: np.ndarray, rotations: np.ndarray,
                                None if around is None else around.textures,
                                None if patches is None else patches[0 if len(patches) == 1 else row])
 
-    workers = min(worker_count(), len(scenes))
-    shares = worker_pool().map(lambda first: [cast(row) for row in range(first, len(scenes), workers)],
-                               range(workers))
-    pieces: list[SceneFragments] = [None] * len(scenes)  # type: ignore[list-item]
-    for first, share in enumerate(shares):
-        pieces[first::workers] = share
-    return pieces
+    return map_shares(cast, len(scenes))
 
 
 def hit_tables(scenes: Sequence[Scene], pieces: Sequence[SceneFragments]) -> HitTables:
