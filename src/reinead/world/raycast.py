@@ -17,6 +17,7 @@ import ctypes
 import ctypes.util
 import importlib.metadata
 import os
+import queue
 import weakref
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -193,11 +194,21 @@ def worker_pool() -> ThreadPoolExecutor:
 
 def map_shares(work: Callable[[int], Result], count: int) -> list[Result]:
     """[work(0), ..., work(count - 1)], computed on the worker pool in one task a worker, each
-    taking every k-th index: a task an index (a scene of a render) cost a sixth of a batch's ray
-    casting in the pool's hand-overs (64 scenes: 8.4 ms against 6.9 on 2 cores, session 25)."""
-    workers = min(worker_count(), count)
-    shares = worker_pool().map(lambda first: [work(index) for index in range(first, count, workers)], range(workers))
+    taking the next index left until none is: a task an index (a scene of a render) cost a sixth
+    of a batch's ray casting in the pool's hand-overs (64 scenes: 8.4 ms against 6.9 on 2 cores,
+    session 25), and a fixed share each left one worker idle while the other finished."""
+    indices: queue.SimpleQueue[int] = queue.SimpleQueue()
+    for index in range(count):
+        indices.put(index)
     results: list[Result] = [None] * count  # type: ignore[list-item]
-    for first, share in enumerate(shares):
-        results[first::workers] = share
+
+    def drain(_: int) -> None:
+        while True:
+            try:
+                index = indices.get_nowait()
+            except queue.Empty:
+                return
+            results[index] = work(index)
+
+    list(worker_pool().map(drain, range(min(worker_count(), count))))
     return results

@@ -166,7 +166,8 @@ def hit_tables(scenes: Sequence[Scene], pieces: Sequence[SceneFragments]) -> Hit
 
 
 def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, settings: RenderSettings,
-              tables: bool = False, canvas: np.ndarray | None = None, patches: np.ndarray | None = None) -> Fragments:
+              tables: bool = False, canvas: np.ndarray | None = None, patches: np.ndarray | None = None,
+              masks: np.ndarray | None = None) -> Fragments:
     """Cast one ray per sample for every scene and interpolate what it hits (the stages without
     gradient); with `tables`, keep what `follow_camera` needs; with a `canvas` (B x 3 x N float32),
     draw the objects' and the surroundings' hits there from their own textures, over the
@@ -177,7 +178,7 @@ def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, setti
     cameras = -camera.distance * rotations[:, :, 2]  # Camera.position of each state
     light = np.asarray(settings.light, dtype=np.float64)
     lights = rotations @ (light / np.linalg.norm(light))
-    masks = np.empty((3, len(scenes), len(local)), np.float32)
+    masks = np.empty((3, len(scenes), len(local)), np.float32) if masks is None else masks
     pieces = cast_rays(scenes, local, rotations, cameras, lights, settings, masks, canvas, patches)
     samples = len(local)
     index = np.concatenate([p.pixel + row * samples for row, p in enumerate(pieces)])
@@ -338,7 +339,9 @@ class Renderer:
         # workers (they would spin through the next render's ray casting: docs/results.md).
         draw = object_textures is None and not camera_gradient
         side = self.camera.image_size * self.settings.supersample
-        canvas = np.empty((len(scenes), 3, side * side), np.float32) if draw else None
+        frame = np.empty((6 if draw else 3) * len(scenes) * side * side, np.float32)
+        canvas = frame[3 * len(scenes) * side * side:].reshape(len(scenes), 3, side * side) if draw else None
+        masks = frame[:3 * len(scenes) * side * side].reshape(3, len(scenes), side * side)
         if draw:
             textures = None
         elif object_textures is None:
@@ -347,7 +350,7 @@ class Renderer:
             textures, texture_of = _textures_for(object_textures, len(scenes), "object textures")
             textures = (textures, torch.zeros(len(scenes), dtype=torch.long) if texture_of is None else texture_of)
         patches = constant_texels(patch_textures, len(scenes)) if draw else None
-        fragments = rasterize(scenes, states, self.camera, self.settings, camera_gradient, canvas, patches)
+        fragments = rasterize(scenes, states, self.camera, self.settings, camera_gradient, canvas, patches, masks)
         followed = (follow_camera(fragments, tensor.reshape(-1, 2).cpu(), self.camera, self.settings)
                     if camera_gradient else None)
         surroundings = None if draw else surroundings_textures(scenes)
