@@ -338,10 +338,13 @@ class Renderer:
         # that an observation's render runs no torch operation that would wake torch's OpenMP
         # workers (they would spin through the next render's ray casting: docs/results.md).
         draw = object_textures is None and not camera_gradient
-        side = self.camera.image_size * self.settings.supersample
-        frame = np.empty((6 if draw else 3) * len(scenes) * side * side, np.float32)
-        canvas = frame[3 * len(scenes) * side * side:].reshape(len(scenes), 3, side * side) if draw else None
-        masks = frame[:3 * len(scenes) * side * side].reshape(3, len(scenes), side * side)
+        # The masks and the canvas in one buffer: the allocator keeps one of its size for the next
+        # render where two of half of it went back to the system, to be faulted in page by page
+        # again (64 views: 1,500 faults a render; session 25).
+        batch, samples = len(scenes), (self.camera.image_size * self.settings.supersample) ** 2
+        frame = np.empty((6 if draw else 3) * batch * samples, np.float32)
+        masks = frame[:3 * batch * samples].reshape(3, batch, samples)
+        canvas = frame[3 * batch * samples:].reshape(batch, 3, samples) if draw else None
         if draw:
             textures = None
         elif object_textures is None:
