@@ -224,12 +224,12 @@ def _textures_for(textures: torch.Tensor, batch: int, name: str) -> tuple[torch.
 
 
 def constant_texels(textures: torch.Tensor | None, batch: int) -> np.ndarray | None:
-    """1 or B x h x w x 3 float32 texels of patch textures for the compiled stage to draw, where
-    no gradient of them is wanted; None where one is (or there are none)."""
+    """1 or B x h x w x 3 float32 texels of patch textures (a view of them) for the compiled stage
+    to draw, where no gradient of them is wanted; None where one is (or there are none)."""
     if textures is None or (torch.is_grad_enabled() and textures.requires_grad):
         return None
     texels, _ = _textures_for(textures, batch, "patch textures")
-    return np.ascontiguousarray(texels.detach().cpu().numpy())  # numpy's copy: no OpenMP region
+    return texels.detach().cpu().numpy()  # a view, channels last by its strides: no copy
 
 
 def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tensor] | None,
