@@ -370,6 +370,34 @@ def test_the_camera_gradient_is_the_same_run_to_run(small_world):
     assert all(torch.equal(gradient, gradients[0]) for gradient in gradients)
 
 
+def test_rays_turned_as_they_are_cast_hit_what_the_turned_rays_hit(small_world):
+    """`cast(origins, local, turn)` turns the camera's rays into the world inside the tracing loop:
+    the hits are those of the rays turned beforehand in float64, up to float32 rounding (a ray
+    through a triangle's edge may pick its neighbour, hence the share), and to the bit for a turn
+    that rounds nothing (a permutation of the axes)."""
+    from reinead.world.camera import pixel_directions
+
+    scene = small_world.scene("train", 0)
+    local = pixel_directions(small_world.camera, small_world.camera.image_size)
+    for yaw, pitch in [(0.0, 0.0), (35.0, 20.0), (-80.0, 60.0)]:
+        rotation = small_world.camera.rotation(yaw, pitch)
+        origins = np.broadcast_to((-small_world.camera.distance * rotation[:, 2]).astype(np.float32), local.shape)
+        turned = scene.geometry.caster.cast(origins, local, rotation.T.astype(np.float32))
+        reference = scene.geometry.caster.cast(origins, (local.astype(np.float64) @ rotation.T).astype(np.float32))
+        assert (turned.face_index >= 0).sum() > 100
+        assert (turned.face_index == reference.face_index).mean() > 0.995
+        same = (turned.face_index == reference.face_index) & (turned.face_index >= 0)
+        assert np.allclose(turned.distance[same], reference.distance[same], atol=1e-5)
+    swap = np.array([[0, 1, 0], [1, 0, 0], [0, 0, 1]], np.float32)  # x <-> y: no rounding
+    origins = np.broadcast_to(np.array([0, 0, -1.5], np.float32), local.shape)
+    turned = scene.geometry.caster.cast(origins, local, swap)
+    reference = scene.geometry.caster.cast(origins, local[:, [1, 0, 2]])
+    hit = reference.face_index >= 0  # a miss's barycentrics mean nothing
+    assert hit.any() and np.array_equal(turned.face_index, reference.face_index)
+    for got, expected in ((turned.u, reference.u), (turned.v, reference.v), (turned.distance, reference.distance)):
+        assert np.array_equal(got[hit], expected[hit])
+
+
 @pytest.mark.parametrize("count", [1, 2, 7])
 def test_map_shares_gives_every_result_in_order_from_the_pool(count):
     # One task a worker, each taking every k-th index: the results must come back in index order.

@@ -146,20 +146,30 @@ class RayCaster:
         self._scene = scene
         weakref.finalize(self, lib.rtcReleaseScene, scene)
 
-    def cast(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
-        """First hits of N rays (N x 3 float32 origins and directions); it holds no GIL while it traces."""
+    def cast(self, origins: np.ndarray, directions: np.ndarray, turn: np.ndarray | None = None) -> Hits:
+        """First hits of N rays (N x 3 float32 origins and directions); it holds no GIL while it traces.
+        With `turn` (3 x 3 float32), the rays' directions are `directions @ turn`, computed as it
+        traces (a camera's rays from its own frame into the world, with no N x 3 array between),
+        in fused multiply-adds where the CPU has them: on the development machine numpy's matmul
+        (OpenBLAS) rounds them so too, and the renders are the same to the bit (session 25)."""
         origins = np.asarray(origins, np.float32)  # as it comes: a broadcast origin is not copied
         directions = np.asarray(directions, np.float32)
         count = len(directions)
         hits = Hits(np.empty(count, np.int32), np.empty(count, np.float32), np.empty(count, np.float32),
                     np.empty(count, np.float32))
-        _trace(embree().intersect, self._scene, origins, directions, hits.face_index, hits.u, hits.v, hits.distance)
+        turned = turn is not None
+        _trace(embree().intersect, self._scene, origins, directions, turned,
+               np.asarray(turn, np.float32) if turned else NO_TURN, hits.face_index, hits.u, hits.v, hits.distance)
         return hits
 
 
-@njit(nogil=True, cache=True)
-def _trace(intersect, scene, origins, directions, face, u, v, distance):  # pragma: no cover - compiled
-    """Embree's first hit of every ray, one `rtcIntersect1` each (as embreex sets its rays up)."""
+NO_TURN = np.eye(3, dtype=np.float32)
+
+
+@njit(nogil=True, cache=True, fastmath={"contract"})
+def _trace(intersect, scene, origins, directions, turned, turn, face, u, v, distance):  # pragma: no cover
+    """Embree's first hit of every ray, one `rtcIntersect1` each (as embreex sets its rays up); the
+    ray's direction `directions[ray] @ turn` where `turned`."""
     storage = np.empty(RAYHIT_WORDS + 4, np.float32)
     start = (-storage.ctypes.data % 16) // 4  # RTCRayHit is 16-byte aligned
     words = storage[start:start + RAYHIT_WORDS]
@@ -167,7 +177,13 @@ def _trace(intersect, scene, origins, directions, face, u, v, distance):  # prag
     for ray in range(directions.shape[0]):
         for k in range(3):
             words[k] = origins[ray, k]
-            words[4 + k] = directions[ray, k]
+            if turned:  # accumulated from 0 in this order, as OpenBLAS's kernel does
+                turned_k = np.float32(0.0)
+                for j in range(3):
+                    turned_k += directions[ray, j] * turn[j, k]
+                words[4 + k] = turned_k
+            else:
+                words[4 + k] = directions[ray, k]
         words[3], words[7], words[TFAR] = 0.0, 0.0, NO_HIT_DISTANCE
         flags[MASK], flags[MASK + 1], flags[MASK + 2] = INVALID_ID, 0, 0
         flags[PRIM_ID], flags[GEOM_ID], flags[INST_ID] = INVALID_ID, INVALID_ID, INVALID_ID

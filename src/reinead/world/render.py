@@ -135,10 +135,8 @@ def cast_rays(scenes: Sequence[Scene], local: np.ndarray, rotations: np.ndarray,
     turns = rotations.transpose(0, 2, 1).astype(np.float32)
 
     def cast(row: int) -> SceneFragments:
-        directions = np.matmul(local, turns[row])
-        origins = np.broadcast_to(cameras[row].astype(np.float32), directions.shape)
         geometry = scenes[row].geometry
-        hits = geometry.caster.cast(origins, directions)
+        hits = geometry.caster.cast(np.broadcast_to(cameras[row].astype(np.float32), local.shape), local, turns[row])
         if canvas is None:
             return scene_fragments(geometry, hits, cameras[row], lights[row], settings.ambient, masks[:, row])
         around = scenes[row].surroundings
