@@ -20,9 +20,10 @@ from reinead.world.world import World, WorldConfig
 
 @dataclass(frozen=True)
 class RenderBenchmark:
-    """Figures of `bench render`. The ray casting is timed twice: on the renderer's thread pool,
-    in turn with the renders, and in one process a core, alone (`raycast_processes`): the most
-    this machine's cores cast, no interpreter or cache shared with a render. A render's CPU is
+    """Figures of `bench render`. The ray casting is timed twice, both in turn with the renders:
+    on the renderer's thread pool, and in one process a core (`raycast_processes`, the rounds
+    started and waited for by the benchmark, the processes idle meanwhile): the most this
+    machine's cores cast, no interpreter or cache shared with a render. A render's CPU is
     split by thread (`cpu_by_thread`, None off Linux): the calling one, the pool's workers, and the
     others, where torch's OpenMP workers spin after each parallel region (docs/results.md)."""
 
@@ -110,9 +111,9 @@ def _bench_batch(batch: int, image_size: int, seed: int) -> tuple[World, list, n
     return world, scenes, states, textures
 
 
-def _cast_rounds(batch: int, image_size: int, seed: int, rows: range, rounds: int, barrier, results) -> None:
-    """One process's share of `raycast_in_processes`: its rows' rays, cast `rounds` times, each
-    round started with the other processes."""
+def _cast_rounds(batch: int, image_size: int, seed: int, rows: range, start, end, stop, results) -> None:
+    """One process's share of `CastingProcesses`: its rows' rays, cast once a round, each round
+    begun and ended with the other processes and the benchmark's own process, until `stop` is set."""
     world, scenes, states, _ = _bench_batch(batch, image_size, seed)
     origins, directions = world.camera.rays(states)
 
@@ -122,30 +123,50 @@ def _cast_rounds(batch: int, image_size: int, seed: int, rows: range, rounds: in
 
     cast()  # builds the Embree scenes
     times = []
-    for _ in range(rounds):
-        barrier.wait()
-        start = time.perf_counter()
+    while True:
+        start.wait()
+        if stop.is_set():
+            break
+        began = time.perf_counter()
         cast()
-        times.append(time.perf_counter() - start)
+        times.append(time.perf_counter() - began)
+        end.wait()
     results.put(times)
 
 
-def raycast_in_processes(batch: int, image_size: int, seed: int, runs: int) -> float:
-    """Seconds a batch's raw ray casting takes on every core, one process each (so no lock of the
-    interpreter is shared): the median over rounds of the slowest process."""
-    import multiprocessing
+class CastingProcesses:
+    """A batch's raw ray casting on every core, one process each (so no lock of the interpreter is
+    shared): the physical limit. Each `cast` is one round, the processes started together and
+    waited for, so that the benchmark can time it in turn with its renders while the machine's
+    speed drifts; `seconds` is the median over rounds of the slowest process, by its own clock."""
 
-    workers = worker_count()
-    context = multiprocessing.get_context("spawn")
-    barrier, results = context.Barrier(workers), context.Queue()
-    processes = [context.Process(target=_cast_rounds, args=(batch, image_size, seed, range(k, batch, workers), runs,
-                                                            barrier, results)) for k in range(workers)]
-    for process in processes:
-        process.start()
-    times = [results.get() for _ in processes]
-    for process in processes:
-        process.join()
-    return statistics.median(max(round_times) for round_times in zip(*times, strict=True))
+    def __init__(self, batch: int, image_size: int, seed: int) -> None:
+        import multiprocessing
+
+        workers = worker_count()
+        context = multiprocessing.get_context("spawn")
+        # A timeout turns a process that died into an error here rather than a wait without end.
+        self._start, self._end = (context.Barrier(workers + 1, timeout=300) for _ in range(2))
+        self._stop, self._results = context.Event(), context.Queue()
+        self._processes = [context.Process(target=_cast_rounds, args=(
+            batch, image_size, seed, range(k, batch, workers), self._start, self._end, self._stop, self._results))
+            for k in range(workers)]
+        for process in self._processes:
+            process.start()
+
+    def cast(self) -> None:
+        """One round: every process casts its share of the batch once."""
+        self._start.wait()
+        self._end.wait()
+
+    def seconds(self) -> float:
+        """Stop the processes; the median round (the first, a warm-up, left out)."""
+        self._stop.set()
+        self._start.wait()
+        times = [self._results.get() for _ in self._processes]
+        for process in self._processes:
+            process.join()
+        return statistics.median(max(round_times) for round_times in list(zip(*times, strict=True))[1:])
 
 
 CPU_RUNS = 30
@@ -154,8 +175,8 @@ CPU_RUNS = 30
 
 def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int = 0) -> RenderBenchmark:
     """Observations per second of full renders (rays, Embree, interpolation, textures, patch)
-    against raw Embree ray casting of the same rays, on the same thread pool (timed in turn with
-    the renders) and in one process a core; and the cost of a render and its backward pass to the
+    against raw Embree ray casting of the same rays, on the same thread pool and in one process a
+    core (both timed in turn with the renders); and the cost of a render and its backward pass to the
     patch textures, alone and with the camera states too (`camera_gradient`)."""
     world, scenes, states, textures = _bench_batch(batch, image_size, seed)
     origins, directions = world.camera.rays(states)
@@ -172,8 +193,9 @@ def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int
         moving = torch.tensor(states, requires_grad=True) if camera else states
         world.render(scenes, moving, patches, camera_gradient=camera).image.sum().backward()
 
-    full, raw = interleaved_medians([render, raycast], runs)
-    processes = raycast_in_processes(batch, image_size, seed, runs)
+    casting = CastingProcesses(batch, image_size, seed)
+    full, raw, _ = interleaved_medians([render, raycast, casting.cast], runs)
+    processes = casting.seconds()
     texture, camera = (median_seconds(lambda camera=camera: backward(camera), runs) for camera in (False, True))
     return RenderBenchmark(batch, image_size, runs, worker_count(), full, raw, batch / full, full / raw, processes,
                            full / processes, texture, camera, camera / texture, *cpu_by_thread(render, CPU_RUNS))
