@@ -149,8 +149,8 @@ class CastingProcesses:
         self._start, self._end = (context.Barrier(workers + 1, timeout=300) for _ in range(2))
         self._stop, self._results = context.Event(), context.Queue()
         self._processes = [context.Process(target=_cast_rounds, args=(
-            batch, image_size, seed, range(k, batch, workers), self._start, self._end, self._stop, self._results))
-            for k in range(workers)]
+            batch, image_size, seed, range(k, batch, workers), self._start, self._end, self._stop, self._results),
+            daemon=True) for k in range(workers)]  # daemons: a benchmark that fails does not wait for them
         for process in self._processes:
             process.start()
 
