@@ -227,7 +227,7 @@ def constant_texels(textures: torch.Tensor | None, batch: int) -> np.ndarray | N
     if textures is None or (torch.is_grad_enabled() and textures.requires_grad):
         return None
     texels, _ = _textures_for(textures, batch, "patch textures")
-    return texels.detach().cpu().numpy()  # a view, channels last by its strides: no copy
+    return texels.detach().cpu().float().numpy()  # float32 already: a view, channels last by its strides
 
 
 def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tensor] | None,
