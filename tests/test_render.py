@@ -408,3 +408,15 @@ def test_map_shares_gives_every_result_in_order_from_the_pool(count):
     results = map_shares(lambda index: (index * index, threading.current_thread().name), count)
     assert [square for square, _ in results] == [index * index for index in range(count)]
     assert all(name.startswith(WORKER_PREFIX) for _, name in results)
+
+
+def test_an_observation_of_bfloat16_patches_is_the_float32_render(small_world):
+    # The compiled stage draws float32 texels; textures of another float type are read as float32
+    # (the checks too: numpy has no bfloat16), so the image is that of their float32 values.
+    scenes = [small_world.scene("train", i) for i in range(3)]
+    states = np.array([[0, 0], [30, 10], [-20, 25]], np.float64)
+    patches = torch.rand(3, 3, 32, 32, generator=torch.Generator().manual_seed(2)).bfloat16()
+    with torch.no_grad():
+        low = small_world.render(scenes, states, patches)
+        full = small_world.render(scenes, states, patches.float())
+    assert torch.equal(low.image, full.image) and low.patch_mask.sum() > 0

@@ -170,7 +170,8 @@ def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, setti
     gradient); with `tables`, keep what `follow_camera` needs; with a `canvas` (B x 3 x N float32),
     draw the objects' and the surroundings' hits there from their own textures, over the
     background, and keep only the patch's hits (none where its `patches` texels are given, which
-    draw it there too: `constant_texels`)."""
+    draw it there too: `constant_texels`). The masks are written into `masks` (3 x B x N float32)
+    when it is given, else into a new array."""
     local = pixel_directions(camera, camera.image_size * settings.supersample)
     rotations = np.stack([camera.rotation(yaw, pitch) for yaw, pitch in states])
     cameras = -camera.distance * rotations[:, :, 2]  # Camera.position of each state

@@ -111,7 +111,7 @@ def check_texture_values(textures: torch.Tensor, name: str) -> None:
     # In numpy, whose reductions run on this thread: torch's would wake its OpenMP workers, which
     # then spin through the render's ray casting (docs/results.md, session 23). NaN propagates
     # through min and max, and so does an infinity.
-    values = textures.detach().cpu().numpy()
+    values = textures.detach().cpu().float().numpy()  # float32 already: no copy (numpy has no bfloat16)
     low, high = float(values.min()), float(values.max())
     if not np.isfinite([low, high]).all():
         raise ConfigError(f"{name} hold NaN or infinite values")
