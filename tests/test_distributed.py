@@ -1,6 +1,7 @@
 """Two gloo processes on this machine: the parameters stay identical across ranks after the
 updates, rank 0 alone writes the checkpoints, and the gathered evaluation equals a single
-process's on the same trained model."""
+process's on the same trained model; a rank whose share of the work ends long before another's
+waits for it."""
 
 import json
 import shutil
@@ -12,18 +13,28 @@ import pytest
 import torch
 
 WORKER = Path(__file__).with_name("distributed_worker.py")
+LATE_WORKER = Path(__file__).with_name("late_rank_worker.py")
 
 
-def launch(out: Path, processes: int) -> subprocess.CompletedProcess:
+def launch(processes: int, *arguments: object, worker: Path = WORKER) -> subprocess.CompletedProcess:
     command = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={processes}",
-               str(WORKER), str(out)]
+               str(worker), *map(str, arguments)]
     return subprocess.run(command, capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.slow
+def test_the_group_waits_for_a_late_rank_up_to_its_timeout():
+    late = 6.0  # seconds; the commands' group (GROUP_TIMEOUT) waits hours, as the evaluation grid needs
+    short = launch(2, late, 2, worker=LATE_WORKER)
+    assert short.returncode != 0 and "Timed out" in short.stderr
+    result = launch(2, late, worker=LATE_WORKER)
+    assert result.returncode == 0, result.stderr[-3000:]
 
 
 @pytest.mark.slow
 def test_two_processes_train_in_step_and_gather_the_single_process_report(tmp_path):
     two = tmp_path / "two"
-    result = launch(two, 2)
+    result = launch(2, two)
     assert result.returncode == 0, result.stderr[-3000:]
     rank0, rank1 = (torch.load(two / f"parameters-rank-{r}.pt") for r in (0, 1))
     assert torch.equal(rank0, rank1)
@@ -35,6 +46,6 @@ def test_two_processes_train_in_step_and_gather_the_single_process_report(tmp_pa
     one = tmp_path / "one"
     one.mkdir()
     shutil.copytree(two / "run", one / "run")  # the same trained model, evaluated by one process
-    result = launch(one, 1)
+    result = launch(1, one)
     assert result.returncode == 0, result.stderr[-3000:]
     assert json.loads((one / "results.json").read_text()) == json.loads((two / "results.json").read_text())

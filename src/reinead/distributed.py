@@ -16,12 +16,20 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from datetime import timedelta
 from typing import TypeVar
 
 import torch
 import torch.distributed as dist
 
 T = TypeVar("T")
+
+# How long a rank waits for the others in a collective. The evaluation grid's ranks meet only when
+# every unit of work is done, and one rank's share can finish hours before another's on the CPU (a
+# query attack on PAD alone ran 30 minutes in the standard benchmark): gloo's 30-minute default
+# aborted such a run. A rank that dies does not leave the others waiting this long: torchrun stops
+# the whole group when one of its processes fails.
+GROUP_TIMEOUT = timedelta(hours=24)
 
 
 @dataclass(frozen=True)
@@ -44,12 +52,13 @@ def ranks() -> Ranks:
     return Ranks()
 
 
-def init_from_environment(device: str = "cpu") -> Ranks:
+def init_from_environment(device: str = "cpu", timeout: timedelta = GROUP_TIMEOUT) -> Ranks:
     """Join the process group torchrun describes in the environment (WORLD_SIZE > 1), with gloo
-    on the CPU and nccl on CUDA; without it, stay a single process."""
+    on the CPU and nccl on CUDA, its collectives waiting up to `timeout` for a late rank; without
+    it, stay a single process."""
     if int(os.environ.get("WORLD_SIZE", "1")) > 1 and not dist.is_initialized():
         cuda = torch.device(device).type == "cuda"
-        dist.init_process_group("nccl" if cuda else "gloo")
+        dist.init_process_group("nccl" if cuda else "gloo", timeout=timeout)
         if cuda:
             torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
     return ranks()
