@@ -97,7 +97,7 @@ def seed_stages(tmp_path_factory):
 TINY_EVALUATION = ("evaluate", "--preset", "tiny", "--set", "run.world.image_size=32", "--set", "seeds=1",
                    "--set", 'attacks={"eot": {"steps": 2, "samples": 1}, "usp": {"steps": 1, "samples": 1}, '
                             '"policy": {"steps": 1}}',
-                   "--set", "iterations=[1]", "--set", "patch_fractions=[0.3]", "--set", "patch_shapes=[\"star\"]")
+                   "--set", "iterations=[1,2]", "--set", "patch_fractions=[0.3]", "--set", "patch_shapes=[\"star\"]")
 """`reinead evaluate` on the tiny preset at 32 x 32 with one step of each attack: every defender, the
 sweeps and the figures at the least cost. Its Rein-EAD run is `seed_stages`' (SMALL_RUN)."""
 

@@ -383,6 +383,10 @@ def test_evaluate_writes_every_defender_and_resumes(tiny_evaluation):
                                                    "inference_ms"}
     assert all(0 <= row["training_peak_mib"] < 1e5 for row in report["overhead"].values())  # measured, not NaN
     assert report["sweeps"]["patch_shape"]["settings"] == ["star"]
+    for name, figures in report["defenders"].items():  # EoT's own 2 steps: the grid's figure, not run again
+        assert report["sweeps"]["iterations"]["asr"][name][1] == figures["asr"]["eot"]
+    assert (tiny_evaluation / "sweeps" / "iterations" / "1").is_dir()
+    assert not (tiny_evaluation / "sweeps" / "iterations" / "2").exists()
     for name in ("loss_landscape", "asr_patch_fraction", "asr_patch_shape", "asr_iterations"):
         assert (tiny_evaluation / "figures" / f"{name}.png").is_file(), name
     assert "## Computational overhead" in (tiny_evaluation / "results.md").read_text()

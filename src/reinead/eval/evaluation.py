@@ -31,7 +31,7 @@ from reinead.errors import ConfigError
 from reinead.eval.ablation import run_ablation
 from reinead.eval.evaluate_config import EvaluateConfig
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
-from reinead.eval.grid import evaluate
+from reinead.eval.grid import DefenderResult, evaluate
 from reinead.eval.report import results_json
 from reinead.eval.scenes import HeldOutScenes, evaluation_scenes
 from reinead.eval.tasks import task_evaluation
@@ -86,33 +86,40 @@ def overhead_table(rows: dict[str, dict[str, float]]) -> str:
 
 
 def sweep(settings: tuple, scenes: Callable[[object], HeldOutScenes], attack: Callable[[object], dict],
-          defenses: list[Defense], config: EvaluateConfig, folder: Path, log: Callable[[str], None]
-          ) -> dict[str, list[float]]:
-    """Each defender's ASR under the figure attack at every setting (its cells kept in `folder`)."""
+          defenses: list[Defense], config: EvaluateConfig, folder: Path, log: Callable[[str], None],
+          own: object, grid: dict[str, DefenderResult]) -> dict[str, list[float]]:
+    """Each defender's ASR under the figure attack at every setting (its cells kept in `folder`);
+    at the run's `own` setting, the same scenes and attack as the `grid`'s, the grid's figures (in
+    the quick benchmark they were the same to the bit, recomputed in 3 of its 13 settings)."""
     asr: dict[str, list[float]] = {defense.name: [] for defense in defenses}
     for setting in settings:
-        results = evaluate(defenses[0].world, defenses, {config.figure_attack: attack(setting)}, scenes(setting),
-                           config.run.seed, log, config.seeds, folder / str(setting))
-        for name, result in results.items():
-            asr[name].append(result.asr[config.figure_attack])
+        results = grid if setting == own else evaluate(
+            defenses[0].world, defenses, {config.figure_attack: attack(setting)}, scenes(setting), config.run.seed,
+            log, config.seeds, folder / str(setting))
+        for name in asr:
+            asr[name].append(results[name].asr[config.figure_attack])
     return asr
 
 
-def sweeps(defenses: list[Defense], data: HeldOutScenes, config: EvaluateConfig, folder: Path,
-           log: Callable[[str], None]) -> dict[str, dict]:
-    """ASR against patch size, patch shape and attack iterations (those with settings)."""
+def sweeps(defenses: list[Defense], data: HeldOutScenes, grid: dict[str, DefenderResult], config: EvaluateConfig,
+           folder: Path, log: Callable[[str], None]) -> dict[str, dict]:
+    """ASR against patch size, patch shape and attack iterations (those with settings), the
+    `grid`'s figures at the run's own size, shape and iterations."""
     world, params = defenses[0].world, config.attacks[config.figure_attack]
-    plans = {  # sweep: (its cells' sub-folder, settings, the scenes of a setting, the attack's parameters at one)
+    plans = {  # sweep: (its cells' sub-folder, settings, the scenes of a setting, the attack's parameters at one,
+        #                 the run's own setting)
         "patch_fraction": ("size", config.patch_fractions,
                            lambda f: evaluation_scenes(world, config.run, config.test_limit, fraction=f),
-                           lambda _: params),
+                           lambda _: params, config.run.world.patch_fraction),
         "patch_shape": ("shape", config.patch_shapes,
-                        lambda s: evaluation_scenes(world, config.run, config.test_limit, shape=s), lambda _: params),
-        "iterations": ("iterations", config.iterations, lambda _: data, lambda n: {**params, "steps": n}),
+                        lambda s: evaluation_scenes(world, config.run, config.test_limit, shape=s), lambda _: params,
+                        config.run.world.patch_shape),
+        "iterations": ("iterations", config.iterations, lambda _: data, lambda n: {**params, "steps": n},
+                       params.get("steps")),
     }
     return {key: {"settings": list(settings), "asr": sweep(settings, scenes, attack, defenses, config, folder / name,
-                                                            log)}
-            for key, (name, settings, scenes, attack) in plans.items() if settings}
+                                                            log, own, grid)}
+            for key, (name, settings, scenes, attack, own) in plans.items() if settings}
 
 
 def landscape_figure(defenses: dict[str, Defense], data: HeldOutScenes, patches: torch.Tensor,
@@ -236,7 +243,7 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
     block_sections, blocks = evaluate_blocks(config, list(defenses.values()), trained.task, cells / "blocks", log)
     sections |= block_sections
     if evaluation.sweeps and config.sweeping:
-        extra["sweeps"] = sweeps(list(defenses.values()), data, config, cells / "sweeps", log)
+        extra["sweeps"] = sweeps(list(defenses.values()), data, results, config, cells / "sweeps", log)
     views = view_map([defenses[name] for name in VIEW_MAP_DEFENSES], data, config.run.dynamics) \
         if set(VIEW_MAP_DEFENSES) <= set(defenses) else None
     if views is not None:
