@@ -51,3 +51,16 @@ def test_a_defender_without_its_trained_model_or_name_is_refused(parts):
         build_defenses(("jpg",), parts)
     assert list(build_defenses(DEMO_DEFENSES, replace(parts, segmenter=None, doa_backbone=None))) == \
         list(DEMO_DEFENSES)  # the demo's defenders need no baseline
+
+
+@pytest.mark.parametrize("policy_input", ["belief", "state"])
+def test_only_a_learned_policy_reading_the_belief_can_be_steered_by_a_patch(parts, policy_input):
+    def reading(defender):
+        defender = copy.deepcopy(defender)
+        defender.config = replace(defender.config, policy_input=policy_input)
+        return defender
+
+    built = build_defenses(tuple(DEFENSES), replace(parts, defender=reading(parts.defender),
+                                                    ead_defender=reading(parts.ead_defender)))
+    steered = [name for name, defense in built.items() if defense.steered_by_views]
+    assert steered == (["ead", "rein_ead_mean", "rein_ead"] if policy_input == "belief" else [])

@@ -176,3 +176,40 @@ def test_a_demo_judges_afresh_unless_it_resumes_its_own_run(tmp_path):
     assert (cells / "cells.jsonl").is_file()
     prepare_output(tmp_path, config, resume=False, fresh=True)
     assert not cells.exists()
+
+
+def test_a_camera_follower_shares_the_held_attacks_run_only_where_no_patch_can_steer_the_defender():
+    """`full_pipeline_camera` on a defender that does not act on what it sees is `full_pipeline`
+    (zero gradient through the camera's movement): its cell joins that attack's unit of work; on a
+    defender that does, or at other settings of the attack, it runs on its own."""
+    from types import SimpleNamespace
+
+    from reinead.attacks import create_attack
+    from reinead.eval.units import merge_followers
+
+    seeing, blind = SimpleNamespace(name="seeing", steered_by_views=True), SimpleNamespace(name="blind",
+                                                                                          steered_by_views=False)
+    built = {name: create_attack(name, steps=3) for name in ("full_pipeline", "full_pipeline_camera", "policy")}
+    units = [[(defense, "clean")] for defense in (seeing, blind)]
+    units += [[(defense, name)] for name in built for defense in (seeing, blind)]
+    merged = [[(defense.name, name) for defense, name in unit] for unit in merge_followers(units, built)]
+    assert merged == [[("seeing", "clean")], [("blind", "clean")], [("seeing", "full_pipeline")],
+                      [("blind", "full_pipeline"), ("blind", "full_pipeline_camera")],
+                      [("seeing", "full_pipeline_camera")], [("seeing", "policy")], [("blind", "policy")]]
+    built["full_pipeline_camera"] = create_attack("full_pipeline_camera", steps=5)
+    assert len(merge_followers([[(blind, name)] for name in built], built)) == 3
+
+
+def test_a_follower_judged_from_the_held_attacks_run_reads_as_that_attack(trained_run, tmp_path):
+    """Uniform actions cannot be steered by a patch: the grid runs the full pipeline once for them
+    and judges both cells from its patches, which answer alike."""
+    trained, defenses = trained_run
+    data = held_out_scenes(trained.world, defenses["rein_ead"].dynamics, seed=1, limit=4)
+    lines = []
+    attacks = {"full_pipeline": {"steps": 2}, "full_pipeline_camera": {"steps": 2}}
+    evaluate(trained.world, [defenses["rein_ead_random"]], attacks, data, log=lines.append, folder=tmp_path)
+    assert any("full_pipeline against rein_ead_random = rein_ead_random (full_pipeline_camera):" in line
+               for line in lines), lines
+    cells = {c["attack"]: c for c in map(json.loads, (tmp_path / "cells.jsonl").read_text().splitlines())}
+    assert cells["full_pipeline"]["correct"] == cells["full_pipeline_camera"]["correct"]
+    assert cells["full_pipeline"]["objective"] == cells["full_pipeline_camera"]["objective"]

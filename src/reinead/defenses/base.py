@@ -96,6 +96,13 @@ class Defense(ABC):
         patch makes it look; the others have no such path and answer as without it."""
 
     @property
+    def steered_by_views(self) -> bool:
+        """Whether its actions depend on what it sees, so that a patch can move its camera; where they
+        do not, an attack that follows the camera's movement (`follow_camera`) has no gradient
+        through it and is the attack that holds the camera. None of the passive or random ones."""
+        return False
+
+    @property
     def perception_key(self) -> object:
         """What decides the defender's answers once its actions are given: defenders with equal keys
         (the same perception model and horizon under another policy) answer alike under an attack

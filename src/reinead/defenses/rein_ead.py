@@ -38,6 +38,12 @@ class ReinEAD(Defense):
     def perception_key(self) -> object:
         return ("rein_ead", id(self.defender), self.horizon)
 
+    @property
+    def steered_by_views(self) -> bool:
+        """Only the learned policy reading the belief b_t (the paper's pi(b_t)) sees the patch; the
+        one reading the camera state (`DefenderConfig.policy_input`) and the controls do not."""
+        return self.horizon > 0 and self.policy in ("mean", "sample") and self.defender.config.policy_input == "belief"
+
     def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False,
                 follow_camera=False):
         policy = self.policy if actions is None else actions

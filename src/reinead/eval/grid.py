@@ -45,6 +45,7 @@ from reinead.distributed import barrier, gather, ranks
 from reinead.errors import warn
 from reinead.eval.intervals import wilson_interval
 from reinead.eval.scenes import HeldOutScenes
+from reinead.eval.units import merge_followers
 from reinead.io import load_checkpoint, write_atomically
 from reinead.progress import progress
 from reinead.train.surrogate import hand_surrogate
@@ -238,7 +239,7 @@ class Grid:
         for name, attack in built.items():
             units += self._units(attack, name, defenses)
         units = [[(d, a) for d, a in unit if (d.name, a) not in self.cells] for unit in units]
-        units = [unit for unit in units if unit]
+        units = merge_followers([unit for unit in units if unit], built)
         first = [u for u in units if u[0][1] == CLEAN or not built[u[0][1]].per_defense]
         then = [u for u in units if u not in first]
         done = []
@@ -305,13 +306,15 @@ class Grid:
         result = None
         if name != CLEAN:
             attack = built[name]
-            against = " = ".join(d.name for d, _ in unit) if attack.per_defense else f"the {attack.threat} threat"
+            against = " = ".join(d.name if a == name else f"{d.name} ({a})" for d, a in unit) \
+                if attack.per_defense else f"the {attack.threat} threat"
             result = self._attack(attack, name, unit[0][0] if attack.per_defense else first, against, data, seed,
                                   size)
         cells = []
-        for defense, _ in unit:
+        for defense, judged in unit:
             defense_seeds = [seed + k for k in range(seeds if defense.stochastic else 1)]
-            cells.append(judge(defense, data, None if result is None else result.patches, defense_seeds, name, result))
+            cells.append(judge(defense, data, None if result is None else result.patches, defense_seeds, judged,
+                               result))
             self.add(cells[-1])
         return cells
 
