@@ -5,11 +5,11 @@ import sys
 import time
 from datetime import timedelta
 
-from reinead.distributed import gather, init_from_environment, leave
+from reinead.distributed import GROUP_TIMEOUT, gather, init_from_environment, leave
 
 
 def main(late: float, timeout: float | None) -> None:
-    me = init_from_environment("cpu") if timeout is None else init_from_environment("cpu", timedelta(seconds=timeout))
+    me = init_from_environment("cpu", GROUP_TIMEOUT if timeout is None else timedelta(seconds=timeout))
     if me.rank == 1:
         time.sleep(late)
     assert gather([me.rank]) == [0, 1]

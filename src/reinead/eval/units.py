@@ -27,14 +27,14 @@ def merge_followers(units: list[Unit], built: dict[str, Attack]) -> list[Unit]:
     steer (`Defense.steered_by_views`), moved into the unit of the same attack holding the camera
     on that defender: its gradient through the camera's movement is zero, so one run serves both
     cells (in the quick benchmark the two were the same to the bit, and the follower cost 126 s)."""
+    held = {name: next((other for other in built if holds_the_camera(attack, built[other])), None)
+            for name, attack in built.items()}
     alone = {(unit[0][0].name, unit[0][1]): unit for unit in units if len(unit) == 1}
     kept = []
     for unit in units:
         defense, name = unit[0]
-        host = next((alone[defense.name, other] for other in built if (defense.name, other) in alone
-                     and holds_the_camera(built[name], built[other])), None) if len(unit) == 1 and name in built \
-            else None
-        if host is not None and not defense.steered_by_views:
+        host = alone.get((defense.name, held.get(name)))
+        if len(unit) == 1 and host is not None and not defense.steered_by_views:
             host.append(unit[0])
         else:
             kept.append(unit)
