@@ -1,7 +1,7 @@
 """Two gloo processes on this machine: the parameters stay identical across ranks after the
 updates, rank 0 alone writes the checkpoints, and the gathered evaluation equals a single
 process's on the same trained model; a rank whose share of the work ends long before another's
-waits for it."""
+waits for it, and the ranks claim the units of work as they become free."""
 
 import json
 import shutil
@@ -14,6 +14,7 @@ import torch
 
 WORKER = Path(__file__).with_name("distributed_worker.py")
 LATE_WORKER = Path(__file__).with_name("late_rank_worker.py")
+CLAIM_WORKER = Path(__file__).with_name("claim_worker.py")
 
 
 def launch(processes: int, *arguments: object, worker: Path = WORKER) -> subprocess.CompletedProcess:
@@ -29,6 +30,19 @@ def test_the_group_waits_for_a_late_rank_up_to_its_timeout():
     assert short.returncode != 0 and "Timed out" in short.stderr
     result = launch(2, late, worker=LATE_WORKER)
     assert result.returncode == 0, result.stderr[-3000:]
+
+
+@pytest.mark.slow
+def test_a_rank_held_up_by_its_item_leaves_the_others_to_the_free_rank(tmp_path):
+    result = launch(2, tmp_path, 12, 4.0, worker=CLAIM_WORKER)
+    assert result.returncode == 0, result.stderr[-3000:]
+    claims = [json.loads((tmp_path / f"claims-rank-{r}.json").read_text()) for r in (0, 1)]
+    for round_ in (0, 1):
+        taken = [claims[0][round_], claims[1][round_]]
+        assert sorted(taken[0] + taken[1]) == list(range(12))  # each item once, none lost
+    held = 0 if 0 in claims[0][0] else 1
+    assert claims[held][0] == [0]  # dealt out in turn it would have held 0, 2, 4, ...
+    assert claims[1 - held][0] == list(range(1, 12))
 
 
 @pytest.mark.slow

@@ -6,15 +6,17 @@ random draws, and the gradients are averaged across ranks (one all-reduce of a f
 before each optimiser step, so the parameters stay identical. Rank 0 alone writes checkpoints,
 metrics and reports; the others wait for it where they need its files. The evaluation grid is
 split into units of work (a defender clean, an attack shared by all defenders, or an attack on
-one defender) dealt out across ranks, and the finished cells are gathered on every rank.
+one defender) that each rank takes in order as it becomes free (`claimed`), and the finished
+cells are gathered on every rank.
 
 With one process (no torchrun), nothing here communicates and every helper is a no-op.
 """
 
 from __future__ import annotations
 
+import itertools
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from datetime import timedelta
 from typing import TypeVar
@@ -30,6 +32,10 @@ T = TypeVar("T")
 # default the waiting rank's collective would raise and end the run. A rank that dies does not leave
 # the others waiting this long: torchrun stops the whole group when one of its processes fails.
 GROUP_TIMEOUT = timedelta(hours=24)
+
+# Numbers the calls of `claimed`, which every rank makes in the same order, so that each call's
+# claims have keys of their own in the group's store.
+_CLAIMS = itertools.count()
 
 
 @dataclass(frozen=True)
@@ -119,6 +125,23 @@ def gather(items: list[T]) -> list[T]:
     parts: list[list[T] | None] = [None] * ranks().size
     dist.all_gather_object(parts, items)
     return [item for part in parts for item in part]
+
+
+def claimed(items: Iterable[T]) -> Iterator[T]:
+    """The items this rank takes: every rank goes through all of them in order and takes each one
+    that no rank took before it (the first to count it in the group's key-value store, the one
+    torchrun's rendezvous made), so each item goes to exactly one rank and a rank that is free
+    takes the next one. Dealt out in turn instead, one rank's share of the evaluation grid ended
+    long before the other's when a few units (a query attack on PAD: 30 minutes) outlast the rest.
+    Every rank must call it as often and in the same order (the calls are numbered)."""
+    call = next(_CLAIMS)
+    if ranks().size == 1:
+        yield from items
+        return
+    store = dist.distributed_c10d._get_default_store()  # the group's own store: no port of our own
+    for index, item in enumerate(items):
+        if store.add(f"reinead/claimed/{call}/{index}", 1) == 1:
+            yield item
 
 
 def share(count: int) -> int:

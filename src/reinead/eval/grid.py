@@ -22,7 +22,8 @@ folder: finished cells are appended to `cells.jsonl`, shared patches kept in
 `patches/ATTACK.pt`, so a stopped evaluation resumes with the cells it had not finished.
 
 Under torchrun the grid's units of work (a defender clean, an attack shared by all defenders,
-an attack on one defender) are dealt out across the ranks; each rank appends its cells to its
+an attack on one defender) go to whichever rank is free next (`distributed.claimed`), so the
+ranks end together within one unit; each rank appends its cells to its
 own `cells-rank-R.jsonl` (rank 0: `cells.jsonl`), and the cells are gathered on every rank.
 Every unit draws from its own seeds, so the figures are those of a single process.
 """
@@ -41,7 +42,7 @@ import torch
 from reinead.attacks import ATTACKS, AttackResult, AttackTarget, create_attack
 from reinead.attacks.base import AttackCost
 from reinead.defenses.base import Defense
-from reinead.distributed import barrier, gather, ranks
+from reinead.distributed import barrier, claimed, gather, ranks
 from reinead.errors import warn
 from reinead.eval.intervals import wilson_interval
 from reinead.eval.scenes import HeldOutScenes
@@ -246,7 +247,7 @@ class Grid:
         for phase in (first, then):  # the shared patches exist before the adaptive attacks warm-start from them
             if phase is then:
                 self._gather_shared(built)
-            for unit in progress(phase[ranks().rank::ranks().size], "evaluation grid"):
+            for unit in claimed(progress(phase, "evaluation grid")):
                 done += self._run_unit(unit, built, defenses[0], data, seed, seeds, size)
         for cell in gather(done):
             self.cells[cell.defense, cell.attack] = cell
