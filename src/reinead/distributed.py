@@ -27,10 +27,10 @@ import torch.distributed as dist
 T = TypeVar("T")
 
 # How long a rank waits for the others in a collective. The evaluation grid's ranks meet only when
-# every unit of work is done, and one rank's share can finish hours before another's on the CPU (a
-# query attack on PAD alone ran 30 minutes in the standard benchmark); under gloo's 30-minute
-# default the waiting rank's collective would raise and end the run. A rank that dies does not leave
-# the others waiting this long: torchrun stops the whole group when one of its processes fails.
+# every unit of work is done, and the last unit of one rank can run long after the other's last on
+# the CPU (a query attack on PAD alone ran 30 minutes in the standard benchmark); under gloo's
+# 30-minute default the waiting rank's collective would raise and end the run. A rank that dies
+# does not leave the others waiting this long: torchrun stops the whole group when one fails.
 GROUP_TIMEOUT = timedelta(hours=24)
 
 # Numbers the calls of `claimed`, which every rank makes in the same order, so that each call's

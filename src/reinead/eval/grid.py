@@ -23,8 +23,8 @@ folder: finished cells are appended to `cells.jsonl`, shared patches kept in
 
 Under torchrun the grid's units of work (a defender clean, an attack shared by all defenders,
 an attack on one defender) go to whichever rank is free next (`distributed.claimed`), so the
-ranks end together within one unit; each rank appends its cells to its
-own `cells-rank-R.jsonl` (rank 0: `cells.jsonl`), and the cells are gathered on every rank.
+ranks end together within one unit; each rank appends its cells to its own `cells-rank-R.jsonl`
+(rank 0: `cells.jsonl`), and the cells are gathered on every rank.
 Every unit draws from its own seeds, so the figures are those of a single process.
 """
 
