@@ -183,7 +183,7 @@ class Grid:
 
     def load(self) -> None:
         """Read the finished cells back from the folder; every rank reads the same files (no rank
-        writes between the two barriers), so they deal out the same missing units."""
+        writes between the two barriers), so they walk the same missing units."""
         barrier()
         for path in sorted(self.folder.glob("cells*.jsonl")) if self.folder is not None else ():
             for number, line in enumerate(path.read_text().splitlines(), 1):
