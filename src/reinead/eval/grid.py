@@ -329,6 +329,15 @@ class Grid:
 
         return make() if attack.per_defense else self.shared_patches(name, make)
 
+    def broken(self, name: str, attacks: Sequence[str]) -> torch.Tensor:
+        """Seeds x B: the scenes the defender gets right clean and any of the attacks turns wrong
+        (one attack: its ASR's numerator; all adaptive ones: the adaptive worst case's)."""
+        clean = torch.tensor(self.cells[name, CLEAN].correct)
+        fooled = torch.zeros_like(clean)
+        for attack in attacks:
+            fooled |= ~torch.tensor(self.cells[name, attack].correct)
+        return clean & fooled
+
     def summary(self, defenses: Sequence[str], attacks: Sequence[str]) -> dict[str, DefenderResult]:
         """Every defender's figures from its cells (`adaptive_worst` with more than one adaptive attack,
         `worst_case` and robust accuracy with more than one attack, and their intervals)."""
@@ -343,24 +352,19 @@ class Grid:
             entry.visited_states[CLEAN] = self.cells[name, CLEAN].states[:1]
             entry.scenes = clean.shape[1]
             entry.intervals[CLEAN + "_accuracy"] = wilson_interval(float(clean.sum(1).float().mean()), clean.shape[1])
-            adaptive_broken, any_broken = torch.zeros_like(clean), torch.zeros_like(clean)
             for attack in attacks:
                 cell = self.cells[name, attack]
-                broken = clean & ~torch.tensor(cell.correct)
-                _rate(entry, attack, clean, broken)
+                _rate(entry, attack, clean, self.broken(name, [attack]))
                 entry.attacked_accuracy_per_step[attack] = _mean(cell.accuracy_per_step)
                 entry.attack_objective[attack], entry.attack_cost[attack] = cell.objective, cell.cost
                 entry.mean_abs_action[attack] = _mean(cell.mean_abs_action)
                 entry.visited_states[attack] = cell.states[:1]
-                any_broken |= broken
-                if attack in adaptive:
-                    adaptive_broken |= broken
             if len(adaptive) > 1:
-                _rate(entry, ADAPTIVE_WORST, clean, adaptive_broken)
+                _rate(entry, ADAPTIVE_WORST, clean, self.broken(name, adaptive))
             if len(attacks) > 1:
-                _rate(entry, WORST_CASE, clean, any_broken)
+                _rate(entry, WORST_CASE, clean, self.broken(name, attacks))
             if attacks:
-                robust = (clean & ~any_broken).sum(1).float()
+                robust = (clean & ~self.broken(name, attacks)).sum(1).float()
                 entry.robust_accuracy = float(robust.mean()) / clean.shape[1]
                 entry.intervals["robust_accuracy"] = wilson_interval(float(robust.mean()), clean.shape[1])
             results[name] = entry
