@@ -1,11 +1,12 @@
-"""The paired comparison of two attack reports: the sign test by hand, and `reinead compare` as a user runs it."""
+"""The paired comparison of two attack reports, or of two defenders of one evaluation: the sign test by hand,
+and `reinead compare` as a user runs it."""
 
 import json
 
 import pytest
 
 from reinead.cli import main
-from reinead.eval.paired import compare_reports, sign_test
+from reinead.eval.paired import compare_defenders, compare_reports, sign_test
 
 
 def test_sign_test_against_hand_computation():
@@ -61,3 +62,48 @@ def test_reinead_compare_prints_and_refuses_other_scenes(tmp_path, capsys):
     (other / "results.json").write_text(json.dumps(_report("x", outcomes[:2], ["scene/0", "scene/0"])))
     assert main(["compare", str(a), str(other)]) == 2
     assert "names a scene twice" in capsys.readouterr().err
+
+
+def _evaluation(folder, cells: dict[tuple[str, str], list[list[bool]]]) -> None:
+    """An evaluation report of the given cells (per seed, per scene: the final answer is right)."""
+    (folder / "grid").mkdir(parents=True)
+    attacks = sorted({attack for _, attack in cells if attack != "clean"})
+    (folder / "config.json").write_text(json.dumps({"attacks": {a: {} for a in attacks},
+                                                    "run": {"task": "classification"}}))
+    lines = [json.dumps({"defense": d, "attack": a, "correct": c, "accuracy_per_step": [[0.0]] * len(c),
+                         "objective": [], "cost": {}}) for (d, a), c in cells.items()]
+    (folder / "grid" / "cells.jsonl").write_text("\n".join(lines) + "\n")
+
+
+def test_compare_defenders_of_an_evaluation_by_their_share_of_seeds_broken(tmp_path, capsys):
+    # Four scenes. "learned" is judged on two seeds: USP breaks scene 0 on seed 0 and the policy
+    # attack scene 1 on seed 1, FGSM scene 2 on seed 0; scene 3 is wrong clean. "uniform", one
+    # seed: USP breaks scenes 0, 1 and 3, the policy attack scene 0 again, FGSM nothing.
+    T, F = True, False
+    _evaluation(tmp_path, {
+        ("learned", "clean"): [[T, T, T, F], [T, T, T, F]], ("learned", "usp"): [[F, T, T, F], [T, T, T, F]],
+        ("learned", "policy"): [[T, T, T, F], [T, F, T, F]], ("learned", "fgsm"): [[T, T, F, F], [T, T, T, F]],
+        ("uniform", "clean"): [[T, T, T, T]], ("uniform", "usp"): [[F, F, T, F]],
+        ("uniform", "policy"): [[F, T, T, T]], ("uniform", "fgsm"): [[T, T, T, T]]})
+    adaptive = compare_defenders(tmp_path, "learned", "uniform")
+    # Adaptive shares: learned 1/2, 1/2, 0, 0; uniform 1, 1, 0, 1: three scenes for uniform, one tie.
+    assert (adaptive.broken_both, adaptive.broken_a_only, adaptive.broken_b_only) == (0, 0, 3)
+    assert adaptive.p_value == pytest.approx(2 / 8)
+    assert adaptive.a.asr == pytest.approx(1 / 3) and adaptive.b.asr == pytest.approx(3 / 4)
+    assert (adaptive.a.broken, adaptive.a.clean_correct) == (1.0, 3.0)
+    # Over every attack FGSM's scene 2 counts for the learned side: 1 against 3.
+    worst = compare_defenders(tmp_path, "learned", "uniform", "worst_case")
+    assert (worst.broken_a_only, worst.broken_b_only) == (1, 3) and worst.p_value == pytest.approx(10 / 16)
+    assert worst.a.asr == pytest.approx(1 / 2)
+    assert compare_defenders(tmp_path, "learned", "uniform", "fgsm").broken_a_only == 1
+    assert main(["compare", str(tmp_path), "--defenders", "learned", "uniform", "--json"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert "under A only 0, under B only 3" in lines[-2] and json.loads(lines[-1])["p_value"] == pytest.approx(0.25)
+    for args, message in [(["--defenders", "learned", "nobody"], "no defender 'nobody': it judged learned, uniform"),
+                          (["--defenders", "learned", "uniform", "--column", "eot"], "has no column 'eot'"),
+                          ([str(tmp_path), "--defenders", "learned", "uniform"], "one evaluation report, not two"),
+                          ([], "two attack reports, or one evaluation report with --defenders")]:
+        assert main(["compare", str(tmp_path), *args]) == 2
+        assert message in capsys.readouterr().err
+    assert main(["compare", str(tmp_path / "grid"), "--defenders", "learned", "uniform"]) == 2
+    assert "holds no evaluation report" in capsys.readouterr().err

@@ -222,9 +222,16 @@ def command_evaluate(args: argparse.Namespace) -> None:
 
 
 def command_compare(args: argparse.Namespace) -> None:
-    from reinead.eval.paired import compare_reports, load_attack_report
+    from reinead.eval.paired import compare_defenders, compare_reports, load_attack_report
 
-    comparison = compare_reports(load_attack_report(Path(args.a)), load_attack_report(Path(args.b)))
+    if args.defenders is not None:
+        if args.b is not None:
+            raise ConfigError("compare --defenders takes one evaluation report, not two")
+        comparison = compare_defenders(Path(args.a), *args.defenders, args.column)
+    elif args.b is None:
+        raise ConfigError("compare takes two attack reports, or one evaluation report with --defenders A B")
+    else:
+        comparison = compare_reports(load_attack_report(Path(args.a)), load_attack_report(Path(args.b)))
     print("\n".join(comparison.report()))
     if args.json:
         print(json.dumps(asdict(comparison)))
@@ -307,8 +314,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     compare = commands.add_parser("compare", help="two attack reports on the same scenes, scene by scene, "
                                   "with the paired sign test")
-    compare.add_argument("a", help="a reinead attack report: its folder or results.json")
-    compare.add_argument("b", help="another report on the same scenes")
+    compare.add_argument("a", help="a reinead attack report (its folder or results.json); with --defenders, "
+                         "the folder of a reinead evaluate or demo report")
+    compare.add_argument("b", nargs="?", help="another attack report on the same scenes")
+    compare.add_argument("--defenders", nargs=2, metavar=("A", "B"), help="two defenders of one evaluation report")
+    compare.add_argument("--column", default="adaptive_worst",
+                         help="with --defenders: an attack of the report, adaptive_worst (default) or worst_case")
     compare.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
     compare.set_defaults(run=command_compare)
 

@@ -1,11 +1,14 @@
-"""Two attack reports on the same scenes, compared scene by scene (`reinead compare`).
+"""Two defenders on the same scenes, compared scene by scene (`reinead compare`): two attack
+reports, or two defenders of one evaluation report under one of its columns.
 
 Two defenders judged on the same held-out scenes differ by less than their intervals show: the
 Wilson interval of each ASR counts every scene as independent, while most scenes fall the same way
 under both. What tells them apart are the scenes broken under one only; under the hypothesis that
 neither is more robust, each such scene is a fair coin's toss, so their split is judged by the
 exact two-sided sign test (McNemar's exact test). It is how the README's claims that the learned
-policy beats uniform actions "beyond chance" are checked.
+policy beats uniform actions "beyond chance" are checked. A stochastic defender of an evaluation is
+judged on several seeds; a scene then counts for the side that is broken on fewer of them (a sign
+test on the paired per-scene shares), which for one seed each is the test above.
 """
 
 from __future__ import annotations
@@ -15,7 +18,12 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import torch
+
+from reinead.attacks import ATTACKS
 from reinead.errors import ConfigError
+from reinead.eval.evaluation import FRESH_CELLS
+from reinead.eval.grid import ADAPTIVE_WORST, CLEAN, WORST_CASE, Grid
 from reinead.eval.intervals import wilson_interval
 
 
@@ -52,19 +60,20 @@ def load_attack_report(path: Path) -> dict:
 @dataclass(frozen=True)
 class Side:
     """One report's figures: its name (attack against defense), ASR among its clean-correct
-    scenes with the 95 % Wilson interval, and its counts."""
+    scenes with the 95 % Wilson interval, and its counts (means over a stochastic defender's seeds)."""
 
     name: str
     asr: float
     interval: list[float]
-    broken: int
-    clean_correct: int
+    broken: float
+    clean_correct: float
 
 
 @dataclass(frozen=True)
 class PairedComparison:
     """Two reports on the same scenes: each one's ASR, the scenes broken under both and under each
-    alone (broken: clean-correct and turned wrong), and the sign test's p-value on the latter."""
+    alone (broken: clean-correct and turned wrong; with seeds, equally often and more often), and
+    the sign test's p-value on the latter."""
 
     scenes: int
     a: Side
@@ -79,7 +88,7 @@ class PairedComparison:
         def side(label: str, s: Side) -> str:
             low, high = (100 * x for x in s.interval)
             return (f"  {label}: {s.name}: ASR {100 * s.asr:.1f} % [{low:.1f}, {high:.1f}] "
-                    f"({s.broken} of {s.clean_correct} clean-correct)")
+                    f"({s.broken:.4g} of {s.clean_correct:.4g} clean-correct)")
 
         return [f"paired comparison on {self.scenes} scenes", side("A", self.a), side("B", self.b),
                 f"  B minus A: {100 * (self.b.asr - self.a.asr):+.1f} points",
@@ -102,8 +111,57 @@ def compare_reports(a: dict, b: dict) -> PairedComparison:
         missing = sorted(broken[0].keys() ^ broken[1].keys())
         raise ConfigError(f"the reports judged different scenes ({len(missing)} in one only, e.g. {missing[0]}): "
                           "a paired comparison needs the same scenes")
-    pairs = [(broken[0][name], broken[1][name]) for name in broken[0]]
-    only_a = sum(x and not y for x, y in pairs)
-    only_b = sum(y and not x for x, y in pairs)
-    return PairedComparison(len(pairs), _side(a), _side(b), sum(x and y for x, y in pairs), only_a, only_b,
-                            sign_test(only_a, only_b))
+    shares = torch.tensor([(broken[0][name], broken[1][name]) for name in broken[0]], dtype=torch.float)
+    return _paired(_side(a), _side(b), shares[:, 0], shares[:, 1])
+
+
+def _paired(a: Side, b: Side, broken_a: torch.Tensor, broken_b: torch.Tensor) -> PairedComparison:
+    """The comparison from each scene's share of seeds broken under A and under B."""
+    only_a, only_b = int((broken_a > broken_b).sum()), int((broken_b > broken_a).sum())
+    both = int(((broken_a == broken_b) & (broken_a > 0)).sum())
+    return PairedComparison(len(broken_a), a, b, both, only_a, only_b, sign_test(only_a, only_b))
+
+
+def load_evaluation(folder: Path) -> tuple[Grid, list[str]]:
+    """The cells of a `reinead evaluate` or `reinead demo` report folder and the attacks it ran."""
+    grids = [folder / "grid", folder / FRESH_CELLS / "grid"]
+    cells = next((grid for grid in grids if any(grid.glob("cells*.jsonl"))), None)
+    config = folder / "config.json"
+    if cells is None or not config.is_file():
+        raise ConfigError(f"{folder} holds no evaluation report (config.json and grid/cells*.jsonl of "
+                          "reinead evaluate or demo)")
+    run = json.loads(config.read_text())
+    if run.get("run", {}).get("task") == "detection":
+        raise ConfigError(f"{folder} is a detection report: its scenes are judged by AP, not one by one")
+    grid = Grid(cells, log=lambda _: None)
+    grid.load()
+    return grid, list(run.get("attacks", {}))
+
+
+def compare_defenders(folder: Path, a: str, b: str, column: str = ADAPTIVE_WORST) -> PairedComparison:
+    """Two defenders of one evaluation report (`load_evaluation`) under one of its columns: an
+    attack it ran, `adaptive_worst` (any adaptive attack) or `worst_case` (any attack)."""
+    grid, attacks = load_evaluation(folder)
+    adaptive = [attack for attack in attacks if ATTACKS[attack].threat == "adaptive"]
+    covered = {ADAPTIVE_WORST: adaptive, WORST_CASE: attacks}.get(column, [column] if column in attacks else [])
+    if not covered:
+        columns = ", ".join([*attacks, ADAPTIVE_WORST, WORST_CASE])
+        raise ConfigError(f"{folder} has no column {column!r}: one of {columns}")
+    judged = sorted({defense for defense, attack in grid.cells if attack == CLEAN})
+    for name in (a, b):
+        if name not in judged:
+            raise ConfigError(f"{folder} judged no defender {name!r}: it judged {', '.join(judged)}")
+        missing = [attack for attack in covered if (name, attack) not in grid.cells]
+        if missing:
+            raise ConfigError(f"{folder} has no cell of {name!r} under {', '.join(missing)} (an evaluation not "
+                              "finished: --resume)")
+    figures = grid.summary([a, b], covered)
+    metric = column if len(covered) > 1 else covered[0]  # one attack: its own column
+
+    def side(name: str) -> Side:
+        clean = torch.tensor(grid.cells[name, CLEAN].correct).sum(1).double().mean()
+        broken = grid.broken(name, covered).sum(1).double().mean()
+        return Side(f"{column} against {name}", figures[name].asr[metric], figures[name].intervals[metric],
+                    float(broken), float(clean))
+
+    return _paired(side(a), side(b), *(grid.broken(name, covered).float().mean(0) for name in (a, b)))
