@@ -102,7 +102,8 @@ def test_compare_defenders_of_an_evaluation_by_their_share_of_seeds_broken(tmp_p
     for args, message in [(["--defenders", "learned", "nobody"], "no defender 'nobody': it judged learned, uniform"),
                           (["--defenders", "learned", "uniform", "--column", "eot"], "has no column 'eot'"),
                           ([str(tmp_path), "--defenders", "learned", "uniform"], "one evaluation report, not two"),
-                          ([], "two attack reports, or one evaluation report with --defenders")]:
+                          ([], "two attack reports, or one evaluation report with --defenders"),
+                          ([str(tmp_path), "--column", "usp"], "it needs --defenders A B")]:
         assert main(["compare", str(tmp_path), *args]) == 2
         assert message in capsys.readouterr().err
     assert main(["compare", str(tmp_path / "grid"), "--defenders", "learned", "uniform"]) == 2

@@ -222,12 +222,15 @@ def command_evaluate(args: argparse.Namespace) -> None:
 
 
 def command_compare(args: argparse.Namespace) -> None:
+    from reinead.eval.grid import ADAPTIVE_WORST
     from reinead.eval.paired import compare_defenders, compare_reports, load_attack_report
 
     if args.defenders is not None:
         if args.b is not None:
             raise ConfigError("compare --defenders takes one evaluation report, not two")
-        comparison = compare_defenders(Path(args.a), *args.defenders, args.column)
+        comparison = compare_defenders(Path(args.a), *args.defenders, args.column or ADAPTIVE_WORST)
+    elif args.column is not None:
+        raise ConfigError("compare --column picks a column of an evaluation report: it needs --defenders A B")
     elif args.b is None:
         raise ConfigError("compare takes two attack reports, or one evaluation report with --defenders A B")
     else:
@@ -318,7 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "the folder of a reinead evaluate or demo report")
     compare.add_argument("b", nargs="?", help="another attack report on the same scenes")
     compare.add_argument("--defenders", nargs=2, metavar=("A", "B"), help="two defenders of one evaluation report")
-    compare.add_argument("--column", default="adaptive_worst",
+    compare.add_argument("--column",
                          help="with --defenders: an attack of the report, adaptive_worst (default) or worst_case")
     compare.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
     compare.set_defaults(run=command_compare)

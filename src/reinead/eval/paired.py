@@ -157,11 +157,11 @@ def compare_defenders(folder: Path, a: str, b: str, column: str = ADAPTIVE_WORST
                               "finished: --resume)")
     figures = grid.summary([a, b], covered)
     metric = column if len(covered) > 1 else covered[0]  # one attack: its own column
+    broken = {name: grid.broken(name, covered) for name in (a, b)}  # seeds x scenes
 
     def side(name: str) -> Side:
         clean = torch.tensor(grid.cells[name, CLEAN].correct).sum(1).double().mean()
-        broken = grid.broken(name, covered).sum(1).double().mean()
         return Side(f"{column} against {name}", figures[name].asr[metric], figures[name].intervals[metric],
-                    float(broken), float(clean))
+                    float(broken[name].sum(1).double().mean()), float(clean))
 
-    return _paired(side(a), side(b), *(grid.broken(name, covered).float().mean(0) for name in (a, b)))
+    return _paired(side(a), side(b), broken[a].float().mean(0), broken[b].float().mean(0))
