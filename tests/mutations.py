@@ -1,4 +1,4 @@
-"""Break the code on purpose and check that the tests notice (issue 14's mutations).
+"""Break the code on purpose and check that the tests notice (mutation testing).
 
 Each mutation is applied alone to a fresh copy of the repository (its tracked and untracked files,
 without what git ignores, such as .venv), and the tests that must catch it run against that copy

@@ -17,7 +17,7 @@ def test_sign_test_against_hand_computation():
     # An even split is no evidence at all, and neither is no discordant scene.
     assert sign_test(3, 3) == 1.0
     assert sign_test(0, 0) == 1.0
-    # Session 22's split on 180 scenes, 11 against 25, read p = 0.029.
+    # A split measured on 180 scenes, 11 against 25, read p = 0.029.
     assert sign_test(11, 25) == pytest.approx(0.029, abs=0.0005)
 
 

@@ -299,7 +299,7 @@ def test_a_run_with_another_seed_reuses_the_backbone_and_bank_even_from_an_older
     config = load_run_config("tiny", None, [*SMALL_RUN, "online.iterations=2"])
     older = tmp_path / "older"
     shutil.copytree(tiny_run / "checkpoints", older / "checkpoints")
-    for name in ("backbone", "patch_bank"):  # as session 19 saved them: the run's seed in the key
+    for name in ("backbone", "patch_bank"):  # as older runs saved them: the run's seed in the key
         path = older / "checkpoints" / f"{name}.pt"
         saved = torch.load(path, weights_only=True)
         saved["config"] = {**saved["config"], "seed": 0}

@@ -74,7 +74,7 @@ def leave(finished: bool = True) -> None:
     """Leave the process group at the end of a command (nothing to do for a single process). After
     a command that `finished`, every rank waits for the others first: a rank that tore its gloo
     group down while another still sent on it was aborted once ("terminate called without an
-    active exception", session 18). After an error it leaves at once (the others may never come)."""
+    active exception"). After an error it leaves at once (the others may never come)."""
     if dist.is_available() and dist.is_initialized():
         if finished:
             dist.barrier()

@@ -26,7 +26,7 @@ DEMO_ATTACKS = {"mim": {"steps": 50}, "eot": {"steps": 100, "samples": 4}, "usp"
 """The demo's columns and their budgets, unless its preset says otherwise. EoT takes the paper's
 N = 100 iterations (at M = 4 views a step, not 128, to fit 2 cores): its patch is made once, on the
 backbone, for every defender, and at 50 its objective was still rising, the undefended ASR 83.8 %
-where 100 give 92.6 (session 17, the demo's 72 scenes)."""
+where 100 give 92.6 (the demo's 72 scenes, docs/results.md)."""
 
 PRESET_FOLDER = Path(__file__).parent / "presets" / "demo"
 """How the demo judges each run preset (`train.run_config.PRESET_FOLDER`), one YAML file of the same

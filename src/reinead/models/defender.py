@@ -43,13 +43,13 @@ class DefenderConfig:
     """What the action head reads: "belief", the transformer's output b_t, as the paper's policy
     pi(b_t); or, beyond the paper, "state", the camera state and the last action alone, so that
     the policy is a distribution over trajectories that no observation, and so no patch, can
-    steer (docs/results.md, session 14)."""
+    steer (docs/results.md, the policy's contribution)."""
     sided: bool = False
     """Beyond the paper: the policy turns to one side per episode. Its mean yaw step is a magnitude
     in [0, max_step] signed by a fair coin drawn at the episode's start (`side`), so its
     trajectories come as two mirror images an attacker cannot tell apart in advance; the pitch
     step is as without it. Why: a Gaussian policy has one mode, and on the yaw-symmetric orbit
-    the two sides' blind views average to the front (docs/results.md, session 14)."""
+    the two sides' blind views average to the front (docs/results.md, the policy's contribution)."""
 
     def __post_init__(self) -> None:
         if self.policy_input not in POLICY_INPUTS:

@@ -88,7 +88,8 @@ PRETRAINING_STAGES = ("backbone", "patch_bank")
 
 RETIRED_SECTIONS = {"backbone": ("seed",), "patch_bank": ("seed",)}
 """The sections a stage's checkpoint was once saved with and no longer depends on (the run's seed,
-before session 20): left out when an older checkpoint is compared, so it is still reused."""
+in checkpoints saved before commit a5423a3): left out when an older checkpoint is compared, so it
+is still reused."""
 
 
 def stage_config(config: RunConfig, stage: str) -> dict:

@@ -151,7 +151,7 @@ class RayCaster:
         With `turn` (3 x 3 float32), the rays' directions are `directions @ turn`, computed as it
         traces (a camera's rays from its own frame into the world, with no N x 3 array between),
         in fused multiply-adds where the CPU has them: on the development machine numpy's matmul
-        (OpenBLAS) rounds them so too, and the renders are the same to the bit (session 25)."""
+        (OpenBLAS) rounds them so too, and the renders are the same to the bit."""
         origins = np.asarray(origins, np.float32)  # as it comes: a broadcast origin is not copied
         directions = np.asarray(directions, np.float32)
         count = len(directions)
@@ -211,8 +211,8 @@ def worker_pool() -> ThreadPoolExecutor:
 def map_shares(work: Callable[[int], Result], count: int) -> list[Result]:
     """[work(0), ..., work(count - 1)], computed on the worker pool in one task a worker, each
     taking the next index left until none is: a task an index (a scene of a render) cost a sixth
-    of a batch's ray casting in the pool's hand-overs (64 scenes: 8.4 ms against 6.9 on 2 cores,
-    session 25), and a fixed share each left one worker idle while the other finished."""
+    of a batch's ray casting in the pool's hand-overs (64 scenes: 8.4 ms against 6.9 on 2
+    cores), and a fixed share each left one worker idle while the other finished."""
     indices: queue.SimpleQueue[int] = queue.SimpleQueue()
     for index in range(count):
         indices.put(index)

@@ -109,7 +109,7 @@ def check_texture_values(textures: torch.Tensor, name: str) -> None:
         raise ConfigError(f"{name} must be a float tensor, got {type(textures).__name__}"
                           + (f" of {textures.dtype}" if isinstance(textures, torch.Tensor) else ""))
     # In numpy, whose reductions run on this thread: torch's would wake its OpenMP workers, which
-    # then spin through the render's ray casting (docs/results.md, session 23). NaN propagates
+    # then spin through the render's ray casting (docs/results.md, cost). NaN propagates
     # through min and max, and so does an infinity.
     values = textures.detach().cpu().float().numpy()  # float32 already: no copy (numpy has no bfloat16)
     low, high = float(values.min()), float(values.max())

@@ -22,7 +22,7 @@ online:
   # round, no clip); at 1e-3 (KL 0.003 to 0.005) it leads uniform random actions of its own
   # perception model by 10.5, 12.2 and 14.1 points on three training seeds of four and trails them
   # by 5.6 on the fourth, under the four adaptive attacks at 200 iterations (docs/results.md,
-  # session 17); 3e-3 turned seed 1's policy into a sweep the full pipeline follows.
+  # the policy's contribution); 3e-3 turned seed 1's policy into a sweep the full pipeline follows.
   policy_lr: 1.0e-3
   # Beyond the paper's n = 2 passes a round, each with J_percep: four passes, the last two for the
   # action and value heads alone. Against two, on five training runs (the demo's stages under USP;
@@ -31,8 +31,8 @@ online:
   # seed 2, whose policy the full pipeline followed to the edge; over the seeds its mean is 27.3
   # (33.8) and the mean lead over uniform actions of its perception model 10.1 (7.8). Clean accuracy
   # moved by 0.0 to -2.7. The demo's visible region, one run, read 35.2 against 28.4
-  # (docs/results.md, session 19).
-  # Four passes that each take J_percep weakened uniform actions instead (session 18).
+  # (docs/results.md, the policy's contribution).
+  # Four passes that each take J_percep weakened uniform actions instead.
   # `--set online.updates=2 --set online.perception_updates=null` is the paper's.
   updates: 4
   perception_updates: 2
@@ -40,11 +40,11 @@ defender:
   # Beyond the paper: the policy turns to one side per episode, a fair coin picking it, and its
   # action head reads the camera state and last action instead of the belief b_t. The paper's
   # Gaussian pi(b_t) has one mode, and the two sides' blind views average to the front. Under the
-  # four adaptive attacks at 200 iterations (the quick benchmark's scenes, docs/results.md, sessions
-  # 14 and 15) it was 11.4 and 11.7 points less robust than uniform actions of its own perception
+  # four adaptive attacks at 200 iterations (the quick benchmark's scenes, docs/results.md, the
+  # policy's contribution) it was 11.4 and 11.7 points less robust than uniform actions of its own perception
   # model on two training seeds; this policy was 3.4 to 11.8 points more robust on each of four.
   # On all 180 held-out scenes under USP, four seeds lead uniform actions by 8.7 to 15.1 points
-  # (mean 11.8, docs/results.md, session 24).
+  # (mean 11.8, docs/results.md, the policy's contribution).
   # Measured on classification only: the other tasks keep the paper's policy
   # (`train.run_config.TASK_SETTINGS`).
   # `--set defender.sided=false --set defender.policy_input=belief` is the paper's policy.

@@ -1,5 +1,5 @@
-# reinead evaluate's default: on 2 cores from nothing 25 min 2 s (session 26, 12 min 33 s of it
-# training); 31 min 4 s on the machine's slower minutes before the grid stopped running
+# reinead evaluate's default: on 2 cores from nothing 25 min 2 s (12 min 33 s of it training,
+# docs/results.md, cost); 31 min 4 s on the machine's slower minutes before the grid stopped running
 # full_pipeline_camera and the sweeps' own settings twice (docs/results.md):
 # 16 defenders against 14 attacks at the quick budgets (`reinead.attacks.presets.QUICK`) on 36
 # held-out scenes, with the demo's Rein-EAD run (`run: demo`, reused from reports/demo when it
@@ -7,10 +7,10 @@
 # file and edit it, then pass it with `--config FILE`.
 
 # Left to the standard preset (and the demo), to keep this one within its 30 minutes on 2 cores
-# (33 minutes with them in session 13): the mean-policy control rein_ead_mean, which the demo
+# (33 minutes with them): the mean-policy control rein_ead_mean, which the demo
 # measures on every seed, and the query attacks RGF and NAttack (409 s at 100 queries): USP's ASR
-# was at least theirs on every defender in sessions 11 and 13, and without them no defender's
-# worst case changes, scene by scene, in either session-13 run.
+# was at least theirs on every defender in the quick runs that had them, and without them no
+# defender's worst case changes, scene by scene.
 defenders: [undefended, random_movement, jpeg, lgs, pad, sac, sac_dagger, pz, pz_dagger, doa, ead,
             rein_ead_single_view, rein_ead_random, rein_ead_sweep, rein_ead_sided_sweep, rein_ead]
 attacks: [fgsm, pgd, mim, eot, eot2d, uap, sib, genap, transfer, usp, perception, policy, full_pipeline,
