@@ -34,6 +34,7 @@ def test_render_writes_a_contact_sheet(tmp_path):
     (["--source", "/no/such/folder"], "does not exist"),
     (["--shades", "5"], "shades must be one of 1, 2, 3, 4, 6, not 5"),
     (["--up-axis", "+z"], "up_axis and front_axis turn a mesh folder's files"),
+    (["--instance", "-100"], "instance must be 0 or more (the instance-th object of each class), got -100"),
 ])
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, args, message):
     """In-process through `cli.main`, as the user's command runs it (tests/test_bad_input.py also

@@ -143,11 +143,34 @@ def test_a_z_up_mesh_stands_upright_with_its_front_to_the_front_view(tmp_path):
                  "--out", str(sheet)]) == 0 and sheet.is_file()
 
 
+def test_an_up_along_z_alone_takes_the_front_x(tmp_path, capsys):
+    """An up of +z or -z given without a front would be parallel to the default front -z: the
+    files are read with the Z-up sets' front +x instead, as `render --help` says."""
+    from reinead.cli import build_parser, main
+    from reinead.world.meshfolder import folder_orientation
+
+    (tmp_path / "lamp").mkdir()
+    robotics_lamp().export(tmp_path / "lamp" / "lamp.ply")
+    assert folder_orientation(tmp_path, "+z", None).front == "+x"
+    assert folder_orientation(tmp_path, "-z", None).front == "+x"
+    assert folder_orientation(tmp_path, "+x", None).front == "-z"
+    alone = front_view(World(WorldConfig(source=str(tmp_path), up_axis="+z")))
+    given = front_view(World(WorldConfig(source=str(tmp_path), up_axis="+z", front_axis="+x")))
+    assert alone == pytest.approx(given)
+    (tmp_path / "reinead.yaml").write_text("up_axis: +z\n")
+    assert folder_orientation(tmp_path, None, None).front == "+x"
+    sheet = tmp_path / "sheet.png"
+    assert main(["render", "--source", str(tmp_path), "--split", "train", "--up-axis", "+z",
+                 "--out", str(sheet)]) == 0 and sheet.is_file()
+    render = build_parser()._subparsers._group_actions[0].choices["render"]
+    assert "or +x when the up axis is +z or -z" in " ".join(render.format_help().split())
+
+
 @pytest.mark.parametrize(("settings", "metadata", "message"), [
     ({"up_axis": "+z", "front_axis": "-z"}, None, "up_axis \\+z and front_axis -z must be perpendicular"),
     ({"up_axis": "up"}, None, "up_axis must be one of \\+x, -x, \\+y, -y, \\+z, -z, got 'up'"),
     ({}, "upaxis: +z\n", "reinead.yaml has no field upaxis"),
-    ({}, "up_axis: +z\n", "up_axis \\+z and front_axis -z must be perpendicular"),
+    ({}, "up_axis: +z\nfront_axis: -z\n", "up_axis \\+z and front_axis -z must be perpendicular"),
 ])
 def test_bad_axes_are_refused_by_name(tmp_path, settings, metadata, message):
     from reinead.errors import ConfigError

@@ -32,8 +32,8 @@ def _world_arguments(parser: argparse.ArgumentParser) -> None:
                         help="split each embedded class by the hue of its body (1, 2, 3, 4 or 6)")
     parser.add_argument("--up-axis", help="the up axis of a mesh folder's files: +x, -x, +y, -y, +z or -z "
                         "(default: its reinead.yaml's, else +y; Z-up sets, robotics and CAD: +z)")
-    parser.add_argument("--front-axis", help="the axis the front view sees (default: its reinead.yaml's, else -z; "
-                        "robotics sets: +x)")
+    parser.add_argument("--front-axis", help="the axis the front view sees (default: its reinead.yaml's, else -z, "
+                        "or +x when the up axis is +z or -z; robotics sets: +x)")
 
 
 def _world_config(args: argparse.Namespace):
@@ -61,7 +61,8 @@ def write_sheet(config, dynamics, out: Path, split: str = "test", instance: int 
 def _add_sheet_arguments(parser: argparse.ArgumentParser) -> None:
     _world_arguments(parser)
     parser.add_argument("--split", default="test", help="train or test")
-    parser.add_argument("--instance", type=int, default=0, help="which instance of each class")
+    parser.add_argument("--instance", type=int, default=0,
+                        help="which instance of each class, from 0 (past its last: the last)")
     parser.add_argument("--yaw-range", type=float, nargs=2, default=(-35.0, 35.0), metavar=("MIN", "MAX"))
     parser.add_argument("--pitch-range", type=float, nargs=2, default=(0.0, 30.0), metavar=("MIN", "MAX"))
 

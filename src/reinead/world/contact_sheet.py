@@ -31,6 +31,8 @@ def contact_sheet(world: World, states: np.ndarray, split: str = "test", instanc
                   seed: int = 0, classes: Sequence[int] | None = None) -> Image.Image:
     """One row per class (its `instance`-th object of the split, or its last), two columns
     per view: the clean object, then the same view with a random-noise patch."""
+    if instance < 0:
+        raise ConfigError(f"instance must be 0 or more (the instance-th object of each class), got {instance}")
     if world.num_scenes(split) == 0:
         raise ConfigError(f"the {split} split of the world holds no scene")
     all_labels = world.library.labels(split)

@@ -12,7 +12,9 @@ Sets differ in their axes: glTF and most scan sets (OmniObject3D) are Y-up, robo
 sets Z-up with the front along +X, and ShapeNet-style sets Y-up with the front along +Z. The
 axes are the world config's (`world.up_axis`, `world.front_axis`) or, when the config leaves
 them unset, those of a `reinead.yaml` beside the class folders (`up_axis: +z`, `front_axis: +x`),
-else Y-up and front -Z, the world's own: the front view looks at the object's -Z side.
+else Y-up and front -Z, the world's own: the front view looks at the object's -Z side. An up
+given without a front that lies along Z (so parallel to the default front) takes the front +X
+of the Z-up sets instead (`default_front`).
 """
 
 from __future__ import annotations
@@ -66,13 +68,21 @@ class Orientation:
         return np.stack([np.cross(up, back), up, back])
 
 
+def default_front(up: str) -> str:
+    """The front of files whose up alone is given: the world's -Z, or +X (the robotics and CAD
+    sets' front) when the up lies along Z, parallel to -Z."""
+    return "+x" if up[1:] == "z" else "-z"
+
+
 def folder_orientation(root: Path, up: str | None, front: str | None) -> Orientation:
-    """The axes of the mesh folder `root`: those given, else its `reinead.yaml`'s, else the world's."""
+    """The axes of the mesh folder `root`: those given, else its `reinead.yaml`'s, else the world's
+    (the front `default_front` of the up)."""
     saved = load_yaml(root / METADATA) if (root / METADATA).is_file() else {}
     unknown = sorted(set(saved) - {"up_axis", "front_axis"})
     if unknown:
         raise ConfigError(f"{root / METADATA} has no field {', '.join(unknown)}; it has up_axis, front_axis")
-    return Orientation(str(up or saved.get("up_axis", "+y")), str(front or saved.get("front_axis", "-z")))
+    up = str(up or saved.get("up_axis", "+y"))
+    return Orientation(up, str(front or saved.get("front_axis") or default_front(up)))
 
 
 def find_meshes(root: Path) -> dict[str, list[Path]]:
