@@ -61,7 +61,7 @@ MUTATIONS = (
              (("    if not path.is_file():\n        return\n    done = {",
                "    if True:\n        return\n    done = {"),),
              ("tests/test_faults.py::test_a_killed_training_resumes_to_the_uninterrupted_run",)),
-    Mutation("every scene reads the first scene's patch texture", "src/reinead/world/render.py",
+    Mutation("every scene reads the first scene's patch texture", "src/reinead/world/shade.py",
              (("which = torch.zeros_like(on_patch) if patch_of is None else scene[on_patch]",
                "which = torch.zeros_like(on_patch)"),),
              ("tests/test_render.py",)),

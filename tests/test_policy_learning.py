@@ -31,7 +31,7 @@ from reinead.train.oapa import PatchBank
 from reinead.train.offline import OfflineConfig, train_offline
 from reinead.train.online import OnlineConfig, train_online
 from reinead.world.dynamics import OrbitDynamics
-from reinead.world.render import RenderOutput
+from reinead.world.fragments import RenderOutput
 from reinead.world.world import World, WorldConfig
 
 CLASSES = ("mug", "car", "tree", "house")

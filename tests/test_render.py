@@ -6,9 +6,11 @@ import torch
 
 from reinead.errors import ConfigError
 from reinead.world.camera import Camera
+from reinead.world.fragments import RenderSettings
 from reinead.world.mesh import TexturedMesh
-from reinead.world.render import Renderer, RenderSettings, sample_bilinear
+from reinead.world.render import Renderer
 from reinead.world.scene import ObjectAsset, Scene
+from reinead.world.shade import sample_bilinear
 
 
 def quad_scene(texture: np.ndarray) -> Scene:
@@ -260,7 +262,7 @@ def kept_hits(fragments, scenes, renderer, states: np.ndarray, eps: float) -> tu
     """The hits that see the same triangle when either angle moves by +-eps (silhouette samples
     carry no gradient by design), and the fragments of the four moved views with each hit's place
     among their hits."""
-    from reinead.world.render import rasterize
+    from reinead.world.rasterize import rasterize
 
     kept, moved = np.ones(len(fragments.index), bool), {}
     for axis in range(2):
@@ -282,7 +284,8 @@ def test_the_hits_follow_the_camera_as_finite_differences_of_the_ray_caster_say(
     every hit that keeps its triangle (98 % of them here). Embree works in float32, whose lookups
     move by about 1e-4 over that step against a resolution of 1e-7, so the two agree to 1e-3 of
     the largest derivative; the forward values are the ray caster's exactly."""
-    from reinead.world.render import follow_camera, rasterize
+    from reinead.world.follow import follow_camera
+    from reinead.world.rasterize import rasterize
 
     scenes = [small_world.scene("train", i) for i in range(4)]
     renderer, eps = small_world.renderer, 0.05
@@ -324,7 +327,7 @@ def test_an_image_that_follows_the_camera_is_the_same_image_with_the_finite_diff
     plain = renderer.render(scenes, CAMERA_STATES, patch, objects)
     assert torch.equal(followed.image, plain.image)
     weights = torch.rand(followed.image.shape, generator=torch.Generator().manual_seed(1))
-    from reinead.world.render import rasterize
+    from reinead.world.rasterize import rasterize
 
     fragments = rasterize(scenes, CAMERA_STATES, renderer.camera, renderer.settings, tables=True)
     kept, _ = kept_hits(fragments, scenes, renderer, CAMERA_STATES, eps)

@@ -7,8 +7,8 @@ import torch
 
 from reinead.errors import ConfigError
 from reinead.world.camera import Camera
+from reinead.world.fragments import RenderSettings
 from reinead.world.mesh import TexturedMesh
-from reinead.world.render import RenderSettings
 from reinead.world.scene import Scene
 from reinead.world.surroundings import MAX_DISTRACTORS, boxes_from_mask, build_surroundings
 from reinead.world.world import World, WorldConfig

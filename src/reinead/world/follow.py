@@ -9,38 +9,13 @@ Silhouette edges carry no gradient (nvdiffrast without `antialias`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
-import numpy as np
 import torch
 
 from reinead.autograd import straight_through
 from reinead.errors import ConfigError
 from reinead.world.camera import Camera, pixel_directions, rotations_torch
+from reinead.world.fragments import Fragments, RenderSettings
 from reinead.world.scene import at_barycentrics
-
-if TYPE_CHECKING:
-    from reinead.world.render import Fragments, RenderSettings
-
-
-@dataclass(frozen=True)
-class HitTables:
-    """What the camera's gradient needs of the S hits (`follow_camera`).
-
-    Attributes:
-        pixel: S int64 the hit's sample in its scene's raster (its ray in the camera frame).
-        positions: S x 9 float32 `corner_planes` of the hit face's corner positions.
-        planes: S x 6 float32 the hit face's texture-coordinate planes.
-        normals: S x 3 float32 the face's normal on the side the camera sees.
-        tints: S x 9 float32 the face's vertex-colour planes, or None when no scene has any.
-    """
-
-    pixel: np.ndarray
-    positions: np.ndarray
-    planes: np.ndarray
-    normals: np.ndarray
-    tints: np.ndarray | None
 
 
 def follow_camera(fragments: Fragments, states: torch.Tensor, camera: Camera,

@@ -6,13 +6,13 @@ Embree's barycentrics: the texture coordinates, the vertex colours, Lambert plus
 the side the camera sees, and the bilinear lookup of the object's texture (or the surroundings'
 layer, and the patch's where no gradient of it is wanted), which it draws, shaded, into the
 scene's slice of the batch's image. What has a gradient (the patch's texels, or everything when
-the camera or the object texture is differentiated) is left to torch (`render.shade`), which
+the camera or the object texture is differentiated) is left to torch (`shade.shade`), which
 paints it over.
 
 Why compiled (numba): in numpy these stages were some thirty passes over the batch's hits, each
 allocating its temporary, and took about as long as the ray casting. One loop per scene reads each
 face once, and it runs without the GIL on the worker threads, next to the other scenes' ray
-casting (`render.cast_rays`). The arithmetic is numpy's and `render.sample_bilinear`'s, in the
+casting (`rasterize.cast_rays`). The arithmetic is numpy's and `shade.sample_bilinear`'s, in the
 same order and precision, so the images are the same (a test compares them to the torch path).
 """
 

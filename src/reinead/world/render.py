@@ -19,6 +19,10 @@ surroundings (the detection world's room and distractors, `surroundings`) are dr
 own texture layers, without gradient, and count in the image only: the masks and the depth are
 the target's (object and patch).
 
+Each stage is a module of its own, and this one chains them: `fragments` (the settings and the
+frozen data between the stages), `rasterize` (ray casting and the compiled interpolation),
+`follow` (the camera's gradient) and `shade` (the torch stages).
+
 Shapes: B scenes, R = image size x supersample pixels per side, N = R * R samples per
 scene, S samples that hit over the batch, T x T object textures, h x w patch textures,
 L x T x T layers of the surroundings' textures.
@@ -27,277 +31,17 @@ L x T x T layers of the surroundings' textures.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from reinead.errors import ConfigError
-from reinead.world.camera import Camera, pixel_directions
-from reinead.world.follow import HitTables, follow_camera
-from reinead.world.interpolate import SceneFragments, scene_fragments
-from reinead.world.raycast import map_shares
-from reinead.world.scene import Scene, corner_planes
-
-
-@dataclass(frozen=True)
-class RenderSettings:
-    """How images look.
-
-    Attributes:
-        supersample: samples per pixel side (1 = none); the image is their average.
-        ambient: share of the light that reaches every surface, in [0, 1].
-        light: direction towards a light fixed to the camera, in camera coordinates (x left,
-            y up, z forward: above and left of the lens), so every view is lit alike.
-        background: RGB colour where no ray hits, in [0, 1].
-    """
-
-    supersample: int = 1
-    ambient: float = 0.45
-    light: tuple[float, float, float] = (0.4, 0.6, -1.0)
-    background: tuple[float, float, float] = (0.82, 0.82, 0.82)
-
-    def __post_init__(self) -> None:
-        if self.supersample < 1:
-            raise ConfigError(f"supersample must be at least 1, got {self.supersample}")
-        if not 0.0 <= self.ambient <= 1.0:
-            raise ConfigError(f"ambient light must lie in [0, 1], got {self.ambient}")
-
-
-@dataclass(frozen=True)
-class Fragments:
-    """The S samples of a batch whose ray hits a surface (with a canvas, only the patch's: the
-    others are drawn there), the data between numpy and torch.
-
-    Attributes:
-        batch, samples: B scenes of N samples each.
-        index: S int64 position of each hit among the B * N samples (scene-major, raster order).
-        scene: S int64 the scene of each hit.
-        grid: S x 2 float32 texture lookup in grid_sample's [-1, 1], into the patch texture
-            where `patch` is true, the surroundings' layer where `layer` >= 0 and into the
-            object texture elsewhere.
-        patch: S bool, the hit is the front of the patch.
-        layer: S int64 the hit's layer of its scene's surroundings textures, -1 on the target.
-        shading: S x C float32 Lambert plus ambient light, times the vertex colour when a
-            scene has one (C = 3; else C = 1).
-        masks: 3 x B x N float32 per sample: the target's (object's and patch's) coverage, the
-            visible patch's, the target's depth; 0 elsewhere (surroundings do not count).
-        tables: the hits' tables for the camera's gradient, when they were asked for.
-    """
-
-    batch: int
-    samples: int
-    index: np.ndarray
-    scene: np.ndarray
-    grid: np.ndarray
-    patch: np.ndarray
-    layer: np.ndarray
-    shading: np.ndarray
-    masks: np.ndarray
-    tables: HitTables | None = None
-
-
-@dataclass(frozen=True)
-class RenderOutput:
-    """A rendered batch, all float32 torch tensors.
-
-    Attributes:
-        image: B x 3 x H x W in [0, 1], differentiable with respect to the textures; it
-            shows the surroundings too.
-        object_mask: B x 1 x H x W share of each pixel covered by the object (the target)
-            or its patch; surroundings do not count.
-        patch_mask: B x 1 x H x W share of each pixel covered by the visible patch.
-        depth: B x 1 x H x W mean depth of the object's and patch's covered samples, 0 elsewhere.
-    """
-
-    image: torch.Tensor
-    object_mask: torch.Tensor
-    patch_mask: torch.Tensor
-    depth: torch.Tensor
-
-
-def cast_rays(scenes: Sequence[Scene], local: np.ndarray, rotations: np.ndarray, cameras: np.ndarray,
-              lights: np.ndarray, settings: RenderSettings, masks: np.ndarray, canvas: np.ndarray | None,
-              patches: np.ndarray | None = None) -> list[SceneFragments]:
-    """Every scene's hits, interpolated and shaded, and their 3 x B x N `masks`, on the worker
-    threads (`map_shares`): for each scene, the camera's rays turned into the world, Embree's ray
-    casting and the compiled `interpolate` stage, none of which holds the GIL. With a
-    `canvas` (B x 3 x N float32), each scene also draws its object's and its surroundings' hits
-    there, and its patch's from `patches` (1 or B x h x w x 3 float32 texels) when they are given.
-
-    Args:
-        local: N x 3 float32 the rays' directions in the camera's frame; rotations: B x 3 x 3
-            float64 the camera-to-world rotations; cameras, lights: B x 3 float64 the camera
-            positions and the world directions towards the light.
-    """
-    background = np.asarray(settings.background, np.float32)
-    turns = rotations.transpose(0, 2, 1).astype(np.float32)
-
-    def cast(row: int) -> SceneFragments:
-        geometry = scenes[row].geometry
-        hits = geometry.caster.cast(np.broadcast_to(cameras[row].astype(np.float32), local.shape), local, turns[row])
-        if canvas is None:
-            return scene_fragments(geometry, hits, cameras[row], lights[row], settings.ambient, masks[:, row])
-        around = scenes[row].surroundings
-        return scene_fragments(geometry, hits, cameras[row], lights[row], settings.ambient, masks[:, row],
-                               scenes[row].texture.numpy(), canvas[row], background,
-                               None if around is None else around.textures,
-                               None if patches is None else patches[0 if len(patches) == 1 else row])
-
-    return map_shares(cast, len(scenes))
-
-
-def hit_tables(scenes: Sequence[Scene], pieces: Sequence[SceneFragments]) -> HitTables:
-    """What `follow_camera` needs of the batch's hits, gathered from each scene's face tables."""
-    geometries = [scene.geometry for scene in scenes]
-    positions = np.concatenate([g.position_planes[p.face] for g, p in zip(geometries, pieces, strict=True)])
-    planes = np.concatenate([g.grid_planes[p.face] for g, p in zip(geometries, pieces, strict=True)])
-    normals = np.concatenate([np.where(p.facing[:, None], g.face_normals[p.face], -g.face_normals[p.face])
-                              for g, p in zip(geometries, pieces, strict=True)])
-    tints = None
-    if any(g.tint_planes is not None for g in geometries):
-        white = corner_planes(np.ones((1, 3, 3), np.float32))
-        tints = np.concatenate([np.broadcast_to(white, (len(p.face), 9)) if g.tint_planes is None
-                                else g.tint_planes[p.face] for g, p in zip(geometries, pieces, strict=True)])
-    return HitTables(np.concatenate([p.pixel for p in pieces]), positions, planes, normals, tints)
-
-
-def rasterize(scenes: Sequence[Scene], states: np.ndarray, camera: Camera, settings: RenderSettings,
-              tables: bool = False, canvas: np.ndarray | None = None, patches: np.ndarray | None = None,
-              masks: np.ndarray | None = None) -> Fragments:
-    """Cast one ray per sample for every scene and interpolate what it hits (the stages without
-    gradient); with `tables`, keep what `follow_camera` needs; with a `canvas` (B x 3 x N float32),
-    draw the objects' and the surroundings' hits there from their own textures, over the
-    background, and keep only the patch's hits (none where its `patches` texels are given, which
-    draw it there too: `constant_texels`). The masks are written into `masks` (3 x B x N float32)
-    when it is given, else into a new array."""
-    local = pixel_directions(camera, camera.image_size * settings.supersample)
-    rotations = np.stack([camera.rotation(yaw, pitch) for yaw, pitch in states])
-    cameras = -camera.distance * rotations[:, :, 2]  # Camera.position of each state
-    light = np.asarray(settings.light, dtype=np.float64)
-    lights = rotations @ (light / np.linalg.norm(light))
-    masks = np.empty((3, len(scenes), len(local)), np.float32) if masks is None else masks
-    pieces = cast_rays(scenes, local, rotations, cameras, lights, settings, masks, canvas, patches)
-    samples = len(local)
-    index = np.concatenate([p.pixel + row * samples for row, p in enumerate(pieces)])
-    scene = np.repeat(np.arange(len(scenes)), [len(p.pixel) for p in pieces])
-    channels = max(p.shading.shape[1] for p in pieces)
-    shading = np.concatenate([np.broadcast_to(p.shading, (len(p.pixel), channels)) for p in pieces])
-    return Fragments(len(scenes), samples, index, scene, np.concatenate([p.grid for p in pieces]),
-                     np.concatenate([p.patch for p in pieces]), np.concatenate([p.layer for p in pieces]),
-                     shading, masks,
-                     hit_tables(scenes, pieces) if tables else None)
-
-
-def sample_bilinear(texels: torch.Tensor, which: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
-    """S x C bilinear lookups, texture `which[s]` at `grid[s]`, as grid_sample computes them.
-
-    The arithmetic of `F.grid_sample(mode="bilinear", padding_mode="border",
-    align_corners=False)`, evaluated only where a ray hit, so the background costs nothing;
-    differentiable with respect to `texels` (K x H x W x C, channels last).
-    """
-    count, height, width, channels = texels.shape
-    flat = texels.reshape(count * height * width, channels)
-    x = (((grid[:, 0] + 1.0) * width - 1.0) / 2.0).clamp(0, width - 1)
-    y = (((grid[:, 1] + 1.0) * height - 1.0) / 2.0).clamp(0, height - 1)
-    x0, y0 = x.floor(), y.floor()
-    wx, wy = x - x0, y - y0
-    x0, y0 = x0.long(), y0.long()
-    x1, y1 = (x0 + 1).clamp(max=width - 1), (y0 + 1).clamp(max=height - 1)
-    rows0, rows1 = which * height + y0, which * height + y1
-    corners = torch.stack([rows0 * width + x0, rows0 * width + x1, rows1 * width + x0, rows1 * width + x1], 1)
-    weights = torch.stack([(1 - wx) * (1 - wy), wx * (1 - wy), (1 - wx) * wy, wx * wy], 1)
-    gathered = flat.index_select(0, corners.reshape(-1)).view(len(grid), 4, channels)
-    return (gathered * weights[..., None]).sum(1)
-
-
-def _textures_for(textures: torch.Tensor, batch: int, name: str) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """K x h x w x 3 texels (channels last) of 3 x h x w or B x 3 x h x w textures, and the
-    texture index of each scene (None: one texture shared by all)."""
-    if textures.dim() == 3 and textures.shape[0] == 3:
-        return textures.permute(1, 2, 0)[None], None
-    if textures.dim() == 4 and textures.shape[0] == batch and textures.shape[1] == 3:
-        return textures.permute(0, 2, 3, 1), torch.arange(batch)
-    raise ConfigError(f"{name} must be 3 x h x w or {batch} x 3 x h x w, got {tuple(textures.shape)}")
-
-
-def constant_texels(textures: torch.Tensor | None, batch: int) -> np.ndarray | None:
-    """1 or B x h x w x 3 float32 texels of patch textures (a view of them) for the compiled stage
-    to draw, where no gradient of them is wanted; None where one is (or there are none)."""
-    if textures is None or (torch.is_grad_enabled() and textures.requires_grad):
-        return None
-    texels, _ = _textures_for(textures, batch, "patch textures")
-    return texels.detach().cpu().float().numpy()  # float32 already: a view, channels last by its strides
-
-
-def shade(fragments: Fragments, object_textures: tuple[torch.Tensor, torch.Tensor] | None,
-          patch_textures: torch.Tensor | None, settings: RenderSettings,
-          surroundings: tuple[torch.Tensor, torch.Tensor] | None = None,
-          followed: tuple[torch.Tensor, torch.Tensor] | None = None,
-          canvas: np.ndarray | None = None) -> RenderOutput:
-    """Texture lookup, shading and compositing in torch, then the supersampling average.
-
-    Args:
-        fragments: the batch's hits.
-        object_textures: K x T x T x 3 texels and the B indices of each scene's texture (None
-            with a `canvas`).
-        patch_textures: 3 x h x w (shared) or B x 3 x h x w.
-        settings: shading, background and supersampling.
-        surroundings: L x T x T x 3 texels of the surroundings' layers and the B indices of
-            each scene's first layer (`surroundings_textures`), or None when no scene has any
-            (or with a `canvas`).
-        followed: the hits' lookups and shading from `follow_camera`, differentiable in the
-            camera, in place of the fragments' constants (None: those).
-        canvas: B x 3 x N float32 with every hit but the patch's drawn (`rasterize`), which the
-            patch's are painted over, in place; None: every hit is painted over the background.
-    """
-    grid, shading = followed or (torch.from_numpy(fragments.grid), torch.from_numpy(fragments.shading))
-    scene = torch.from_numpy(fragments.scene)
-    if canvas is None:
-        textures, texture_of = object_textures
-        color = sample_bilinear(textures, texture_of[scene], grid)
-    else:  # the fragments are the patch's hits (`rasterize`)
-        color = torch.zeros(len(fragments.index), 3)
-    on_patch = np.flatnonzero(fragments.patch)
-    if len(on_patch):
-        if patch_textures is None:
-            raise ConfigError("the scenes carry patches: give their patch textures")
-        patches, patch_of = _textures_for(patch_textures, fragments.batch, "patch textures")
-        on_patch = torch.from_numpy(on_patch)
-        which = torch.zeros_like(on_patch) if patch_of is None else scene[on_patch]
-        color = color.index_put((on_patch,), sample_bilinear(patches, which, grid[on_patch]))
-    on_around = np.flatnonzero(fragments.layer >= 0)
-    if len(on_around):
-        layers, first = surroundings
-        which = first[scene[on_around]] + torch.from_numpy(fragments.layer[on_around])
-        on_around = torch.from_numpy(on_around)
-        color = color.index_put((on_around,), sample_bilinear(layers, which, grid[on_around]))
-    image = _paint(fragments, color * shading, canvas, settings.background)
-    side = round(fragments.samples**0.5)
-    hit, patch, depth = torch.from_numpy(fragments.masks).view(3, fragments.batch, 1, side, side).unbind(0)
-    factor = settings.supersample
-    if factor > 1:
-        coverage = F.avg_pool2d(hit, factor)
-        depth = F.avg_pool2d(depth, factor) / coverage.clamp_min(1e-6)
-        return RenderOutput(F.avg_pool2d(image, factor), coverage, F.avg_pool2d(patch, factor), depth)
-    return RenderOutput(image, hit, patch, depth)
-
-
-def _paint(fragments: Fragments, colors: torch.Tensor, canvas: np.ndarray | None,
-           background: tuple[float, float, float]) -> torch.Tensor:
-    """B x 3 x R x R image: the fragments' hits in their S x 3 `colors`, over the `canvas` (in
-    place) or else over the background."""
-    batch, samples = fragments.batch, fragments.samples
-    if canvas is None:
-        image = torch.tensor(background, dtype=torch.float32)[None, :, None].repeat(batch, 1, samples)
-    else:
-        image = torch.from_numpy(canvas)
-    index = fragments.index
-    channel_major = (index // samples * 3 * samples + index % samples)[None] + samples * np.arange(3)[:, None]
-    image = image.view(-1).index_put_((torch.from_numpy(channel_major.reshape(-1)),), colors.T.reshape(-1))
-    side = round(samples**0.5)
-    return image.view(batch, 3, side, side)
+from reinead.world.camera import Camera
+from reinead.world.follow import follow_camera
+from reinead.world.fragments import RenderOutput, RenderSettings
+from reinead.world.rasterize import rasterize
+from reinead.world.scene import Scene
+from reinead.world.shade import constant_texels, shade, textures_for
 
 
 class Renderer:
@@ -339,7 +83,7 @@ class Renderer:
         draw = object_textures is None and not camera_gradient
         # The masks and the canvas in one buffer: the allocator keeps one of its size for the next
         # render where two of half of it went back to the system, to be faulted in page by page
-        # again (64 views: 1,500 faults a render; session 25).
+        # again (64 views: 1,500 faults a render, commit 4948c93).
         batch, samples = len(scenes), (self.camera.image_size * self.settings.supersample) ** 2
         frame = np.empty((6 if draw else 3) * batch * samples, np.float32)
         masks = frame[:3 * batch * samples].reshape(3, batch, samples)
@@ -349,7 +93,7 @@ class Renderer:
         elif object_textures is None:
             textures = scene_textures(scenes)
         else:
-            textures, texture_of = _textures_for(object_textures, len(scenes), "object textures")
+            textures, texture_of = textures_for(object_textures, len(scenes), "object textures")
             textures = (textures, torch.zeros(len(scenes), dtype=torch.long) if texture_of is None else texture_of)
         patches = constant_texels(patch_textures, len(scenes)) if draw else None
         fragments = rasterize(scenes, states, self.camera, self.settings, camera_gradient, canvas, patches, masks)
