@@ -91,10 +91,13 @@ def markdown_table(results: dict[str, DefenderResult]) -> str:
             f"{counted}.{worst}\n")
 
 
-def plot_accuracy_per_step(results: dict[str, DefenderResult], attack: str, path: Path) -> Path:
+def accuracy_per_step_figure(results: dict[str, DefenderResult], attack: str) -> plt.Figure:
     """Accuracy after each decision step, clean (dashed) and under `attack` (solid, with the 95 %
-    Wilson interval of each step's accuracy as error bars when the scenes are counted)."""
-    figure, axis = plt.subplots(figsize=(6, 4))
+    Wilson interval of each step's accuracy as error bars when the scenes are counted); the title
+    on two lines and the legend below the axes, so every text lies inside the figure."""
+    columns = min(3, max(1, len(results)))
+    rows = -(-len(results) // columns)
+    figure, axis = plt.subplots(figsize=(6, 4 + 0.2 * rows), layout="constrained")
     for name, result in results.items():
         steps = np.arange(len(result.clean_accuracy_per_step))
         accuracy = np.array(result.attacked_accuracy_per_step[attack])
@@ -103,12 +106,17 @@ def plot_accuracy_per_step(results: dict[str, DefenderResult], attack: str, path
         errors = 100 * np.abs(bounds - accuracy)
         (line, *_) = axis.errorbar(steps, 100 * accuracy, yerr=errors, marker="o", capsize=3, label=name)
         axis.plot(steps, 100 * np.array(result.clean_accuracy_per_step), linestyle="--", color=line.get_color())
-    axis.set(xlabel="decision step t", ylabel="accuracy (%)",
-             title=f"accuracy along the steps (solid: {attack}, bars: 95 % interval; dashed: clean)")
+    axis.set(xlabel="decision step t", ylabel="accuracy (%)")
+    axis.set_title(f"accuracy along the steps\n(solid: {attack}, bars: 95 % interval; dashed: clean)", fontsize=10)
     axis.set_xticks(range(max(len(r.clean_accuracy_per_step) for r in results.values())))
     axis.grid(alpha=0.3)
-    axis.legend()
-    figure.tight_layout()
+    figure.legend(loc="outside lower center", ncol=columns, fontsize=7)
+    return figure
+
+
+def plot_accuracy_per_step(results: dict[str, DefenderResult], attack: str, path: Path) -> Path:
+    """`accuracy_per_step_figure` as a PNG."""
+    figure = accuracy_per_step_figure(results, attack)
     write_atomically(path, lambda target: figure.savefig(target, format="png", dpi=120))
     plt.close(figure)
     return path
