@@ -86,6 +86,19 @@ def from_dict(cls: type, data: dict, where: str = "config", base: Any = None) ->
         raise ConfigError(f"{where or 'the config'}: {error}") from error
 
 
+def from_params(cls: type, params: dict, what: str) -> Any:
+    """An instance of the parameter dataclass `cls` (an attack, a defender's settings) from
+    keyword `params`: a parameter it has no field for is refused by name with those it takes,
+    each value is converted to its field's type (`from_dict`), then the class's own checks run.
+    `what` names the thing in the messages ("attack pgd", "defender jpeg")."""
+    known = {field.name for field in dataclasses.fields(cls) if field.init}
+    unknown = sorted(set(params) - known)
+    if unknown:
+        takes = f"it takes {', '.join(sorted(known))}" if known else "it takes none"
+        raise ConfigError(f"{what} has no parameter {', '.join(unknown)}; {takes}")
+    return from_dict(cls, dict(params), what)
+
+
 def _pick(mapping: dict, keys: list, where: str) -> dict:
     """The entries `keys` of `mapping`, in that order (each value copied), or a ConfigError naming
     a key it lacks."""

@@ -16,14 +16,14 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
 import torch
 
-from reinead.config import from_dict
+from reinead.config import from_params
 from reinead.defenses.base import Defense
 from reinead.errors import ConfigError
 from reinead.memory import PeakMemory
@@ -169,9 +169,4 @@ def create_attack(name: str, **params: object) -> Attack:
     """Build a registered attack; unknown names and parameters are refused clearly."""
     if name not in ATTACKS:
         raise ConfigError(f"unknown attack {name!r}; choose from {', '.join(sorted(ATTACKS))}")
-    cls = ATTACKS[name]
-    known = {field.name for field in fields(cls) if field.init}
-    unknown = sorted(set(params) - known)
-    if unknown:
-        raise ConfigError(f"attack {name} has no parameter {', '.join(unknown)}; it takes {', '.join(sorted(known))}")
-    return from_dict(cls, dict(params), f"attack {name}")  # each value of its field's type, then its own checks
+    return from_params(ATTACKS[name], params, f"attack {name}")  # each value of its field's type, then its checks
