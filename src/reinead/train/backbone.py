@@ -39,7 +39,7 @@ class BackboneConfig:
             head (`CosineClassifier`); 0 trains the plain softmax. Classification-style
             pre-training only (classification and verification's identities). The paper's
             face backbone was trained so; on the embedded world's identities 0.3 made
-            impersonation easier and left dodging as it was (docs/results.md, training choices).
+            impersonation easier and left dodging as it was (docs/results.md, verification).
         scale: ArcFace's s, the cosine head's temperature; used only with a margin.
         seed: seeds the views and the initialisation.
     """
