@@ -2,8 +2,9 @@
 
 Speed targets live here, not in the tests: a benchmark reports medians of repeated runs
 measured in one process, and the ratio of two costs measured side by side. `timing` times,
-`render` the renderer against raw ray casting, `models` the defender's, the attacks' and the
-training's steps and their data-parallel scaling, `memory` the world's caches.
+`render` the renderer against raw ray casting, `defender`, `attacks` and `training` their steps,
+`scale` the training's data-parallel scaling (all on the `untrained` networks), `memory` the
+world's caches.
 """
 
 from __future__ import annotations
@@ -14,9 +15,12 @@ from reinead.errors import ConfigError
 def run_benchmark(what: str, batch: int, size: int, runs: int):
     """The figures of the benchmark `what` (render, defender, attacks, training, scale or memory; each
     has `report()`, its lines), with the batch, image size and number of runs where it takes them."""
+    from reinead.bench.attacks import bench_attacks
+    from reinead.bench.defender import bench_defender
     from reinead.bench.memory import bench_memory
-    from reinead.bench.models import bench_attacks, bench_defender, bench_scale, bench_training
     from reinead.bench.render import bench_render
+    from reinead.bench.scale import bench_scale
+    from reinead.bench.training import bench_training
 
     benchmarks = {"render": lambda: bench_render(batch=batch, image_size=size, runs=runs),
                   "defender": lambda: bench_defender(runs=runs), "attacks": lambda: bench_attacks(batch=batch),
