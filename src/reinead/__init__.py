@@ -10,7 +10,8 @@ The public names, imported on first use so that `import reinead` stays light (no
 - `attack_defense`: one registered attack against one defender on those scenes.
 - `evaluate`: every defender clean and under every attack, with the tables' figures.
 - `ATTACKS`, `create_attack`, `register_attack`: the attack registry.
-- `DEFENSES`, `build_defenses`: the defence registry.
+- `DEFENSES`, `build_defenses`, `defense_parts`: the defence registry, and what a run's defenders are
+  built from.
 
 docs/python.md has a worked example.
 """
@@ -43,6 +44,7 @@ _LAZY: dict[str, tuple[str, str]] = {
     "register_attack": ("reinead.attacks.base", "register"),
     "DEFENSES": ("reinead.defenses.registry", "DEFENSES"),
     "build_defenses": ("reinead.defenses.registry", "build_defenses"),
+    "defense_parts": ("reinead.train.stages", "defense_parts"),
 }
 """Each lazy public name: the module it lives in and its name there. The attacks' names go through
 `reinead.attacks`, whose import registers every attack."""
