@@ -17,7 +17,10 @@ import reinead
 from conftest import SMALL_RUN
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCUMENTS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+EXTENDING = ROOT / "docs" / "extending.md"
+"""Left out: a new attack or defender subclasses the package's inner classes, so that page's examples
+import submodules by design, and its own test runs them (tests/test_extending.py)."""
+DOCUMENTS = [ROOT / "README.md", *(path for path in sorted((ROOT / "docs").glob("*.md")) if path != EXTENDING)]
 BLOCK = re.compile(r"^```python\n(.*?)^```", re.MULTILINE | re.DOTALL)
 
 
