@@ -7,7 +7,8 @@ import pytest
 
 from reinead.errors import ConfigError
 from reinead.world.library import ProceduralLibrary
-from reinead.world.objects import CLASSES, build_object, shade_names, shaded
+from reinead.world.objects import CLASSES, build_object
+from reinead.world.shades import shade_names, shaded
 from reinead.world.textures import PATTERNS, procedural_texture
 from reinead.world.world import WorldConfig
 

@@ -13,8 +13,9 @@ import numpy as np
 
 from reinead.errors import ConfigError
 from reinead.world.cache import CAPACITY, BoundedCache
-from reinead.world.objects import CLASSES, SHADES, build_object, shade_names
+from reinead.world.objects import CLASSES, build_object
 from reinead.world.scene import ObjectAsset
+from reinead.world.shades import SHADES, shade_names
 
 SPLITS = ("train", "test")
 

@@ -5,16 +5,15 @@ proportions, colours and procedural textures are drawn from the generator, so an
 instance is fixed by its seed and the library needs nothing downloaded. Builders model an
 object with y up and its front towards +z; `assemble` turns it by 180 degrees about y, so
 the front faces -z, the side the camera sees at yaw = pitch = 0 (see `camera`).
-Parts of one material (a chair's legs) share a tile of the object's texture atlas. A shade
-(`shaded`) recolours an instance's body around a given hue: the fine-grained world's classes.
+Parts of one material (a chair's legs) share a tile of the object's texture atlas (`parts`). A
+shade (`shades.shaded`) recolours an instance's body around a given hue: the fine-grained world's
+classes.
 """
 
 from __future__ import annotations
 
-import colorsys
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import trimesh
@@ -25,76 +24,9 @@ from reinead.world.mesh import (
     cylinder_projection_uvs,
     normalized,
 )
+from reinead.world.parts import Part, at, box, cone, cylinder, lathe, part, sphere
+from reinead.world.shades import shaded
 from reinead.world.textures import procedural_texture
-
-
-@dataclass(frozen=True)
-class Part:
-    """A piece of one material: its mesh, its uv mapping and the colours of its texture."""
-
-    mesh: trimesh.Trimesh
-    mapping: str  # "box" or "cylinder"
-    colors: tuple[np.ndarray, np.ndarray]
-
-
-_UP = trimesh.transformations.rotation_matrix(-math.pi / 2, [1, 0, 0])  # maps +z to +y
-
-
-def _at(mesh: trimesh.Trimesh, centre: tuple[float, float, float]) -> trimesh.Trimesh:
-    mesh.apply_translation(centre)
-    return mesh
-
-
-def box(extents: tuple[float, float, float], centre: tuple[float, float, float]) -> trimesh.Trimesh:
-    """An axis-aligned box with the given (x, y, z) extents."""
-    return _at(trimesh.creation.box(extents=extents), centre)
-
-
-def cylinder(
-    radius: float, height: float, centre: tuple[float, float, float], axis: str = "y"
-) -> trimesh.Trimesh:
-    """A cylinder along the y (upright) or z (facing the camera) or x axis."""
-    mesh = trimesh.creation.cylinder(radius=radius, height=height, sections=24)
-    if axis == "y":
-        mesh.apply_transform(_UP)
-    elif axis == "x":
-        mesh.apply_transform(trimesh.transformations.rotation_matrix(math.pi / 2, [0, 1, 0]))
-    return _at(mesh, centre)
-
-
-def cone(radius: float, height: float, base: tuple[float, float, float]) -> trimesh.Trimesh:
-    """An upright cone whose base centre is at `base`."""
-    mesh = trimesh.creation.cone(radius=radius, height=height, sections=24)
-    mesh.apply_transform(_UP)
-    return _at(mesh, base)
-
-
-def sphere(radius: float, centre: tuple[float, float, float]) -> trimesh.Trimesh:
-    return _at(trimesh.creation.icosphere(subdivisions=2, radius=radius), centre)
-
-
-def lathe(profile: list[tuple[float, float]]) -> trimesh.Trimesh:
-    """An upright solid of revolution of a (radius, height) profile, bottom to top."""
-    mesh = trimesh.creation.revolve(np.asarray(profile, dtype=np.float64), sections=24)
-    mesh.apply_transform(_UP)
-    return mesh
-
-
-def _color(rng: np.random.Generator, hue: float | None = None) -> np.ndarray:
-    hue = rng.random() if hue is None else (hue + rng.uniform(-0.05, 0.05)) % 1.0
-    rgb = colorsys.hsv_to_rgb(hue, rng.uniform(0.35, 0.9), rng.uniform(0.45, 1.0))
-    return np.array(rgb, dtype=np.float32)
-
-
-def _colors(rng: np.random.Generator, hue: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    return _color(rng, hue), _color(rng, None if hue is None else hue + 0.08)
-
-
-def part(
-    rng: np.random.Generator, meshes: list[trimesh.Trimesh], mapping: str = "box",
-    hue: float | None = None,
-) -> Part:
-    return Part(trimesh.util.concatenate(meshes), mapping, _colors(rng, hue))
 
 
 def mug(rng: np.random.Generator) -> list[Part]:
@@ -102,7 +34,7 @@ def mug(rng: np.random.Generator) -> list[Part]:
     major = height * rng.uniform(0.17, 0.23)
     handle = trimesh.creation.torus(major, rng.uniform(0.04, 0.07), 24, 12)
     body = cylinder(radius, height, (0, height / 2, 0))
-    return [part(rng, [body], "cylinder"), part(rng, [_at(handle, (radius + major * 0.6, height / 2, 0))])]
+    return [part(rng, [body], "cylinder"), part(rng, [at(handle, (radius + major * 0.6, height / 2, 0))])]
 
 
 def bottle(rng: np.random.Generator) -> list[Part]:
@@ -211,7 +143,7 @@ def snowman(rng: np.random.Generator) -> list[Part]:
     hat = cylinder(head * 0.7, head * 0.8, (0, y3 + head * 1.2, 0))
     return [
         part(rng, [sphere(bottom, (0, y1, 0)), sphere(middle, (0, y2, 0)), sphere(head, (0, y3, 0))], "cylinder"),
-        part(rng, [_at(nose, (0, y3, head * 0.9))], hue=0.07),
+        part(rng, [at(nose, (0, y3, head * 0.9))], hue=0.07),
         part(rng, [hat, cylinder(head * 1.0, 0.03, (0, y3 + head * 0.8, 0))], "cylinder"),
     ]
 
@@ -271,32 +203,6 @@ def assemble(parts: list[Part], rng: np.random.Generator, texture_size: int) -> 
         atlas,
     )
     return normalized(mesh)
-
-
-# Hue names at multiples of 1/12 of the colour wheel; a shade of a class is one of them.
-HUE_NAMES = ("red", "orange", "yellow", "chartreuse", "green", "spring", "cyan", "azure", "blue",
-             "violet", "magenta", "rose")
-SHADES = (1, 2, 3, 4, 6)  # shade counts whose hues i / shades all have a name
-
-
-def shade_names(shades: int) -> tuple[str, ...]:
-    """The names of the hues i / shades (i < shades): "red", "cyan" for two shades."""
-    return tuple(HUE_NAMES[i * len(HUE_NAMES) // shades] for i in range(shades))
-
-
-def shaded(parts: list[Part], rng: np.random.Generator, hue: float) -> list[Part]:
-    """The parts with the body recoloured around a hue: the part the front view sees most
-    of (its faces' area projected on the builder's front, +z).
-
-    The fine-grained embedded world splits each class by the hue of its body, so two of
-    its classes can differ only there: a "red mug" against a "cyan mug".
-    """
-    def front_area(piece: Part) -> float:
-        return float((piece.mesh.area_faces * piece.mesh.face_normals[:, 2].clip(min=0)).sum())
-
-    body = max(range(len(parts)), key=lambda index: front_area(parts[index]))
-    recoloured = Part(parts[body].mesh, parts[body].mapping, _colors(rng, hue))
-    return [*parts[:body], recoloured, *parts[body + 1:]]
 
 
 def build_object(class_name: str, seed: int | np.random.SeedSequence, texture_size: int = 128,
