@@ -6,11 +6,12 @@ import pytest
 import torch
 
 from reinead.errors import ConfigError
+from reinead.world.boxes import boxes_from_mask
 from reinead.world.camera import Camera
 from reinead.world.fragments import RenderSettings
 from reinead.world.mesh import TexturedMesh
 from reinead.world.scene import Scene
-from reinead.world.surroundings import MAX_DISTRACTORS, boxes_from_mask, build_surroundings
+from reinead.world.surroundings import MAX_DISTRACTORS, build_surroundings
 from reinead.world.world import World, WorldConfig
 
 CLASSES = ("mug", "car", "table")  # the small world's, so the targets are the same objects

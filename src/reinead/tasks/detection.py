@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from reinead.tasks.base import Task
-from reinead.world.surroundings import boxes_from_mask
+from reinead.world.boxes import boxes_from_mask
 
 
 def decode(outputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

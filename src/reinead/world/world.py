@@ -18,13 +18,14 @@ import torch
 from reinead.errors import ConfigError
 from reinead.world.cache import CAPACITY, BoundedCache
 from reinead.world.camera import Camera
+from reinead.world.distractors import choose_distractors
 from reinead.world.fragments import RenderOutput, RenderSettings
 from reinead.world.library import AssetLibrary, ProceduralLibrary, check_split
 from reinead.world.meshfolder import MeshFolderLibrary, Orientation, check_axis
 from reinead.world.patch import check_fraction, outline, place_patch, texture_mask
 from reinead.world.render import Renderer
 from reinead.world.scene import Scene, absent_asset
-from reinead.world.surroundings import Surroundings, build_surroundings, check_surroundings, choose_distractors
+from reinead.world.surroundings import Surroundings, build_surroundings, check_surroundings
 
 EMBEDDED = "embedded"
 SURROUNDINGS_STREAM = 0x5C3E  # keeps the surroundings' random numbers apart from the objects'
