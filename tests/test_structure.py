@@ -1,5 +1,6 @@
 """The house's floors: a module imports only from floors below its own (or its own package), never
-up and never in a circle, and no source file grows past 400 lines (issue 17's structure)."""
+up and never in a circle, and no source file grows past 300 lines (one concept a module, as
+STYLE.md asks)."""
 
 import ast
 from pathlib import Path
@@ -21,7 +22,14 @@ FLOORS = [
     {"registration"},
     {"__main__", "__init__"},
 ]
-"""From the ground up; the README's map draws the same floors."""
+"""From the ground up; docs/architecture.md draws the same floors."""
+MOST_LINES = 300
+STILL_TO_SPLIT = {
+    # Over MOST_LINES and being split into modules of their own jobs; until then they are held to
+    # the old limit of 400 lines. Remove a file from here once it is split.
+    "eval/grid.py",
+    "train/stages.py",
+}
 
 
 def floor(module: str) -> int:
@@ -47,7 +55,103 @@ def test_no_import_runs_up_the_house():
     assert upward == []
 
 
-def test_no_source_file_is_over_400_lines():
-    long = {str(path.relative_to(SOURCE)): n for path in SOURCE.rglob("*.py")
-            if (n := len(path.read_text().splitlines())) > 400}
+def module_name(path: Path) -> str:
+    """`reinead.world.render` of src/reinead/world/render.py; a package's __init__.py is the package."""
+    parts = ("reinead", *path.relative_to(SOURCE).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def is_type_checking(test: ast.expr) -> bool:
+    """`if TYPE_CHECKING:` or `if typing.TYPE_CHECKING:`, whose imports never run."""
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or \
+        (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def import_time_imports(tree: ast.AST) -> list[ast.Import | ast.ImportFrom]:
+    """The import statements that run when the module is imported: not those inside a function
+    (they run when it is called) or under `if TYPE_CHECKING:` (never run)."""
+    found, pending = [], [tree]
+    while pending:
+        node = pending.pop()
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            found.append(node)
+        elif isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda):
+            continue
+        elif isinstance(node, ast.If) and is_type_checking(node.test):
+            pending += node.orelse
+        else:
+            pending += ast.iter_child_nodes(node)
+    return found
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Each reinead module and the reinead modules it imports when it is imported (`from
+    package import module` names the module, `from module import name` the module)."""
+    paths = {module_name(path): path for path in SOURCE.rglob("*.py")}
+    graph = {}
+    for name, path in paths.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        targets = set()
+        for node in import_time_imports(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets |= {alias.name for alias in node.names}
+                continue
+            base = node.module or ""
+            if node.level:  # relative: from the package, one level up per dot past the first
+                anchor = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                base = f"{anchor}.{base}" if base else anchor
+            for alias in node.names:
+                targets.add(f"{base}.{alias.name}" if f"{base}.{alias.name}" in paths else base)
+        graph[name] = {target for target in targets if target in paths and target != name}
+    return graph
+
+
+def circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's), each sorted."""
+    index, low, stack, on_stack, found = {}, {}, [], set(), []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        on_stack.add(node)
+        for target in sorted(graph[node]):
+            if target not in index:
+                visit(target)
+                low[node] = min(low[node], low[target])
+            elif target in on_stack:
+                low[node] = min(low[node], index[target])
+        if low[node] == index[node]:
+            component = []
+            while not component or component[-1] != node:
+                component.append(stack.pop())
+                on_stack.discard(component[-1])
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for node in sorted(graph):
+        if node not in index:
+            visit(node)
+    return sorted(found)
+
+
+def test_the_import_graph_sees_through_type_checking_and_functions():
+    tree = ast.parse("from typing import TYPE_CHECKING\nimport reinead.errors\nif TYPE_CHECKING:\n"
+                     "    import reinead.world\nelse:\n    import reinead.io\ndef later():\n    import reinead.eval\n")
+    assert [node.names[0].name for node in import_time_imports(tree)
+            if node.names[0].name.startswith("reinead")] == ["reinead.io", "reinead.errors"]
+    assert circles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert import_graph()["reinead.cli"] >= {"reinead.cli.runs", "reinead.errors"}
+
+
+def test_no_import_circle_at_import_time():
+    """No reinead module imports, at import time, a module that imports it back (however many
+    modules lie between); imports inside functions or under TYPE_CHECKING do not count."""
+    assert circles(import_graph()) == []
+
+
+def test_no_source_file_is_over_300_lines():
+    lengths = {str(path.relative_to(SOURCE)): len(path.read_text().splitlines()) for path in SOURCE.rglob("*.py")}
+    long = {path: n for path, n in lengths.items() if n > (400 if path in STILL_TO_SPLIT else MOST_LINES)}
     assert long == {}
+    assert sorted(path for path in STILL_TO_SPLIT if lengths.get(path, 0) <= MOST_LINES) == [], \
+        "split already: take it off STILL_TO_SPLIT"
