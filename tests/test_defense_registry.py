@@ -1,13 +1,23 @@
 """The defender registry: every name builds the defender of that name from a run's parts, in the
-paper's order, the moving ones at the dynamics' horizon, and a missing trained model is refused."""
+paper's order, the moving ones at the dynamics' horizon, at today's settings unless parameters say
+otherwise; unknown names and parameters and a missing trained model are refused."""
 
 import copy
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import pytest
 
 from reinead.defenses.base import Embodiment
-from reinead.defenses.registry import DEFENSES, DEMO_DEFENSES, DefenseParts, build_defenses
+from reinead.defenses.registry import (
+    DEFENSES,
+    DEMO_DEFENSES,
+    DefenseParts,
+    JPEGSettings,
+    PADSettings,
+    build_defenses,
+    create_defense,
+    register_defense,
+)
 from reinead.errors import ConfigError
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 from reinead.world.dynamics import OrbitDynamics
@@ -64,3 +74,42 @@ def test_only_a_learned_policy_reading_the_belief_can_be_steered_by_a_patch(part
                                                     ead_defender=reading(parts.ead_defender)))
     steered = [name for name, defense in built.items() if defense.steered_by_views]
     assert steered == (["ead", "rein_ead_mean", "rein_ead"] if policy_input == "belief" else [])
+
+
+def test_parameters_default_to_the_papers_settings_and_are_checked_when_built(parts):
+    assert create_defense("jpeg", parts).quality == 75 and create_defense("jpeg", parts, quality=50).quality == 50
+    lgs = create_defense("lgs", parts, threshold=0.2)
+    assert (lgs.window, lgs.overlap, lgs.threshold, lgs.factor) == (3, 1, 0.2, 2.3)  # 15 and 5 scaled to 64 px
+    assert create_defense("pad", parts).percentile == 80.0
+    dagger = create_defense("sac_dagger", parts, margin=0)
+    assert (dagger.name, dagger.segmenter, dagger.threshold, dagger.min_area, dagger.margin) == \
+        ("sac_dagger", parts.segmenter_dagger, 0.5, 8, 0)
+    assert create_defense("pz", parts, threshold=0.7).threshold == 0.7
+    assert DEFENSES["sac"].parameters == ("threshold", "min_area", "margin") and DEFENSES["doa"].parameters == ()
+    assert DEFENSES["pz_dagger"].needs == ("segmenter_dagger",) and DEFENSES["rein_ead"].needs == ("defender",)
+    for params, message in [({"qualty": 50}, "defender jpeg has no parameter qualty; it takes quality"),
+                            ({"quality": "high"}, "defender jpeg.quality must be an integer, got 'high'"),
+                            ({"quality": 0}, "JPEG quality must lie in \\[1, 95\\], got 0")]:
+        with pytest.raises(ConfigError, match=message):
+            create_defense("jpeg", parts, **params)
+    with pytest.raises(ConfigError, match="defender rein_ead has no parameter policy; it takes none"):
+        create_defense("rein_ead", parts, policy="mean")
+    with pytest.raises(ConfigError, match="unknown defenders jpg; choose from undefended, random_movement, jpeg"):
+        create_defense("jpg", parts)
+    with pytest.raises(ConfigError, match="defender sac needs the trained segmenter"):
+        create_defense("sac", replace(parts, segmenter=None), margin=2)
+
+
+def test_a_registration_is_a_frozen_dataclass_that_needs_trained_parts_by_name():
+    @dataclass
+    class Thawed:
+        def build(self, body):
+            return None
+
+    with pytest.raises(ValueError, match="needs classifier: no such trained part; choose from defender, "):
+        register_defense("bad", needs=("classifier",))(JPEGSettings)
+    with pytest.raises(ValueError, match="defender bad must be registered as a frozen dataclass"):
+        register_defense("bad")(Thawed)
+    with pytest.raises(ValueError, match="defender jpeg is registered already, by JPEGSettings"):
+        register_defense("jpeg")(PADSettings)
+    assert "bad" not in DEFENSES and DEFENSES["jpeg"].settings is JPEGSettings

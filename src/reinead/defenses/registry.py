@@ -1,16 +1,24 @@
 """Every defender by name, built from the models a run trained: the one place the demo,
 `reinead evaluate` and `reinead attack` take their defenders from.
 
-`DefenseParts` holds what defenders are made of; `DEFENSES` maps each name to how it is built
-and which training stages, beyond the shared backbone, it owes its models to (the overhead
-table's training time). The order of `DEFENSES` is the order of the paper's tables.
+A defender is registered as attacks are (`attacks.base.register`): `@register_defense(name,
+needs=...)` files a frozen dataclass of its typed parameters, with today's settings as defaults,
+whose `build(body, *models)` makes the defender from the shared embodiment and the trained parts
+it `needs` (fields of `DefenseParts`, in that order). `create_defense(name, parts, **params)`
+refuses unknown names and parameters, converts each value to its field's type (the check
+`create_attack` makes, `config.from_params`) and builds it; the defender's own constructor
+checks the ranges. The training stages a defender owes its models to (the overhead table's
+training time, `TRAINED_BY`) follow from what it needs. The order of registration is the order
+of the paper's tables; docs/extending.md shows how to add one.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, is_dataclass, replace
+from typing import ClassVar, TypeVar
 
+from reinead.config import from_params
 from reinead.defenses.base import Defense, Embodiment, Undefended
 from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG
@@ -47,55 +55,233 @@ class DefenseParts:
         return value
 
 
+TRAINED_BY = {
+    "defender": ("oapa", "offline", "online"),
+    "segmenter": ("segmenter",),
+    "segmenter_dagger": ("segmenter_dagger",),
+    "doa_backbone": ("doa",),
+    "ead_defender": ("oapa", "offline", "ead"),
+}
+"""The training stages beyond the shared backbone that make each trained part of `DefenseParts`:
+the run's (`train.stages`) for the Rein-EAD defender, the baselines' (`train.baselines`) for the
+others (EAD's defender trains on from the run's offline phase)."""
+
+
+S = TypeVar("S", bound=type)
+
+
 @dataclass(frozen=True)
 class Registered:
-    """How a defender is built, and the training stages beyond the backbone its models come from."""
+    """A registered defender: its name, its parameters' dataclass, and the trained parts it needs."""
 
-    build: Callable[[DefenseParts], Defense]
-    stages: tuple[str, ...] = ()
+    name: str
+    settings: type
+    needs: tuple[str, ...] = ()
 
+    @property
+    def stages(self) -> tuple[str, ...]:
+        """The training stages beyond the backbone its models come from, each once, in order."""
+        return tuple(dict.fromkeys(stage for part in self.needs for stage in TRAINED_BY[part]))
 
-def _plain(kind: type[Defense]) -> Registered:
-    return Registered(lambda p: kind(p.body))
-
-
-def _segmenting(kind: type[Defense], name: str, part: str) -> Registered:
-    return Registered(lambda p: kind(p.body, p.needs(name, part), name), (part,))
-
-
-def _rein_ead(name: str, moves: bool, policy: str) -> Registered:
-    def build(p: DefenseParts) -> Defense:
-        return ReinEAD(p.body, p.defender, p.body.dynamics.horizon if moves else 0, name, policy)
-
-    return Registered(build, ("oapa", "offline", "online"))
+    @property
+    def parameters(self) -> tuple[str, ...]:
+        """The names of its parameters."""
+        return tuple(field.name for field in fields(self.settings) if field.init)
 
 
-DEFENSES: dict[str, Registered] = {
-    "undefended": _plain(Undefended),
-    "random_movement": Registered(lambda p: RandomMovement(p.body, p.body.dynamics.horizon)),
-    "jpeg": _plain(JPEG),
-    "lgs": _plain(LGS),
-    "pad": _plain(PAD),
-    "sac": _segmenting(SAC, "sac", "segmenter"),
-    "sac_dagger": _segmenting(SAC, "sac_dagger", "segmenter_dagger"),
-    "pz": _segmenting(PatchZero, "pz", "segmenter"),
-    "pz_dagger": _segmenting(PatchZero, "pz_dagger", "segmenter_dagger"),
-    "doa": Registered(lambda p: DOA(replace(p.body, backbone=p.needs("doa", "doa_backbone"))), ("doa",)),
-    "ead": Registered(lambda p: ReinEAD(p.body, p.needs("ead", "ead_defender"), p.body.dynamics.horizon, "ead",
-                                        "mean"), ("oapa", "offline", "ead")),
-    "rein_ead_single_view": _rein_ead("rein_ead_single_view", moves=False, policy="mean"),
-    "rein_ead_random": _rein_ead("rein_ead_random", moves=True, policy="uniform"),
-    "rein_ead_sweep": _rein_ead("rein_ead_sweep", moves=True, policy="sweep"),
-    "rein_ead_sided_sweep": _rein_ead("rein_ead_sided_sweep", moves=True, policy="sided_sweep"),
-    "rein_ead_mean": _rein_ead("rein_ead_mean", moves=True, policy="mean"),
-    "rein_ead": _rein_ead("rein_ead", moves=True, policy="sample"),
-}
-"""The defenders of the paper's tables, in their order: undefended, random movement, the passive
-baselines, EAD (the same architecture trained by backpropagation through the camera,
-`train.ead`), and Rein-EAD with the controls of its policy (the same perception model standing
-still, moving by uniform random actions, sweeping to the region's edge (one edge, or a side a
-coin picks per episode), and taking the learned policy's mean actions; Rein-EAD itself samples
-them, a_t ~ pi(b_t), as the paper's framework executes its policy)."""
+DEFENSES: dict[str, Registered] = {}
+"""The registered defenders by name, in the order of the paper's tables (the order of registration)."""
+
+
+def register_defense(name: str, needs: Sequence[str] = ()) -> Callable[[S], S]:
+    """Class decorator: file the frozen dataclass of a defender's parameters under `name`. Its
+    method `build(body, *models) -> Defense` makes the defender from the shared `Embodiment` and
+    the trained parts of `DefenseParts` it `needs`, handed over in that order. One dataclass may be
+    filed under several names (SAC on either segmenter)."""
+    def register(cls: S) -> S:
+        if not is_dataclass(cls) or not cls.__dataclass_params__.frozen or not callable(getattr(cls, "build", None)):
+            raise ValueError(f"defender {name} must be registered as a frozen dataclass with a build method")
+        unknown = [part for part in needs if part not in TRAINED_BY]
+        if unknown:
+            raise ValueError(f"defender {name} needs {', '.join(unknown)}: no such trained part; "
+                             f"choose from {', '.join(TRAINED_BY)}")
+        known = DEFENSES.get(name)
+        if known is not None and known.settings.__qualname__ != cls.__qualname__:
+            raise ValueError(f"defender {name} is registered already, by {known.settings.__qualname__}")
+        DEFENSES[name] = Registered(name, cls, tuple(needs))
+        return cls
+
+    return register
+
+
+def create_defense(name: str, parts: DefenseParts, **params: object) -> Defense:
+    """Build a registered defender from `parts` with `params` on top of its defaults (unknown names
+    and parameters refused clearly; a trained part it needs but `parts` lacks too). The report
+    knows it by `name`."""
+    check_defenses([name])
+    registered = DEFENSES[name]
+    settings = from_params(registered.settings, params, f"defender {name}")
+    defense = settings.build(parts.body, *(parts.needs(name, part) for part in registered.needs))
+    defense.name = name
+    return defense
+
+
+@register_defense("undefended")
+@dataclass(frozen=True)
+class UndefendedSettings:
+    """The backbone on the first view: no parameters."""
+
+    def build(self, body: Embodiment) -> Defense:
+        return Undefended(body)
+
+
+@register_defense("random_movement")
+@dataclass(frozen=True)
+class RandomMovementSettings:
+    """Uniform random actions for the dynamics' horizon, the views' features averaged."""
+
+    def build(self, body: Embodiment) -> Defense:
+        return RandomMovement(body, body.dynamics.horizon)
+
+
+@register_defense("jpeg")
+@dataclass(frozen=True)
+class JPEGSettings:
+    """JPEG compression (`defenses.jpeg`): `quality` 1 to 95, the paper's 75."""
+
+    quality: int = 75
+
+    def build(self, body: Embodiment) -> Defense:
+        return JPEG(body, self.quality)
+
+
+@register_defense("lgs")
+@dataclass(frozen=True)
+class LGSSettings:
+    """Local gradient smoothing (`defenses.lgs`): window and overlap in pixels (None: the
+    published 15 and 5 scaled to the image side), threshold and smoothing factor lambda."""
+
+    window: int | None = None
+    overlap: int | None = None
+    threshold: float = 0.1
+    factor: float = 2.3
+
+    def build(self, body: Embodiment) -> Defense:
+        return LGS(body, self.window, self.overlap, self.threshold, self.factor)
+
+
+@register_defense("pad")
+@dataclass(frozen=True)
+class PADSettings:
+    """PAD (`defenses.pad`): the percentile of the fused map above which a pixel is patch."""
+
+    percentile: float = 80.0
+
+    def build(self, body: Embodiment) -> Defense:
+        return PAD(body, self.percentile)
+
+
+@dataclass(frozen=True)
+class SACSettings:
+    """SAC (`defenses.sac`): the segmenter's threshold, the least area of a patch region in
+    pixels, and the margin its box grows by."""
+
+    threshold: float = 0.5
+    min_area: int = 8
+    margin: int = 1
+
+    def build(self, body: Embodiment, segmenter: PatchSegmenter) -> Defense:
+        return SAC(body, segmenter, threshold=self.threshold, min_area=self.min_area, margin=self.margin)
+
+
+@dataclass(frozen=True)
+class PatchZeroSettings:
+    """PatchZero (`defenses.patchzero`): the segmenter's threshold."""
+
+    threshold: float = 0.5
+
+    def build(self, body: Embodiment, segmenter: PatchSegmenter) -> Defense:
+        return PatchZero(body, segmenter, threshold=self.threshold)
+
+
+register_defense("sac", needs=("segmenter",))(SACSettings)  # on Gaussian-noise patches
+register_defense("sac_dagger", needs=("segmenter_dagger",))(SACSettings)  # on EoT patches
+register_defense("pz", needs=("segmenter",))(PatchZeroSettings)
+register_defense("pz_dagger", needs=("segmenter_dagger",))(PatchZeroSettings)
+
+
+@register_defense("doa", needs=("doa_backbone",))
+@dataclass(frozen=True)
+class DOASettings:
+    """DOA: the single view on the backbone fine-tuned against occlusion attacks."""
+
+    def build(self, body: Embodiment, backbone: Backbone) -> Defense:
+        return DOA(replace(body, backbone=backbone))
+
+
+@register_defense("ead", needs=("ead_defender",))
+@dataclass(frozen=True)
+class EADSettings:
+    """EAD: Rein-EAD's architecture trained through the camera (`train.ead`), its mean actions."""
+
+    def build(self, body: Embodiment, defender: ActiveDefender) -> Defense:
+        return ReinEAD(body, defender, body.dynamics.horizon, "ead", "mean")
+
+
+@dataclass(frozen=True)
+class ReinEADSettings:
+    """Rein-EAD: the run's defender for the dynamics' horizon, its actions drawn from the learned
+    policy; the controls below keep its perception model and change how it moves."""
+
+    policy: ClassVar[str] = "sample"
+    moves: ClassVar[bool] = True
+
+    def build(self, body: Embodiment, defender: ActiveDefender) -> Defense:
+        return ReinEAD(body, defender, body.dynamics.horizon if self.moves else 0, policy=self.policy)
+
+
+@register_defense("rein_ead_single_view", needs=("defender",))
+@dataclass(frozen=True)
+class SingleViewSettings(ReinEADSettings):
+    """The same perception model stopped after its first observation."""
+
+    policy: ClassVar[str] = "mean"
+    moves: ClassVar[bool] = False
+
+
+@register_defense("rein_ead_random", needs=("defender",))
+@dataclass(frozen=True)
+class UniformActionsSettings(ReinEADSettings):
+    """The same perception model moving by uniform random actions."""
+
+    policy: ClassVar[str] = "uniform"
+
+
+@register_defense("rein_ead_sweep", needs=("defender",))
+@dataclass(frozen=True)
+class SweepSettings(ReinEADSettings):
+    """The same perception model sweeping to the region's edge at full speed."""
+
+    policy: ClassVar[str] = "sweep"
+
+
+@register_defense("rein_ead_sided_sweep", needs=("defender",))
+@dataclass(frozen=True)
+class SidedSweepSettings(ReinEADSettings):
+    """The same perception model sweeping to the edge of a side a coin picks per episode."""
+
+    policy: ClassVar[str] = "sided_sweep"
+
+
+@register_defense("rein_ead_mean", needs=("defender",))
+@dataclass(frozen=True)
+class MeanActionsSettings(ReinEADSettings):
+    """The learned policy's mean actions: one deterministic trajectory per scene."""
+
+    policy: ClassVar[str] = "mean"
+
+
+register_defense("rein_ead", needs=("defender",))(ReinEADSettings)  # last, as in the tables
 
 DEMO_DEFENSES = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
                  "rein_ead_sided_sweep", "rein_ead_mean", "rein_ead")
@@ -109,6 +295,6 @@ def check_defenses(names: Sequence[str]) -> None:
 
 
 def build_defenses(names: Sequence[str], parts: DefenseParts) -> dict[str, Defense]:
-    """The named defenders, in the order given, all on the same frozen backbone."""
+    """The named defenders at their default settings, in the order given, on one frozen backbone."""
     check_defenses(names)
-    return {name: DEFENSES[name].build(parts) for name in names}
+    return {name: create_defense(name, parts) for name in names}
