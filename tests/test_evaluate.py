@@ -7,15 +7,15 @@ import torch
 
 from reinead.defenses.base import Embodiment, Undefended
 from reinead.eval.detection import DetectionResult
-from reinead.eval.grid import (
+from reinead.eval.grid import evaluate
+from reinead.eval.intervals import wilson_interval
+from reinead.eval.scenes import held_out_scenes
+from reinead.eval.scoring import (
     ADAPTIVE_WORST,
     WORST_CASE,
     DefenderResult,
     attack_success_rate,
-    evaluate,
 )
-from reinead.eval.intervals import wilson_interval
-from reinead.eval.scenes import held_out_scenes
 from reinead.eval.tasks import task_evaluation
 from reinead.world.dynamics import OrbitDynamics
 
@@ -120,7 +120,8 @@ def test_warm_start_takes_each_scenes_best_candidate(trained_run):
     random source; the non-adaptive attacks start from noise."""
     from reinead.attacks import AttackResult, create_attack
     from reinead.attacks.base import AttackCost
-    from reinead.eval.grid import Grid, attack_target
+    from reinead.eval.cells import attack_target
+    from reinead.eval.grid import Grid
 
     trained, defenses = trained_run
     data = held_out_scenes(trained.world, defenses["rein_ead"].dynamics, seed=1)

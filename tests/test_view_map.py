@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 
 from reinead.defenses.base import Embodiment, Undefended
-from reinead.eval.grid import correct_per_step
+from reinead.eval.cells import correct_per_step
 from reinead.eval.scenes import held_out_scenes
 from reinead.eval.view_map import plot_view_map, view_map, view_map_table
 from reinead.world.dynamics import OrbitDynamics, with_geometry

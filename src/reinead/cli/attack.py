@@ -48,8 +48,8 @@ def command_attack(args: argparse.Namespace) -> None:
 
 
 def command_compare(args: argparse.Namespace) -> None:
-    from reinead.eval.grid import ADAPTIVE_WORST
     from reinead.eval.paired import compare_defenders, compare_reports, load_attack_report
+    from reinead.eval.scoring import ADAPTIVE_WORST
 
     if args.defenders is not None:
         if args.b is not None:

@@ -14,8 +14,9 @@ from PIL import Image
 
 from reinead.attacks import AttackResult, create_attack
 from reinead.errors import ConfigError
-from reinead.eval.grid import attack_success_rate, attack_target, correct_per_step
+from reinead.eval.cells import attack_target, correct_per_step
 from reinead.eval.scenes import HeldOutScenes
+from reinead.eval.scoring import attack_success_rate
 from reinead.io import write_atomically, write_json
 from reinead.train.surrogate import hand_surrogate
 from reinead.world.render import to_uint8

@@ -19,7 +19,8 @@ import torch
 from PIL import Image, ImageDraw
 
 from reinead.defenses.base import Defense
-from reinead.eval.grid import CLEAN, Grid
+from reinead.eval.cells import CLEAN
+from reinead.eval.grid import Grid
 from reinead.eval.report import noise_episode, ordered_attacks, percent, write_results
 from reinead.eval.scenes import HeldOutScenes
 from reinead.io import write_atomically

@@ -31,9 +31,10 @@ from reinead.errors import ConfigError
 from reinead.eval.ablation import run_ablation
 from reinead.eval.evaluate_config import EvaluateConfig
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
-from reinead.eval.grid import DefenderResult, evaluate
+from reinead.eval.grid import evaluate
 from reinead.eval.report import results_json
 from reinead.eval.scenes import HeldOutScenes, evaluation_scenes
+from reinead.eval.scoring import DefenderResult
 from reinead.eval.tasks import task_evaluation
 from reinead.eval.view_map import plot_view_map, view_map, view_map_table
 from reinead.io import load_checkpoint, write_json

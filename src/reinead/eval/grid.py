@@ -1,20 +1,11 @@
-"""Clean accuracy and attack success rate of every defender under every attack, cell by cell.
+"""The grid of an evaluation: which cells to fill, in what order, and where they are kept.
 
-Definitions (paper section 4): clean accuracy is the share of test scenes a defender gets
-right without a patch; the attack success rate (ASR) is the share of the scenes it gets
-right clean that it gets wrong with the attack's patch; robust accuracy the share of all test
-scenes it gets right clean and under every attack of the run. Attacks on the backbone or a
-surrogate (white-box and transfer: adversary-agnostic, as in the paper) make one patch per
-scene that every defender then faces; query-based and adaptive attacks are run against each
-defender in its own right. When more than one adaptive attack runs, `adaptive_worst` counts
-a scene as broken when any of them broke it: the worst case the paper asks to report. When
-more than one attack runs, `worst_case` counts it broken when any attack of the run broke it,
-whatever its threat (AutoAttack's ensemble): a defender that only an adaptive attack's masked
-gradient spares is still broken there by the patch that transferred. The adaptive attacks
-start, scene by scene, from whichever of uniform noise and the shared attacks' patches raises
-the defender's final loss most (`Grid.warm_start`), so they start from the patch that
-transferred best. Every proportion comes with its 95 %
-Wilson interval (`intervals.wilson_interval`).
+Attacks on the backbone or a surrogate (white-box and transfer: adversary-agnostic, as in the
+paper) make one patch per scene that every defender then faces; query-based and adaptive
+attacks are run against each defender in its own right. The adaptive attacks start, scene by
+scene, from whichever of uniform noise and the shared attacks' patches raises the defender's
+final loss most (`Grid.warm_start`), so they start from the patch that transferred best. The
+cells are judged in `eval.cells` and scored in `eval.scoring`.
 
 A stochastic defender (random movement) is judged with several seeds of its randomness, and
 its figures are the mean and standard deviation over them. The grid of cells can live in a
@@ -32,142 +23,24 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
-from typing import NamedTuple
 
-import numpy as np
 import torch
 
-from reinead.attacks import ATTACKS, AttackResult, AttackTarget, create_attack
+from reinead.attacks import AttackResult, AttackTarget, create_attack
 from reinead.attacks.base import AttackCost
 from reinead.defenses.base import Defense
 from reinead.distributed import barrier, claimed, gather, ranks
 from reinead.errors import warn
-from reinead.eval.intervals import wilson_interval
+from reinead.eval.cells import CLEAN, Cell, attack_target, convergence, judge
 from reinead.eval.scenes import HeldOutScenes
+from reinead.eval.scoring import DefenderResult, broken, summary
 from reinead.eval.units import merge_followers
 from reinead.io import load_checkpoint, write_atomically
 from reinead.progress import progress
 from reinead.train.surrogate import hand_surrogate
 from reinead.world.world import World
-
-ADAPTIVE_WORST = "adaptive_worst"
-WORST_CASE = "worst_case"
-CLEAN = "clean"
-
-
-@dataclass
-class DefenderResult:
-    """One defender's figures: clean accuracy, accuracy per step, ASR per attack (mean over the
-    seeds of a stochastic defender, with their standard deviation), and for every attack its
-    objective along the iterations and its cost."""
-
-    clean_accuracy: float
-    clean_accuracy_per_step: list[float]
-    clean_accuracy_std: float = 0.0
-    asr: dict[str, float] = field(default_factory=dict)
-    asr_std: dict[str, float] = field(default_factory=dict)
-    attacked_accuracy_per_step: dict[str, list[float]] = field(default_factory=dict)
-    attack_objective: dict[str, list[float]] = field(default_factory=dict)
-    attack_cost: dict[str, dict[str, float]] = field(default_factory=dict)
-    mean_abs_action: dict[str, list[list[float]]] = field(default_factory=dict)
-    """Clean and under each attack: the mean |d_yaw|, |d_pitch| in degrees of each step's action
-    (empty rows for a single view), over the scenes and seeds."""
-    visited_states: dict[str, list] = field(default_factory=dict)
-    """Clean and under each attack: the (H + 1) x B x 2 camera states of the first seed's
-    episodes, in degrees (where the policy goes)."""
-    scenes: int = 0
-    """How many held-out scenes the figures count (0: not recorded)."""
-    robust_accuracy: float | None = None
-    """The share of the scenes right clean and under every attack of the run (None: no attack)."""
-    intervals: dict[str, list[float]] = field(default_factory=dict)
-    """95 % Wilson intervals [low, high] by figure: "clean_accuracy", "robust_accuracy" and each
-    ASR column; for a stochastic defender, of its mean rate over the seeds on the same scenes."""
-
-
-class Judgement(NamedTuple):
-    """A defender's episodes on the held-out scenes, on the CPU.
-
-    Attributes:
-        correct: (horizon + 1) x B booleans, right after each step.
-        answers: B x K final outputs.
-        states: (horizon + 1) x B x 2 camera states it visited, in degrees.
-        actions: horizon x B x 2 actions it took, in degrees.
-    """
-
-    correct: torch.Tensor
-    answers: torch.Tensor
-    states: torch.Tensor
-    actions: torch.Tensor
-
-
-def correct_per_step(defense: Defense, scenes: Sequence, patches: torch.Tensor | None, data: HeldOutScenes,
-                     seed: int) -> Judgement:
-    """The defender's answers after each step, and where it went, on the scenes."""
-    with torch.no_grad():
-        response = defense.respond(scenes, patches, data.initial_states, torch.Generator().manual_seed(seed))
-    correct = torch.stack([defense.task.correct(step, data.targets_for(defense)) for step in response.outputs])
-    return Judgement(correct.cpu(), response.outputs[-1].cpu(), response.states.cpu(), response.actions.cpu())
-
-
-def attack_success_rate(clean_correct: torch.Tensor, attacked_correct: torch.Tensor) -> float:
-    """Share of clean-correct scenes the attack turns wrong (0 when none is clean-correct)."""
-    base = int(clean_correct.sum())
-    return float((clean_correct & ~attacked_correct).sum()) / base if base else 0.0
-
-
-def attack_target(defense: Defense, data: HeldOutScenes, seed: int) -> AttackTarget:
-    """The held-out patched scenes as an attack's target, with the attack's own random source."""
-    return AttackTarget(defense, data.patched, data.targets_for(defense), data.initial_states, data.mask,
-                        torch.Generator().manual_seed(seed))
-
-
-def convergence(name: str, against: str, result: AttackResult) -> str:
-    """One line on how far an attack climbed and whether it was still climbing at the end."""
-    curve = result.history
-    tail = curve[-1] - curve[-1 - max(1, len(curve) // 10)]
-    return (f"  {name} against {against}: {result.cost.iterations} iterations, {result.cost.queries} queries, "
-            f"{result.cost.seconds:.0f} s, mean objective {curve[0]:.2f} -> {curve[-1]:.2f} "
-            f"(last 10 % of iterations: {tail:+.3f})")
-
-
-@dataclass(frozen=True)
-class Cell:
-    """One defender clean or under one attack.
-
-    Attributes:
-        defense, attack: the names (attack "clean" for no patch).
-        correct: per seed, B booleans: the final answer is right.
-        accuracy_per_step: per seed, the accuracy after each step.
-        objective: the attack's mean objective along its iterations (empty when clean).
-        cost: the attack's cost record (empty when clean).
-        answers: per seed, the B x K final outputs (what a detection AP is computed from).
-        mean_abs_action: per seed, the mean |d_yaw|, |d_pitch| of each step's action (H x 2).
-        states: per seed, the (H + 1) x B x 2 camera states visited (where the policy goes).
-    """
-
-    defense: str
-    attack: str
-    correct: list[list[bool]]
-    accuracy_per_step: list[list[float]]
-    objective: list[float]
-    cost: dict
-    answers: list = field(default_factory=list)
-    mean_abs_action: list = field(default_factory=list)
-    states: list = field(default_factory=list)
-
-
-def judge(defense: Defense, data: HeldOutScenes, patches: torch.Tensor | None, seeds: Sequence[int],
-          attack: str, result: AttackResult | None = None) -> Cell:
-    """The defender's answers on the scenes (patched when `patches` is given) for every seed."""
-    scenes = data.clean if patches is None else data.patched
-    runs = [correct_per_step(defense, scenes, patches, data, seed) for seed in seeds]
-    return Cell(defense.name, attack, [r.correct[-1].tolist() for r in runs],
-                [r.correct.float().mean(1).tolist() for r in runs],
-                [] if result is None else result.history, {} if result is None else asdict(result.cost),
-                [r.answers.tolist() for r in runs], [r.actions.abs().mean(1).tolist() for r in runs],
-                [r.states.round(decimals=2).tolist() for r in runs])
 
 
 class Grid:
@@ -330,63 +203,12 @@ class Grid:
         return make() if attack.per_defense else self.shared_patches(name, make)
 
     def broken(self, name: str, attacks: Sequence[str]) -> torch.Tensor:
-        """Seeds x B: the scenes the defender gets right clean and any of the attacks turns wrong
-        (one attack: its ASR's numerator; all adaptive ones: the adaptive worst case's)."""
-        clean = torch.tensor(self.cells[name, CLEAN].correct)
-        fooled = torch.zeros_like(clean)
-        for attack in attacks:
-            fooled |= ~torch.tensor(self.cells[name, attack].correct)
-        return clean & fooled
+        """`scoring.broken` of this grid's cells."""
+        return broken(self.cells, name, attacks)
 
     def summary(self, defenses: Sequence[str], attacks: Sequence[str]) -> dict[str, DefenderResult]:
-        """Every defender's figures from its cells (`adaptive_worst` with more than one adaptive attack,
-        `worst_case` and robust accuracy with more than one attack, and their intervals)."""
-        adaptive = [a for a in attacks if ATTACKS[a].threat == "adaptive"]
-        results = {}
-        for name in defenses:
-            clean = torch.tensor(self.cells[name, CLEAN].correct)
-            accuracy = clean.float().mean(1)
-            entry = DefenderResult(float(accuracy.mean()), _mean(self.cells[name, CLEAN].accuracy_per_step),
-                                   _std(accuracy))
-            entry.mean_abs_action[CLEAN] = _mean(self.cells[name, CLEAN].mean_abs_action)
-            entry.visited_states[CLEAN] = self.cells[name, CLEAN].states[:1]
-            entry.scenes = clean.shape[1]
-            entry.intervals[CLEAN + "_accuracy"] = wilson_interval(float(clean.sum(1).float().mean()), clean.shape[1])
-            for attack in attacks:
-                cell = self.cells[name, attack]
-                _rate(entry, attack, clean, self.broken(name, [attack]))
-                entry.attacked_accuracy_per_step[attack] = _mean(cell.accuracy_per_step)
-                entry.attack_objective[attack], entry.attack_cost[attack] = cell.objective, cell.cost
-                entry.mean_abs_action[attack] = _mean(cell.mean_abs_action)
-                entry.visited_states[attack] = cell.states[:1]
-            if len(adaptive) > 1:
-                _rate(entry, ADAPTIVE_WORST, clean, self.broken(name, adaptive))
-            if len(attacks) > 1:
-                _rate(entry, WORST_CASE, clean, self.broken(name, attacks))
-            if attacks:
-                robust = (clean & ~self.broken(name, attacks)).sum(1).float()
-                entry.robust_accuracy = float(robust.mean()) / clean.shape[1]
-                entry.intervals["robust_accuracy"] = wilson_interval(float(robust.mean()), clean.shape[1])
-            results[name] = entry
-        return results
-
-
-def _rate(entry: DefenderResult, column: str, clean: torch.Tensor, broken: torch.Tensor) -> None:
-    """The column's ASR in the entry from the seeds x B clean-correct and broken scenes: the mean
-    and std over the seeds, and the Wilson interval of the mean counts."""
-    rates = torch.tensor([attack_success_rate(c, ~b) for c, b in zip(clean, broken, strict=True)])
-    entry.asr[column], entry.asr_std[column] = float(rates.mean()), _std(rates)
-    entry.intervals[column] = wilson_interval(float(broken.sum(1).float().mean()), float(clean.sum(1).float().mean()))
-
-
-def _mean(rows: list) -> list:
-    """The element-wise mean of equal-shaped rows (one per seed); [] for none (cells written
-    before a field existed)."""
-    return np.mean(np.asarray(rows, dtype=float), axis=0).tolist() if rows else []
-
-
-def _std(values: torch.Tensor) -> float:
-    return float(values.std(unbiased=False)) if len(values) > 1 else 0.0
+        """`scoring.summary` of this grid's cells."""
+        return summary(self.cells, defenses, attacks)
 
 
 def evaluate(world: World, defenses: Sequence[Defense], attacks: dict[str, dict], data: HeldOutScenes,

@@ -22,9 +22,11 @@ import torch
 
 from reinead.attacks import ATTACKS
 from reinead.errors import ConfigError
+from reinead.eval.cells import CLEAN
 from reinead.eval.evaluation import FRESH_CELLS
-from reinead.eval.grid import ADAPTIVE_WORST, CLEAN, WORST_CASE, Grid
+from reinead.eval.grid import Grid
 from reinead.eval.intervals import wilson_interval
+from reinead.eval.scoring import ADAPTIVE_WORST, WORST_CASE
 
 
 def sign_test(only_a: int, only_b: int) -> float:

@@ -15,9 +15,10 @@ from PIL import Image, ImageDraw
 
 from reinead.attacks import ATTACKS, THREATS
 from reinead.defenses.base import Defense, Response
-from reinead.eval.grid import ADAPTIVE_WORST, CLEAN, WORST_CASE, DefenderResult
+from reinead.eval.cells import CLEAN
 from reinead.eval.intervals import wilson_interval
 from reinead.eval.scenes import HeldOutScenes
+from reinead.eval.scoring import ADAPTIVE_WORST, WORST_CASE, DefenderResult
 from reinead.io import write_atomically, write_json
 from reinead.world.render import to_uint8
 

@@ -28,9 +28,10 @@ import torch
 import torch.nn.functional as F
 
 from reinead.defenses.base import Defense
-from reinead.eval.grid import DefenderResult, evaluate
+from reinead.eval.grid import evaluate
 from reinead.eval.report import markdown_table
 from reinead.eval.scenes import HeldOutScenes
+from reinead.eval.scoring import DefenderResult
 from reinead.tasks.verification import best_threshold, lfw_accuracy, pair_targets
 from reinead.world.world import World
 
