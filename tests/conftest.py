@@ -94,9 +94,14 @@ def seed_stages(tmp_path_factory):
     return seed
 
 
+ONE_CLIMB = {"max_steps": 0, "restarts": 1, "selection_draws": 0}
+"""An adaptive attack's protocol cut to one climb of exactly `steps` iterations, each scene's best
+iterate kept by the climb's own objective: for the tests whose subject is not the protocol."""
 TINY_EVALUATION = ("evaluate", "--preset", "tiny", "--set", "run.world.image_size=32", "--set", "seeds=1",
-                   "--set", 'attacks={"eot": {"steps": 2, "samples": 1}, "usp": {"steps": 1, "samples": 1}, '
-                            '"policy": {"steps": 1}}',
+                   "--set", 'attacks={"eot": {"steps": 2, "samples": 1}, "usp": {"steps": 1, "samples": 1, '
+                            '"max_steps": 0, "restarts": 1, "selection_draws": 0}, '
+                            '"policy": {"steps": 1, "samples": 1, "max_steps": 0, "restarts": 1, '
+                            '"selection_draws": 0}}',
                    "--set", "iterations=[1,2]", "--set", "patch_fractions=[0.3]", "--set", "patch_shapes=[\"star\"]")
 """`reinead evaluate` on the tiny preset at 32 x 32 with one step of each attack: every defender, the
 sweeps and the figures at the least cost. Its Rein-EAD run is `seed_stages`' (SMALL_RUN)."""

@@ -25,7 +25,7 @@ def main(out: Path) -> None:
     torch.save(flat, out / f"parameters-rank-{me.rank}.pt")
     defenses = list(demo_defenses(trained, config).values())
     data = held_out_scenes(trained.world, config.dynamics, seed=3, limit=6)
-    attacks = {"fgsm": {}, "usp": {"steps": 1, "samples": 1}}
+    attacks = {"fgsm": {}, "usp": {"steps": 1, "samples": 1, "max_steps": 0, "restarts": 1, "selection_draws": 0}}
     results = evaluate(trained.world, defenses, attacks, data, log=lambda line: None, seeds=2, folder=out / "grid")
     if me.main:
         (out / "results.json").write_text(json.dumps({name: r.asr | {"clean": r.clean_accuracy}

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import ONE_CLIMB
 from reinead.attacks import ATTACKS, AttackTarget, create_attack
 from reinead.attacks.ascent import backbone_loss
 from reinead.errors import ConfigError
@@ -21,8 +22,9 @@ QUICK = {
     "advcat": {"steps": 8, "samples": 2, "lr_points": 0.02, "lr_seeds": 0.3},
     "transfer": {"steps": 5, "samples": 2, "surrogate_epochs": 12},
     "rgf": {"queries": 61, "samples": 5, "alpha": 0.05}, "nattack": {"queries": 61, "samples": 6},
-    "usp": {"steps": 5, "samples": 1}, "perception": {"steps": 5, "samples": 1}, "policy": {"steps": 5},
-    "full_pipeline": {"steps": 5}, "full_pipeline_camera": {"steps": 5},
+    "usp": {"steps": 5, "samples": 1, **ONE_CLIMB}, "perception": {"steps": 5, "samples": 1, **ONE_CLIMB},
+    "policy": {"steps": 5, "samples": 1, **ONE_CLIMB}, "full_pipeline": {"steps": 5, "samples": 1, **ONE_CLIMB},
+    "full_pipeline_camera": {"steps": 5, "samples": 1, **ONE_CLIMB},
 }
 MARGIN = 0.05
 """How far every attack's objective must climb above its own start on the trained run: the smallest
@@ -113,7 +115,7 @@ def test_full_pipeline_gradient_is_the_same_with_checkpointing(world, rein_ead):
     for checkpointing in (False, True):
         target = make_target(world, rein_ead)
         leaf = patches.clone().requires_grad_(True)
-        value = create_attack("full_pipeline", checkpointing=checkpointing).objective(target, leaf)
+        value = create_attack("full_pipeline", checkpointing=checkpointing, samples=1).objective(target, leaf)
         gradients.append(torch.autograd.grad(value.sum(), leaf)[0])
     assert gradients[0].abs().sum() > 0
     torch.testing.assert_close(gradients[0], gradients[1])
@@ -146,7 +148,7 @@ def test_policy_attack_stills_the_trained_policy(world, trained_run):
     """The policy attack's patches make the trained policy's mean actions smaller than its random
     start does (`rein_ead_mean`: Rein-EAD's sampled actions keep their std whatever the patch), and
     the bisection for c runs search_steps rounds of `steps` iterations."""
-    attack = create_attack("policy", steps=6, search_steps=2)
+    attack = create_attack("policy", steps=6, search_steps=2, samples=1, **ONE_CLIMB)
     target = make_target(world, trained_run[1]["rein_ead_mean"])
     result = attack.run(target)
     assert result.cost.iterations == 12
@@ -239,7 +241,8 @@ def test_sign_gradient_ascent_returns_each_scenes_best_iterate():
 
     start = torch.full((2, 3, 4, 4), 0.05)
     start[1] = 0.15
-    best, value, history = sign_gradient_ascent(objective, start, torch.ones(1, 4, 4), 6, 0.1, 1.0, "test")
-    assert history[-1] < max(history)  # the last iterate is not the best one
+    climb = sign_gradient_ascent(objective, start, torch.ones(1, 4, 4), 6, 0.1, 1.0, "test")
+    best, value, history = climb.best, climb.best_value, climb.history
+    assert history[-1] < max(history) and not torch.equal(climb.last, best)  # the last iterate is not the best one
     assert torch.allclose(value, torch.full((2,), -0.0025), atol=1e-6)
     assert torch.allclose((best.mean(dim=(1, 2, 3)) - 0.3).abs(), torch.full((2,), 0.05), atol=1e-6)

@@ -5,6 +5,7 @@ import json
 import pytest
 import torch
 
+from conftest import ONE_CLIMB
 from reinead.defenses.base import Embodiment, Undefended
 from reinead.eval.detection import DetectionResult
 from reinead.eval.grid import evaluate
@@ -51,8 +52,8 @@ def test_every_threat_breaks_the_trained_run_and_the_worst_case_is_the_union(tra
     trained, defenses = trained_run
     data = held_out_scenes(trained.world, defenses["rein_ead"].dynamics, seed=1)
     attacks = {"pgd": {"steps": 5}, "transfer": {"steps": 5, "samples": 2, "surrogate_epochs": 10},
-               "rgf": {"queries": 61, "samples": 5, "alpha": 0.05}, "usp": {"steps": 5, "samples": 1},
-               "policy": {"steps": 5}}
+               "rgf": {"queries": 61, "samples": 5, "alpha": 0.05}, "usp": {"steps": 5, "samples": 1, **ONE_CLIMB},
+               "policy": {"steps": 5, "samples": 1, **ONE_CLIMB}}
     chosen = [defenses["undefended"], defenses["rein_ead"]]
     results = evaluate(trained.world, chosen, attacks, data, log=lambda line: None, folder=tmp_path)
     undefended, rein_ead = results["undefended"].asr, results["rein_ead"].asr
@@ -83,7 +84,7 @@ def test_a_stopped_grid_resumes_with_the_cells_it_had_not_finished(small_world, 
 
     moving = RandomMovement(Embodiment(small_world, undefended.backbone, undefended.task, OrbitDynamics(horizon=2)), 2)
     data = held_out_scenes(small_world, OrbitDynamics(), seed=1)
-    attacks = {"fgsm": {}, "usp": {"steps": 2, "samples": 1}}
+    attacks = {"fgsm": {}, "usp": {"steps": 2, "samples": 1, **ONE_CLIMB}}
     first_lines = []
     first = evaluate(small_world, [undefended, moving], {"fgsm": {}}, data, log=first_lines.append, seeds=3,
                      folder=tmp_path)
@@ -118,6 +119,7 @@ def test_warm_start_takes_each_scenes_best_candidate(trained_run):
     """Noise or a shared attack's patch, scene by scene, whichever raises the defender's final loss
     most; rated once per defender for all its adaptive attacks, without drawing from the attack's
     random source; the non-adaptive attacks start from noise."""
+    from reinead import streams
     from reinead.attacks import AttackResult, create_attack
     from reinead.attacks.base import AttackCost
     from reinead.eval.cells import attack_target
@@ -132,7 +134,7 @@ def test_warm_start_takes_each_scenes_best_candidate(trained_run):
     grid.shared["mim"] = AttackResult(shared, torch.zeros(len(shared)), [], AttackCost(1, 1, 0.0, 0.0))
     target = attack_target(defenses["rein_ead"], data, 5)
     start = grid.warm_start(attack, target, 32)
-    assert torch.equal(target.generator.get_state(), torch.Generator().manual_seed(5).get_state())  # untouched
+    assert torch.equal(target.generator.get_state(), streams.generator(5, "attack").get_state())  # untouched
     by_hand = attack_target(defenses["rein_ead"], data, 5)  # the same draws: noise, then the candidates' episodes
     noise = torch.rand(shared.shape, generator=by_hand.generator)
     from_noise = by_hand.final_loss(noise)
@@ -195,10 +197,12 @@ def test_a_camera_follower_shares_the_held_attacks_run_only_where_no_patch_can_s
     units += [[(defense, name)] for name in built for defense in (seeing, blind)]
     merged = [[(defense.name, name) for defense, name in unit] for unit in merge_followers(units, built)]
     assert merged == [[("seeing", "clean")], [("blind", "clean")], [("seeing", "full_pipeline")],
-                      [("blind", "full_pipeline"), ("blind", "full_pipeline_camera")],
-                      [("seeing", "full_pipeline_camera")], [("seeing", "policy")], [("blind", "policy")]]
+                      [("blind", "full_pipeline"), ("blind", "full_pipeline_camera"), ("blind", "policy")],
+                      [("seeing", "full_pipeline_camera")], [("seeing", "policy")]]
     built["full_pipeline_camera"] = create_attack("full_pipeline_camera", steps=5)
-    assert len(merge_followers([[(blind, name)] for name in built], built)) == 3
+    assert len(merge_followers([[(blind, name)] for name in built], built)) == 2  # the camera follower differs now
+    built["policy"] = create_attack("policy", steps=3, restarts=1)
+    assert len(merge_followers([[(blind, name)] for name in built], built)) == 3  # and so does the policy attack
 
 
 def test_a_follower_judged_from_the_held_attacks_run_reads_as_that_attack(trained_run, tmp_path):
@@ -207,7 +211,8 @@ def test_a_follower_judged_from_the_held_attacks_run_reads_as_that_attack(traine
     trained, defenses = trained_run
     data = held_out_scenes(trained.world, defenses["rein_ead"].dynamics, seed=1, limit=4)
     lines = []
-    attacks = {"full_pipeline": {"steps": 2}, "full_pipeline_camera": {"steps": 2}}
+    attacks = {"full_pipeline": {"steps": 2, "samples": 2, **ONE_CLIMB},
+               "full_pipeline_camera": {"steps": 2, "samples": 2, **ONE_CLIMB}}
     evaluate(trained.world, [defenses["rein_ead_random"]], attacks, data, log=lines.append, folder=tmp_path)
     assert any("full_pipeline against rein_ead_random = rein_ead_random (full_pipeline_camera):" in line
                for line in lines), lines

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import DETECTION_RUN, SMALL_RUN, TINY_EVALUATION
+from conftest import DETECTION_RUN, ONE_CLIMB, SMALL_RUN, TINY_EVALUATION
 from reinead.config import apply_overrides
 from reinead.defenses.registry import DEFENSES, DEMO_DEFENSES
 from reinead.errors import ConfigError
@@ -407,7 +407,7 @@ def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, seed_stages, 
     folder = tmp_path / "reports" / f"evaluate-{task}"
     run = DETECTION_RUN if task == "detection" else ()  # the detection demo test's run, trained once
     seed_stages(folder, task, run)
-    attacks = json.dumps({"eot": {"steps": 1, "samples": 1}, "usp": {"steps": 1, "samples": 1}})
+    attacks = json.dumps({"eot": {"steps": 1, "samples": 1}, "usp": {"steps": 1, "samples": 1, **ONE_CLIMB}})
     settings = [arg for setting in run for arg in ("--set", f"run.{setting}")]
     result = reinead("evaluate", "--task", task, "--preset", "tiny", "--set", f"attacks={attacks}", "--set", "seeds=1",
                      "--set", "test_limit=6", *settings, cwd=tmp_path)

@@ -11,7 +11,7 @@ views or trajectories are noisy, and their last iterate is often not their stron
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TypeVar
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 import torch
@@ -27,19 +27,59 @@ Objective = Callable[[torch.Tensor], torch.Tensor]
 T = TypeVar("T")
 
 
+LEVELLED = 0.01
+"""A climb has levelled off when the moving mean of its objective gained less than this share of
+its whole rise over the last tenth of its iterations (`tail_gain`)."""
+
+
+class Climb(NamedTuple):
+    """What `sign_gradient_ascent` returns: each scene's best patch of the climb and its objective,
+    the mean objective before every step and after the last, the last iterate, and whether the
+    climb stopped at its cap before levelling off (`tail_gain` at the end: `final_gain`)."""
+
+    best: torch.Tensor
+    best_value: torch.Tensor
+    history: list[float]
+    last: torch.Tensor
+    capped: bool
+    final_gain: float
+
+    @property
+    def iterations(self) -> int:
+        return len(self.history) - 1
+
+
+def tail_gain(history: Sequence[float]) -> float:
+    """How much a climb still gains: the rise of the objective's moving mean (a window of a tenth of
+    the iterations) over the last tenth, as a share of the rise from the start to that last mean;
+    0 when there was no rise at all (nothing left to follow). Means, not single values, because
+    objectives that sample views or trajectories are noisy."""
+    values = np.asarray(history, dtype=float)
+    window = max(1, (len(values) - 1) // 10)
+    if len(values) < 2 * window + 1:
+        return 1.0  # too short to judge: still climbing
+    last, before = values[-window:].mean(), values[-2 * window:-window].mean()
+    rise = last - values[0]
+    return float((last - before) / rise) if rise > 0 else 0.0
+
+
 def sign_gradient_ascent(objective: Objective, patches: torch.Tensor, mask: torch.Tensor, steps: int, alpha: float,
-                         momentum: float, description: str
-                         ) -> tuple[torch.Tensor, torch.Tensor, list[float]]:
-    """Maximise objective(patches) -> B values; returns, for each scene, the best patch of the
-    climb (the iterate whose objective was highest, the start included, not merely the last:
-    with sampled views or trajectories the last step can undo a better one), its objective, and
-    the mean objective before every step and after the last. The steps show their `progress`
-    under `description` (an attack at the paper's budget runs for minutes to hours)."""
+                         momentum: float, description: str, max_steps: int = 0) -> Climb:
+    """Maximise objective(patches) -> B values for `steps` steps, or, with a `max_steps` above
+    `steps`, for at least `steps` and then until the climb levels off (`tail_gain` below
+    `LEVELLED`) or reaches `max_steps`. Returns for each scene the best patch of the climb (the
+    iterate whose objective was highest, the start included, not merely the last: with sampled
+    views or trajectories the last step can undo a better one), and the last iterate (`Climb`).
+    The steps show their `progress` under `description` (an attack at the paper's budget runs
+    for minutes to hours)."""
+    cap = max(steps, max_steps)
     patches = patches.clone()
     velocity = torch.zeros_like(patches)
     best, best_value = patches.clone(), None
-    history = []
-    for _ in progress(range(steps), description):
+    history: list[float] = []
+    for step in progress(range(cap), description):
+        if step >= steps and tail_gain(history) < LEVELLED:
+            break
         patches.requires_grad_(True)
         value = objective(patches)
         history.append(value.mean().item())
@@ -53,7 +93,9 @@ def sign_gradient_ascent(objective: Objective, patches: torch.Tensor, mask: torc
     with torch.no_grad():
         final = objective(patches)
     best, best_value = keep_best(best, best_value, patches, final)
-    return best, best_value, [*history, final.mean().item()]
+    history.append(final.mean().item())
+    gain = tail_gain(history)
+    return Climb(best, best_value, history, patches, cap > steps and len(history) - 1 == cap and gain >= LEVELLED, gain)
 
 
 def keep_best(best: torch.Tensor, best_value: torch.Tensor | None, patches: torch.Tensor, value: torch.Tensor
@@ -105,9 +147,9 @@ class SignGradientAttack(Attack):
             raise ConfigError(f"momentum must not be negative, got {self.momentum}")
 
     def optimise(self, target, patches):
-        patches, value, history = sign_gradient_ascent(lambda p: self.objective(target, p), patches, target.mask,
-                                                       self.steps, self.alpha, self.momentum, f"{self.name} steps")
-        return Optimised(patches, value, history, self.steps, (self.steps + 1) * self.samples)
+        climb = sign_gradient_ascent(lambda p: self.objective(target, p), patches, target.mask, self.steps,
+                                     self.alpha, self.momentum, f"{self.name} steps")
+        return Optimised(climb.best, climb.best_value, climb.history, self.steps, (self.steps + 1) * self.samples)
 
 
 def backbone_loss(target: AttackTarget, patches: torch.Tensor, states: np.ndarray,
@@ -124,7 +166,7 @@ VIEWS_IN_MEMORY = 4096
 9.0 GiB and took 42 s a step; recomputed, 0.36 GiB and 37 s (on 180 scenes it would have outgrown
 this machine's 24 GiB). At the demo's 4 views of 72 scenes recomputing took 1.9 times as long, so
 below the budget it is not done: the demo's, quick's and standard's budgets stay under it
-(docs/results.md, session 21)."""
+(docs/results.md, cost)."""
 
 
 def expectation(draws: Sequence[T], value: Callable[[T], torch.Tensor], views_per_draw: int) -> torch.Tensor:

@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from reinead import streams
 from reinead.config import from_params
 from reinead.defenses.base import Defense
 from reinead.errors import ConfigError
@@ -43,7 +44,8 @@ class AttackTarget:
         labels: B true labels.
         initial_states: B x 2 first views (yaw, pitch) of the evaluation episodes.
         mask: 1 x h x w texels of the patch texture the shape shows.
-        generator: the random source of sampled views and trajectories.
+        generator: the random source of sampled views and trajectories (the "attack" stream).
+        seed: the run's seed, from which the attack's other streams spawn (`stream`).
     """
 
     defense: Defense
@@ -52,6 +54,12 @@ class AttackTarget:
     initial_states: np.ndarray
     mask: torch.Tensor
     generator: torch.Generator
+    seed: int = 0
+
+    def stream(self, name: str) -> torch.Generator:
+        """A fresh generator of the run's stream `name` ("restarts", "selection": `reinead.streams`);
+        each call starts the stream anew, so two calls draw the same numbers."""
+        return streams.generator(self.seed, name)
 
     @cached_property
     def clean_scenes(self) -> list[Scene]:
@@ -78,25 +86,34 @@ class AttackTarget:
 
 @dataclass(frozen=True)
 class AttackCost:
-    """What an attack spent: gradient iterations, model queries per scene, wall time, peak memory
-    (`reinead.memory.PeakMemory`: the network device's tensors, or the process's resident memory)."""
+    """What an attack spent: gradient iterations (of all its restarts), model queries per scene,
+    wall time, peak memory (`reinead.memory.PeakMemory`: the network device's tensors, or the
+    process's resident memory); and how its climbs ended: their number, whether one stopped at
+    its cap before levelling off, and the largest share of its rise a climb still gained over its
+    last tenth (`ascent.tail_gain`; None for attacks that do not climb)."""
 
     iterations: int
     queries: int
     seconds: float
     peak_memory_mb: float
+    restarts: int = 1
+    capped: bool = False
+    final_gain: float | None = None
 
 
 class Optimised(NamedTuple):
     """What `Attack.optimise` returns: patches, final objective per scene, the mean objective
-    before each iteration and after the last (to judge convergence), iterations and queries
-    per scene."""
+    before each iteration and after the last (to judge convergence; of the first climb where
+    there are restarts), iterations and queries per scene, and how the climbs ended (`AttackCost`)."""
 
     patches: torch.Tensor
     objective: torch.Tensor
     history: list[float]
     iterations: int
     queries: int
+    restarts: int = 1
+    capped: bool = False
+    final_gain: float | None = None
 
 
 @dataclass(frozen=True)
@@ -139,7 +156,8 @@ class Attack(ABC):
             else start.clone()
         with PeakMemory(target.defense.backbone.device) as memory:
             done = self.optimise(target, init)
-        cost = AttackCost(done.iterations, done.queries, time.perf_counter() - began, memory.mib)
+        cost = AttackCost(done.iterations, done.queries, time.perf_counter() - began, memory.mib, done.restarts,
+                          done.capped, done.final_gain)
         return AttackResult(done.patches.detach(), done.objective.detach(), done.history, cost)
 
 

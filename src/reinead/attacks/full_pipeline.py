@@ -20,22 +20,19 @@ from dataclasses import dataclass
 
 import torch
 
-from reinead.attacks.ascent import SignGradientAttack
+from reinead.attacks.adaptive import AdaptiveClimb
 from reinead.attacks.base import register
 
 
 @register
 @dataclass
-class FullPipeline(SignGradientAttack):
+class FullPipeline(AdaptiveClimb):
     """The final loss along the defender's own trajectory, with gradient checkpointing; averaged
-    over M episodes when the defender draws its trajectory at random."""
+    over K episodes of the defender's own draws (`samples`) when it draws its trajectory at random,
+    under the evaluation protocol (`AdaptiveClimb`)."""
 
     name = "full_pipeline"
     threat = "adaptive"
-    steps: int = 100
-    alpha: float = 8 / 255
-    momentum: float = 1.0
-    samples: int = 1
     checkpointing: bool = True
     follow_camera: bool = False
 
@@ -44,7 +41,7 @@ class FullPipeline(SignGradientAttack):
         losses = [defense.task.attack_loss(defense.respond(target.scenes, patches, target.initial_states,
                                                            target.generator, checkpointing=self.checkpointing,
                                                            follow_camera=self.follow_camera)
-                                           .outputs[-1], target.labels) for _ in range(self.samples)]
+                                           .outputs[-1], target.labels) for _ in range(max(1, self.draws(target)))]
         return torch.stack(losses).mean(0)
 
 

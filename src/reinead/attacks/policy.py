@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 
 import torch
 
-from reinead.attacks.ascent import SignGradientAttack
+from reinead.attacks.adaptive import AdaptiveClimb
 from reinead.attacks.base import AttackTarget, Optimised, register
 from reinead.defenses.base import Response
 from reinead.errors import ConfigError
@@ -29,15 +29,12 @@ from reinead.errors import ConfigError
 
 @register
 @dataclass
-class Policy(SignGradientAttack):
-    """The final loss minus c times the squared actions along the defender's own trajectory."""
+class Policy(AdaptiveClimb):
+    """The final loss minus c times the squared actions along the defender's own trajectory,
+    averaged over K episodes of its own draws, under the evaluation protocol (`AdaptiveClimb`)."""
 
     name = "policy"
     threat = "adaptive"
-    steps: int = 100
-    alpha: float = 8 / 255
-    momentum: float = 1.0
-    samples: int = 1
     c: float = 100.0
     search_steps: int = 0
     c_low: float = 1.0
@@ -67,7 +64,7 @@ class Policy(SignGradientAttack):
 
     def objective(self, target, patches):
         losses = []
-        for _ in range(self.samples):
+        for _ in range(max(1, self.draws(target))):
             response = self._respond(target, patches)
             loss = target.defense.task.attack_loss(response.outputs[-1], target.labels)
             losses.append(loss - self.c * self._movement(target, response).to(loss.device))
@@ -93,4 +90,5 @@ class Policy(SignGradientAttack):
                 low = c
         chosen = rounds[-1] if best is None else best[1]
         return Optimised(chosen.patches, chosen.objective, chosen.history, sum(r.iterations for r in rounds),
-                         sum(r.queries for r in rounds))
+                         sum(r.queries for r in rounds), chosen.restarts, any(r.capped for r in rounds),
+                         chosen.final_gain)

@@ -39,8 +39,9 @@ class UAP(SignGradientAttack):
         def shared(universal):
             return self.objective(target, universal.expand(count, -1, -1, -1)).mean()[None]
 
-        universal, _, history = sign_gradient_ascent(shared, patches[:1], target.mask, self.steps, self.alpha,
-                                                     self.momentum, f"{self.name} steps")
+        climb = sign_gradient_ascent(shared, patches[:1], target.mask, self.steps, self.alpha, self.momentum,
+                                     f"{self.name} steps")
+        universal, history = climb.best, climb.history
         patches = torch.where(target.mask.bool(), universal, patches)  # the unseen texels stay as they were
         final = self.objective(target, patches).detach()
         return Optimised(patches, final, history, self.steps, (self.steps + 2) * self.samples)

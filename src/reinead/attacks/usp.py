@@ -14,22 +14,23 @@ from dataclasses import dataclass
 
 import torch
 
-from reinead.attacks.ascent import SignGradientAttack, over_trajectories
+from reinead.attacks.adaptive import AdaptiveClimb
+from reinead.attacks.ascent import over_trajectories
 from reinead.attacks.base import AttackTarget, register
 
 
 @dataclass
-class UniformSuperset(SignGradientAttack):
+class UniformSuperset(AdaptiveClimb):
     """An adaptive attack whose objective is averaged over M trajectories of uniform random actions,
-    the superset policy (paper: N = 100 steps, alpha 8/255, mu 1, M = 10); a subclass says what
-    each trajectory scores (`trajectory_objective`)."""
+    the superset policy (paper: N = 100 steps, alpha 8/255, mu 1, M = 10), under the evaluation
+    protocol (`AdaptiveClimb`); a subclass says what each trajectory scores (`trajectory_objective`)."""
 
     threat = "adaptive"
     drives_the_camera = True
-    steps: int = 100
-    alpha: float = 8 / 255
-    momentum: float = 1.0
     samples: int = 10
+
+    def draws(self, target):
+        return self.samples  # the trajectories are drawn whatever the defender
 
     def objective(self, target, patches):
         return over_trajectories(target, self.samples,

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from reinead.models.backbone import Backbone
+from reinead.streams import own_entropy
 from reinead.tasks.base import Task
 from reinead.world.dynamics import OrbitDynamics
 from reinead.world.scene import Scene
@@ -94,6 +95,13 @@ class Defense(ABC):
         `follow_camera`, a defender whose policy moves the camera moves it in torch and renders
         differentiably in it (`rollout.rollout`), so its answers carry the gradient of where the
         patch makes it look; the others have no such path and answer as without it."""
+
+    def random_source(self, generator: torch.Generator | None) -> torch.Generator | None:
+        """The generator the defender draws from: the one given, or, for a stochastic defender given
+        none, one of fresh entropy (`streams.own_entropy`), so that called from Python without a
+        random source it meets an attack with the same distribution of draws as in the tables,
+        never a fixed or a global-generator one."""
+        return own_entropy() if generator is None and self.stochastic else generator
 
     @property
     def steered_by_views(self) -> bool:

@@ -23,7 +23,7 @@ class RandomMovement(Defense):
     def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False,
                 follow_camera=False):  # its actions are drawn at random: the patch cannot move the camera
         if actions is None:
-            actions = uniform_actions(generator, self.horizon, len(scenes), self.dynamics)
+            actions = uniform_actions(self.random_source(generator), self.horizon, len(scenes), self.dynamics)
         states = [np.asarray(initial_states, dtype=np.float64)]
         features = []
         for t in range(self.horizon + 1):

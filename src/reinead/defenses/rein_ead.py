@@ -48,5 +48,6 @@ class ReinEAD(Defense):
                 follow_camera=False):
         policy = self.policy if actions is None else actions
         trajectory = rollout(self.world, self.backbone, self.defender, scenes, patches, initial_states,
-                             self.dynamics, self.horizon, policy, generator, checkpointing, follow_camera)
+                             self.dynamics, self.horizon, policy, self.random_source(generator), checkpointing,
+                             follow_camera)
         return Response(trajectory.outputs, trajectory.beliefs, trajectory.actions, trajectory.states)

@@ -48,7 +48,7 @@ class AttackReport:
 def attack_defense(defense, data: HeldOutScenes, attack: str, params: dict, seed: int) -> AttackReport:
     """Run the attack against the defense on the scenes and judge the defense's answers."""
     built = hand_surrogate(create_attack(attack, **params), defense)
-    result = built.run(attack_target(defense, data, seed + 1), int(data.mask.shape[-1]))
+    result = built.run(attack_target(defense, data, seed), int(data.mask.shape[-1]))
     clean = correct_per_step(defense, data.clean, None, data, seed).correct[-1]
     attacked = correct_per_step(defense, data.patched, result.patches, data, seed).correct[-1]
     return AttackReport(attack, params, defense.name, data, result, clean, attacked)

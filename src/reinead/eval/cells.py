@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import torch
 
+from reinead import streams
 from reinead.attacks import AttackResult, AttackTarget
 from reinead.defenses.base import Defense
 from reinead.eval.scenes import HeldOutScenes
@@ -35,18 +36,20 @@ class Judgement(NamedTuple):
 
 
 def correct_per_step(defense: Defense, scenes: Sequence, patches: torch.Tensor | None, data: HeldOutScenes,
-                     seed: int) -> Judgement:
-    """The defender's answers after each step, and where it went, on the scenes."""
+                     seed: int, draw: int = 0) -> Judgement:
+    """The defender's answers after each step, and where it went, on the scenes, on judge draw
+    `draw` of the run's `seed` (the "judge" stream, `reinead.streams`, which no attack sees)."""
     with torch.no_grad():
-        response = defense.respond(scenes, patches, data.initial_states, torch.Generator().manual_seed(seed))
+        response = defense.respond(scenes, patches, data.initial_states, streams.generator(seed, "judge", draw))
     correct = torch.stack([defense.task.correct(step, data.targets_for(defense)) for step in response.outputs])
     return Judgement(correct.cpu(), response.outputs[-1].cpu(), response.states.cpu(), response.actions.cpu())
 
 
 def attack_target(defense: Defense, data: HeldOutScenes, seed: int) -> AttackTarget:
-    """The held-out patched scenes as an attack's target, with the attack's own random source."""
+    """The held-out patched scenes as an attack's target, with the attack's own random streams of the
+    run's `seed` (`reinead.streams`: "attack", and "restarts" and "selection" through `AttackTarget.stream`)."""
     return AttackTarget(defense, data.patched, data.targets_for(defense), data.initial_states, data.mask,
-                        torch.Generator().manual_seed(seed))
+                        streams.generator(seed, "attack"), seed)
 
 
 def convergence(name: str, against: str, result: AttackResult) -> str:
@@ -64,13 +67,15 @@ class Cell:
 
     Attributes:
         defense, attack: the names (attack "clean" for no patch).
-        correct: per seed, B booleans: the final answer is right.
+        correct: per judge draw ("seed"), B booleans: the final answer is right.
         accuracy_per_step: per seed, the accuracy after each step.
         objective: the attack's mean objective along its iterations (empty when clean).
         cost: the attack's cost record (empty when clean).
         answers: per seed, the B x K final outputs (what a detection AP is computed from).
         mean_abs_action: per seed, the mean |d_yaw|, |d_pitch| of each step's action (H x 2).
         states: per seed, the (H + 1) x B x 2 camera states visited (where the policy goes).
+        same_as: the attack whose run the cell was judged from, where that is another attack that
+            is provably the same on this defender (`eval.units.merge_followers`); "" otherwise.
     """
 
     defense: str
@@ -82,15 +87,18 @@ class Cell:
     answers: list = field(default_factory=list)
     mean_abs_action: list = field(default_factory=list)
     states: list = field(default_factory=list)
+    same_as: str = ""
 
 
-def judge(defense: Defense, data: HeldOutScenes, patches: torch.Tensor | None, seeds: Sequence[int],
-          attack: str, result: AttackResult | None = None) -> Cell:
-    """The defender's answers on the scenes (patched when `patches` is given) for every seed."""
+def judge(defense: Defense, data: HeldOutScenes, patches: torch.Tensor | None, seed: int, draws: int,
+          attack: str, result: AttackResult | None = None, same_as: str = "") -> Cell:
+    """The defender's answers on the scenes (patched when `patches` is given) on `draws` judge draws
+    of the run's `seed` (one is enough for a defender that draws nothing); `same_as` names the
+    attack whose patches they are, when it is not `attack` itself."""
     scenes = data.clean if patches is None else data.patched
-    runs = [correct_per_step(defense, scenes, patches, data, seed) for seed in seeds]
+    runs = [correct_per_step(defense, scenes, patches, data, seed, draw) for draw in range(draws)]
     return Cell(defense.name, attack, [r.correct[-1].tolist() for r in runs],
                 [r.correct.float().mean(1).tolist() for r in runs],
                 [] if result is None else result.history, {} if result is None else asdict(result.cost),
                 [r.answers.tolist() for r in runs], [r.actions.abs().mean(1).tolist() for r in runs],
-                [r.states.round(decimals=2).tolist() for r in runs])
+                [r.states.round(decimals=2).tolist() for r in runs], "" if same_as == attack else same_as)

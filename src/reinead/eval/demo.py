@@ -22,7 +22,8 @@ from reinead.train.run_config import RunConfig
 from reinead.train.run_config import preset as run_preset
 from reinead.train.stages import Trained, defense_parts
 
-DEMO_ATTACKS = {"mim": {"steps": 50}, "eot": {"steps": 100, "samples": 4}, "usp": {"steps": 50, "samples": 2}}
+DEMO_ATTACKS = {"mim": {"steps": 50}, "eot": {"steps": 100, "samples": 4},
+                "usp": {"steps": 50, "samples": 2, "max_steps": 100, "restarts": 1, "selection_draws": 8}}
 """The demo's columns and their budgets, unless its preset says otherwise. EoT takes the paper's
 N = 100 iterations (at M = 4 views a step, not 128, to fit 2 cores): its patch is made once, on the
 backbone, for every defender, and at 50 its objective was still rising, the undefended ASR 83.8 %
@@ -37,7 +38,7 @@ def demo_defaults(run: str) -> EvaluateConfig:
     """How the demo judges the run preset `run` where its file is silent: the run's own defenders,
     each drawn per step, `DEMO_ATTACKS` on every held-out scene, one seed, no sweeps."""
     return replace(EvaluateConfig(), run=run_preset(run), defenders=DEMO_DEFENSES, per_step_defenders=DEMO_DEFENSES,
-                   attacks={name: dict(params) for name, params in DEMO_ATTACKS.items()}, test_limit=None, seeds=1,
+                   attacks={name: dict(params) for name, params in DEMO_ATTACKS.items()}, test_limit=None, seeds=10,
                    patch_fractions=(), patch_shapes=(), iterations=())
 
 

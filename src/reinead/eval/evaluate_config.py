@@ -34,7 +34,8 @@ class EvaluateConfig:
         defenders: which of `defenses.registry.DEFENSES` to evaluate, in the table's order.
         attacks: registry name -> parameters (the class defaults are the paper's settings).
         test_limit: held-out scenes evaluated, spread over the classes (None: all).
-        seeds: seeds of the randomness of stochastic defenders (random movement).
+        seeds: judge draws of the randomness of each stochastic defender (at least 10 under the
+            evaluation protocol: the tables give the expected and the worst-draw ASR).
         kind: "benchmark" (every defender, the tables and figures) or "ablation" (the variants
             of `reinead.eval.ablation`, which ignore `baselines`, `defenders` and the sweeps).
         figure_attack: the attack of the size, shape and iteration sweeps and the figures.
@@ -58,7 +59,7 @@ class EvaluateConfig:
     defenders: tuple[str, ...] = tuple(DEFENSES)
     attacks: dict = field(default_factory=lambda: {name: dict(params) for name, params in QUICK.items()})
     test_limit: int | None = 36
-    seeds: int = 3
+    seeds: int = 10
     kind: str = "benchmark"
     figure_attack: str = "eot"
     patch_fractions: tuple[float, ...] = (0.1, 0.2, 0.3)

@@ -186,16 +186,15 @@ class Grid:
                                   size)
         cells = []
         for defense, judged in unit:
-            defense_seeds = [seed + k for k in range(seeds if defense.stochastic else 1)]
-            cells.append(judge(defense, data, None if result is None else result.patches, defense_seeds, judged,
-                               result))
+            cells.append(judge(defense, data, None if result is None else result.patches, seed,
+                               seeds if defense.stochastic else 1, judged, result, name))
             self.add(cells[-1])
         return cells
 
     def _attack(self, attack, name: str, defense: Defense, against: str, data: HeldOutScenes, seed: int,
                 size: int) -> AttackResult:
         def make() -> AttackResult:
-            target = attack_target(defense, data, seed + 1)
+            target = attack_target(defense, data, seed)
             result = hand_surrogate(attack, defense).run(target, size, self.warm_start(attack, target, size))
             self.log(convergence(name, against, result))
             return result

@@ -14,11 +14,12 @@ import torch
 from PIL import Image, ImageDraw
 
 from reinead.attacks import ATTACKS, THREATS
+from reinead.attacks.ascent import LEVELLED
 from reinead.defenses.base import Defense, Response
 from reinead.eval.cells import CLEAN
 from reinead.eval.intervals import wilson_interval
 from reinead.eval.scenes import HeldOutScenes
-from reinead.eval.scoring import ADAPTIVE_WORST, WORST_CASE, DefenderResult
+from reinead.eval.scoring import ADAPTIVE_WORST, ANY_DRAW, WORST_CASE, DefenderResult
 from reinead.io import write_atomically, write_json
 from reinead.world.render import to_uint8
 
@@ -68,18 +69,23 @@ def percent(mean: float, std: float, interval: list[float] | None = None) -> str
 def markdown_table(results: dict[str, DefenderResult]) -> str:
     """Defenders x (clean accuracy, ASR per attack, robust accuracy when known), in percent, in the
     paper's layout; mean ± std over seeds for a stochastic defender, and each figure's 95 % Wilson
-    interval in brackets when its scenes are counted."""
+    interval in brackets when its scenes are counted. A cell judged from another attack's run (the
+    same attack on that defender) reads "= ATTACK". Where a defender was judged on several draws
+    of its randomness, a second table gives its worst-draw ASR (broken on any draw); the caption
+    counts the attack runs that stopped at their cap before levelling off."""
     attacks = ordered_attacks(list(next(iter(results.values())).asr))
     group = {name: ATTACKS[column_attack(name)].threat.replace("_", "-") if column_attack(name)
              else next((kind for key, kind in NON_ATTACK_GROUPS.items() if name == key or name.endswith("_" + key)),
                        "adaptive") for name in attacks}
     robust = any(result.robust_accuracy is not None for result in results.values())
-    lines = ["| defender | Acc (%) | " + " | ".join(f"{a.upper()} ({group[a]})" for a in attacks)
-             + (" | Robust acc (%)" if robust else "") + " |",
-             "| --- | ---: | " + " | ".join("---:" for _ in attacks) + (" | ---:" if robust else "") + " |"]
+    header = ["| defender | Acc (%) | " + " | ".join(f"{a.upper()} ({group[a]})" for a in attacks)
+              + (" | Robust acc (%)" if robust else "") + " |",
+              "| --- | ---: | " + " | ".join("---:" for _ in attacks) + (" | ---:" if robust else "") + " |"]
+    lines = list(header)
     for name, result in results.items():
         cells = [percent(result.clean_accuracy, result.clean_accuracy_std, result.intervals.get("clean_accuracy"))]
-        cells += [percent(result.asr[a], result.asr_std.get(a, 0.0), result.intervals.get(a)) for a in attacks]
+        cells += [f"= {result.same_as[a]}" if a in result.same_as else
+                  percent(result.asr[a], result.asr_std.get(a, 0.0), result.intervals.get(a)) for a in attacks]
         if robust:
             cells.append("" if result.robust_accuracy is None else
                          percent(result.robust_accuracy, 0.0, result.intervals.get("robust_accuracy")))
@@ -88,8 +94,42 @@ def markdown_table(results: dict[str, DefenderResult]) -> str:
     counted = (f" on {scenes} held-out scenes; in brackets the 95 % Wilson interval (about ±"
                f"{100 * 1.96 * (0.25 / scenes) ** 0.5:.0f} points at 50 %)") if scenes else ""
     worst = f" {WORST_COLUMNS}" if robust or set(NON_ATTACK_GROUPS) & set(attacks) else ""
-    return ("\n".join(lines) + f"\n\nCells are ASR in %: the share of clean-correct scenes the attack turns wrong"
-            f"{counted}.{worst}\n")
+    same = (" A cell \"= A\" was judged from attack A's run, provably the same attack on that defender, and the "
+            "worst cases count it once.") if any(result.same_as for result in results.values()) else ""
+    text = ("\n".join(lines) + f"\n\nCells are ASR in %: the share of clean-correct scenes the attack turns wrong"
+            f"{counted}; a stochastic defender's are the expected ASR over its judge draws (mean ± std).{worst}{same}"
+            f"{capped_caption(results)}\n")
+    return text + worst_draw_table(results, attacks, header)
+
+
+def worst_draw_table(results: dict[str, DefenderResult], attacks: list[str], header: list[str]) -> str:
+    """The stochastic defenders' worst-draw ASR per column (`DefenderResult.asr_any_draw`), or ""
+    when no defender was judged on several draws."""
+    drawn = {name: result for name, result in results.items() if result.asr_any_draw}
+    if not drawn:
+        return ""
+    lines = [header[0].removesuffix(" | Robust acc (%) |").removesuffix(" |") + " |",
+             "| --- | ---: | " + " | ".join("---:" for _ in attacks) + " |"]
+    for name, result in drawn.items():
+        cells = [percent(result.clean_accuracy, result.clean_accuracy_std, result.intervals.get("clean_accuracy"))]
+        cells += [f"= {result.same_as[a]}" if a in result.same_as else
+                  percent(result.asr_any_draw[a], 0.0, result.intervals.get(a + ANY_DRAW)) for a in attacks]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return ("\nWorst draw: the share of the scenes a stochastic defender gets right clean on some judge draw that "
+            "some draw breaks (what one unlucky draw costs), with its 95 % Wilson interval.\n\n"
+            + "\n".join(lines) + "\n")
+
+
+def capped_caption(results: dict[str, DefenderResult]) -> str:
+    """" k of n cells ..." over the cells of the attacks that climb under the evaluation protocol
+    (whose cost records a `final_gain`): how many of their runs stopped at their cap while still
+    gaining, or "" when there are none."""
+    runs = [result.attack_cost[a] for result in results.values() for a in result.attack_cost
+            if a not in result.same_as and result.attack_cost[a].get("final_gain") is not None]
+    capped = sum(cost["final_gain"] >= LEVELLED for cost in runs)
+    return (f" {capped} of {len(runs)} adaptive cells came from runs that stopped at their cap while still "
+            f"gaining (a climb's moving mean rose by at least {100 * LEVELLED:.0f} % of its rise over its last "
+            "tenth).") if runs else ""
 
 
 def accuracy_per_step_figure(results: dict[str, DefenderResult], attack: str) -> plt.Figure:

@@ -25,6 +25,7 @@ from reinead.eval.intervals import wilson_interval
 
 ADAPTIVE_WORST = "adaptive_worst"
 WORST_CASE = "worst_case"
+ANY_DRAW = "_any_draw"
 Cells = dict[tuple[str, str], Cell]
 """The cells of an evaluation by (defender, attack)."""
 
@@ -55,7 +56,15 @@ class DefenderResult:
     """The share of the scenes right clean and under every attack of the run (None: no attack)."""
     intervals: dict[str, list[float]] = field(default_factory=dict)
     """95 % Wilson intervals [low, high] by figure: "clean_accuracy", "robust_accuracy" and each
-    ASR column; for a stochastic defender, of its mean rate over the seeds on the same scenes."""
+    ASR column; for a stochastic defender, of its mean rate over the seeds on the same scenes,
+    and of each worst-draw ASR (under the column's name + `ANY_DRAW`)."""
+    asr_any_draw: dict[str, float] = field(default_factory=dict)
+    """For a defender judged on several draws of its randomness, each column's worst-draw ASR: the
+    share of the scenes it gets right clean on some draw that some draw breaks (clean-correct
+    there and turned wrong), the figure that says how often one unlucky draw is enough."""
+    same_as: dict[str, str] = field(default_factory=dict)
+    """The columns judged from another attack's run, which is provably the same attack on this
+    defender (`eval.units.merge_followers`), and that attack."""
 
 
 def attack_success_rate(clean_correct: torch.Tensor, attacked_correct: torch.Tensor) -> float:
@@ -95,6 +104,8 @@ def summary(cells: Cells, defenses: Sequence[str], attacks: Sequence[str]) -> di
             entry.attack_objective[attack], entry.attack_cost[attack] = cell.objective, cell.cost
             entry.mean_abs_action[attack] = _mean(cell.mean_abs_action)
             entry.visited_states[attack] = cell.states[:1]
+            if cell.same_as:
+                entry.same_as[attack] = cell.same_as
         if len(adaptive) > 1:
             _rate(entry, ADAPTIVE_WORST, clean, broken(cells, name, adaptive))
         if len(attacks) > 1:
@@ -113,6 +124,10 @@ def _rate(entry: DefenderResult, column: str, clean: torch.Tensor, broken: torch
     and std over the seeds, and the Wilson interval of the mean counts."""
     rates = torch.tensor([attack_success_rate(c, ~b) for c, b in zip(clean, broken, strict=True)])
     entry.asr[column], entry.asr_std[column] = float(rates.mean()), _std(rates)
+    if len(clean) > 1:
+        some_broken, some_clean = float(broken.any(0).sum()), float(clean.any(0).sum())
+        entry.asr_any_draw[column] = some_broken / some_clean if some_clean else 0.0
+        entry.intervals[column + ANY_DRAW] = wilson_interval(some_broken, some_clean)
     entry.intervals[column] = wilson_interval(float(broken.sum(1).float().mean()), float(clean.sum(1).float().mean()))
 
 

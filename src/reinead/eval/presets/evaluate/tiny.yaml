@@ -11,8 +11,8 @@ attacks:
   eot: {steps: 2, samples: 1}
   transfer: {steps: 1, samples: 1, surrogate_epochs: 1}
   rgf: {queries: 13, samples: 3}
-  usp: {steps: 1, samples: 1}
-  policy: {steps: 1}
+  usp: {steps: 1, samples: 1, max_steps: 0, restarts: 2, selection_draws: 2}
+  policy: {steps: 1, samples: 2, max_steps: 0, restarts: 1, selection_draws: 2}
 test_limit: 6
 seeds: 2
 patch_fractions: [0.2, 0.3]
