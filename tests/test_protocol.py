@@ -2,8 +2,8 @@
 the defender's own draws, restarts and selection, convergence, and the worst-draw figures."""
 
 import torch
-from conftest import ONE_CLIMB
 
+from conftest import ONE_CLIMB
 from reinead import streams
 from reinead.attacks import create_attack
 from reinead.attacks.ascent import LEVELLED, sign_gradient_ascent, tail_gain
@@ -19,7 +19,8 @@ from reinead.world.dynamics import OrbitDynamics
 def test_streams_are_distinct_by_name_and_key_and_repeat_by_seed():
     seeds = {streams.stream_seed(0, name, *key) for name in streams.STREAMS for key in ((), (0,), (1,))}
     assert len(seeds) == 3 * len(streams.STREAMS)
-    assert streams.stream_seed(7, "judge", 3) == streams.stream_seed(7, "judge", 3) != streams.stream_seed(8, "judge", 3)
+    assert streams.stream_seed(7, "judge", 3) == streams.stream_seed(7, "judge", 3)
+    assert streams.stream_seed(7, "judge", 3) != streams.stream_seed(8, "judge", 3)
     first = torch.rand(4, generator=streams.generator(0, "attack"))
     assert torch.equal(first, torch.rand(4, generator=streams.generator(0, "attack")))
 

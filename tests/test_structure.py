@@ -8,7 +8,7 @@ from pathlib import Path
 SOURCE = Path(__file__).resolve().parent.parent / "src" / "reinead"
 FLOORS = [
     {"errors"},
-    {"config", "io", "progress", "distributed", "memory", "autograd", "events"},
+    {"config", "io", "progress", "distributed", "memory", "autograd", "events", "streams"},
     {"world"},
     {"models"},
     {"tasks"},
@@ -27,7 +27,6 @@ MOST_LINES = 300
 STILL_TO_SPLIT = {
     # Over MOST_LINES and being split into modules of their own jobs; until then they are held to
     # the old limit of 400 lines. Remove a file from here once it is split.
-    "eval/grid.py",
     "train/stages.py",
 }
 
