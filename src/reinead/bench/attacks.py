@@ -1,6 +1,7 @@
 """`reinead bench attacks`: the memory of an attack's gradient (the full pipeline with and without
 gradient checkpointing, EoT's views kept and recomputed) and the seconds of one iteration of
-every attack, on an untrained Rein-EAD (speed and memory do not depend on the weights)."""
+every attack, on an untrained Rein-EAD (speed and memory do not depend on the weights), and of the
+full-pipeline attack at the evaluation protocol's K = 16 draws of the defender's own randomness."""
 
 from __future__ import annotations
 
@@ -22,8 +23,8 @@ if TYPE_CHECKING:
 class AttackBenchmark:
     """Figures of `bench attacks`: the full-pipeline attack's memory with and without gradient
     checkpointing, EoT's over `eot_views` views of `eot_scenes` scenes with their graphs kept and
-    recomputed (`attacks.ascent.VIEWS_IN_MEMORY`), and the seconds one iteration of every attack
-    takes."""
+    recomputed (`attacks.ascent.VIEWS_IN_MEMORY`), the seconds one iteration of every attack takes
+    at its quick preset, and of the full pipeline at the protocol's K draws (docs/protocol.md)."""
 
     batch: int
     horizon: int
@@ -36,6 +37,8 @@ class AttackBenchmark:
     peak_mib_eot: dict[str, float]
     seconds_eot: dict[str, float]
     seconds_per_iteration: dict[str, float]
+    protocol_draws: int
+    seconds_protocol: float
 
     def eot_summary(self) -> str:
         """The EoT gradient's peak memory and seconds, kept and recomputed, in one line."""
@@ -50,7 +53,9 @@ class AttackBenchmark:
                 f"{self.seconds_plain:6.2f} s; checkpointing {self.peak_mib_checkpointing:7.0f} MiB "
                 f"{self.seconds_checkpointing:6.2f} s",
                 f"  {self.eot_summary()}", "  seconds per iteration (quick preset, H = 4):",
-                *(f"    {name:14s} {seconds:8.3f}" for name, seconds in self.seconds_per_iteration.items())]
+                *(f"    {name:14s} {seconds:8.3f}" for name, seconds in self.seconds_per_iteration.items()),
+                f"  full pipeline at the protocol's K = {self.protocol_draws} draws a step: "
+                f"{self.seconds_protocol:.3f} s per iteration"]
 
 
 def _bench_target(batch: int, horizon: int):
@@ -124,9 +129,14 @@ def bench_attacks(batch: int = 16, horizon: int = 8, iterations: int = 2, eot_sc
             params["queries"] = iterations * (params["samples"] + 1) + 1
         elif name != "fgsm":
             params["steps"] = iterations
+        if "selection_draws" in params:  # an iteration's cost, not the choice among the iterates
+            params["selection_draws"] = 0
         attack = hand_surrogate(create_attack(name, **params), target.defense)  # training outside the timing
         result = attack.run(target)
         seconds[name] = result.cost.seconds / max(1, result.cost.iterations)
+    protocol = create_attack("full_pipeline", steps=iterations, max_steps=0, restarts=1, selection_draws=0)
+    cost = protocol.run(target).cost
     return AttackBenchmark(batch, horizon, plain[0], checkpointed[0], plain[1], checkpointed[1], eot_scenes, eot_views,
                            {kind: mib for kind, (mib, _) in eot.items()},
-                           {kind: second for kind, (_, second) in eot.items()}, seconds)
+                           {kind: second for kind, (_, second) in eot.items()}, seconds,
+                           protocol.samples, cost.seconds / max(1, cost.iterations))

@@ -3,8 +3,9 @@
 A demo preset is an `EvaluateConfig` that judges a run preset of the same name (`demo`, `paper`,
 `full`, `tiny`) with the defenders the run alone builds (`DEMO_DEFENSES`: the undefended
 backbone, random movement and Rein-EAD with the controls of its policy; no baseline trained),
-MIM, EoT and USP, one seed and no sweeps; its file in `PRESET_FOLDER` writes what differs from
-that (the demo's own: 72 held-out scenes, the visible setting as a further geometry).
+MIM, EoT and USP, ten judge draws of each stochastic defender and no sweeps; its file in
+`PRESET_FOLDER` writes what differs from that (the demo's own: 72 held-out scenes, the visible
+setting as a further geometry).
 """
 
 from __future__ import annotations
@@ -27,7 +28,9 @@ DEMO_ATTACKS = {"mim": {"steps": 50}, "eot": {"steps": 100, "samples": 4},
 """The demo's columns and their budgets, unless its preset says otherwise. EoT takes the paper's
 N = 100 iterations (at M = 4 views a step, not 128, to fit 2 cores): its patch is made once, on the
 backbone, for every defender, and at 50 its objective was still rising, the undefended ASR 83.8 %
-where 100 give 92.6 (the demo's 72 scenes, docs/results.md)."""
+where 100 give 92.6 (the demo's 72 scenes, docs/results.md). USP is cut from the protocol's
+budget (docs/protocol.md: 100 to 1,000 iterations, 3 restarts, M = 10, 32 selection draws) to
+50 to 100 iterations, one climb, M = 2 and 8 selection draws, to fit 2 cores."""
 
 PRESET_FOLDER = Path(__file__).parent / "presets" / "demo"
 """How the demo judges each run preset (`train.run_config.PRESET_FOLDER`), one YAML file of the same
@@ -36,7 +39,7 @@ name each, every setting that differs from `demo_defaults` written beside its re
 
 def demo_defaults(run: str) -> EvaluateConfig:
     """How the demo judges the run preset `run` where its file is silent: the run's own defenders,
-    each drawn per step, `DEMO_ATTACKS` on every held-out scene, one seed, no sweeps."""
+    each drawn per step, `DEMO_ATTACKS` on every held-out scene, ten judge draws, no sweeps."""
     return replace(EvaluateConfig(), run=run_preset(run), defenders=DEMO_DEFENSES, per_step_defenders=DEMO_DEFENSES,
                    attacks={name: dict(params) for name, params in DEMO_ATTACKS.items()}, test_limit=None, seeds=10,
                    patch_fractions=(), patch_shapes=(), iterations=())
