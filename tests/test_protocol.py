@@ -164,3 +164,23 @@ def test_the_worst_draw_counts_a_scene_broken_on_any_draw():
     still = DefenderResult(1.0, [1.0], asr={"usp": 0.5}, attack_cost={"usp": {"final_gain": 0.2}})
     assert "1 of 1 adaptive cells came from runs that stopped at their cap while still gaining" in markdown_table(
         {"moving": still})
+
+
+def test_the_training_refresh_and_the_iteration_sweep_climb_exactly_their_steps(small_world, small_backbone,
+                                                                                 monkeypatch):
+    """The protocol's convergence rule, restarts and selection are the evaluation's: the bank refresh
+    during training climbs once for its `steps`, and the iteration sweep's settings are exact."""
+    import numpy as np
+
+    from reinead.eval.evaluation import exactly
+    from reinead.train import oapa
+
+    made = []
+    monkeypatch.setattr(oapa, "create_attack", lambda *a, **k: made.append(create_attack(*a, **k)) or made[-1])
+    defender = moving_defender(small_world, small_backbone)
+    bank = oapa.PatchBank(torch.rand(2, 3, 32, 32), torch.arange(2), torch.zeros(2, 2), torch.zeros(2), "pgd")
+    oapa.refresh_patch_bank(bank, small_world, defender, 2, 3, np.random.default_rng(0), torch.Generator(), "usp")
+    climb = made[0]  # at or below `steps`, `max_steps` runs every climb exactly `steps`
+    assert (climb.steps, climb.restarts, climb.selection_draws) == (3, 1, 0) and climb.max_steps <= climb.steps
+    assert exactly(5, "usp", {"samples": 2}) == {"samples": 2, "steps": 5, "max_steps": 0}
+    assert exactly(5, "mim", {}) == {"steps": 5}

@@ -23,6 +23,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from reinead.attacks import ATTACKS
+from reinead.attacks.adaptive import AdaptiveClimb
 from reinead.config import to_dict
 from reinead.defenses.base import Defense
 from reinead.defenses.registry import DEFENSES, build_defenses
@@ -102,6 +104,12 @@ def sweep(settings: tuple, scenes: Callable[[object], HeldOutScenes], attack: Ca
     return asr
 
 
+def exactly(steps: int, attack: str, params: dict) -> dict:
+    """`params` at exactly `steps` iterations: an adaptive climb's convergence rule off."""
+    climbs = issubclass(ATTACKS[attack], AdaptiveClimb)
+    return {**params, "steps": steps, **({"max_steps": 0} if climbs else {})}
+
+
 def sweeps(defenses: list[Defense], data: HeldOutScenes, grid: dict[str, DefenderResult], config: EvaluateConfig,
            folder: Path, log: Callable[[str], None]) -> dict[str, dict]:
     """ASR against patch size, patch shape and attack iterations (those with settings), the
@@ -115,7 +123,8 @@ def sweeps(defenses: list[Defense], data: HeldOutScenes, grid: dict[str, Defende
         "patch_shape": ("shape", config.patch_shapes,
                         lambda s: evaluation_scenes(world, config.run, config.test_limit, shape=s), lambda _: params,
                         config.run.world.patch_shape),
-        "iterations": ("iterations", config.iterations, lambda _: data, lambda n: {**params, "steps": n},
+        "iterations": ("iterations", config.iterations, lambda _: data, lambda n: exactly(n, config.figure_attack,
+                                                                                            params),
                        params.get("steps")),
     }
     return {key: {"settings": list(settings), "asr": sweep(settings, scenes, attack, defenses, config, folder / name,

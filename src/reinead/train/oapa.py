@@ -142,7 +142,10 @@ def refresh_patch_bank(bank: PatchBank, world: World, defense: Defense, count: i
     target = AttackTarget(defense, [world.scene("train", int(i)) for i in indices],
                           defense.task.labels(world, "train")[torch.from_numpy(indices)],
                           defense.dynamics.initial_states(rng, len(rows)), world.patch_mask(), generator)
-    result = create_attack(attack, steps=steps, samples=1).run(target, world.config.patch_texture_size)
+    # One climb of `steps` steps on one draw a step: a training-time refresh, not the evaluation
+    # protocol's attack (no convergence rule, restarts or selection among the iterates).
+    climb = create_attack(attack, steps=steps, samples=1, max_steps=0, restarts=1, selection_draws=0)
+    result = climb.run(target, world.config.patch_texture_size)
     patches, losses = bank.patches.clone(), bank.losses.clone()
     patches[torch.from_numpy(rows)] = result.patches
     losses[torch.from_numpy(rows)] = result.objective
