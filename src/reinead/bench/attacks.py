@@ -94,7 +94,8 @@ def pipeline_iteration(batch: int, horizon: int, checkpointing: bool) -> tuple[f
     """`gradient_cost` of the full pipeline at `horizon` steps, with or without checkpointing."""
     from reinead.attacks import create_attack
 
-    return gradient_cost(create_attack("full_pipeline", checkpointing=checkpointing), _bench_target(batch, horizon))
+    attack = create_attack("full_pipeline", checkpointing=checkpointing, samples=1)  # one trajectory's graph
+    return gradient_cost(attack, _bench_target(batch, horizon))
 
 
 def eot_iteration(batch: int, views: int, recomputed: bool) -> tuple[float, float]:
