@@ -31,6 +31,18 @@ def parts(trained_run):
                         freeze_segmenter(PatchSegmenter(8)), trained.backbone, copy.deepcopy(trained.defender))
 
 
+def test_only_a_defender_that_moves_at_random_is_stochastic(parts):
+    """A sided policy's mean actions still follow the episode's coin; stopped after its first
+    observation, the same perception model draws nothing and is judged once."""
+    from reinead.defenses.rein_ead import ReinEAD
+
+    sided = copy.deepcopy(parts.defender)
+    sided.config = replace(sided.config, sided=True)
+    assert ReinEAD(parts.body, sided, 3, policy="mean").stochastic
+    assert not ReinEAD(parts.body, sided, 0, policy="mean").stochastic
+    assert not ReinEAD(parts.body, sided, 0, policy="sample").stochastic
+
+
 def test_every_registered_defender_builds_under_its_name(parts):
     built = build_defenses(tuple(DEFENSES), parts)
     assert list(built) == list(DEFENSES) and all(defense.name == name for name, defense in built.items())

@@ -32,7 +32,8 @@ class ReinEAD(Defense):
         if policy not in TEST_POLICIES:
             raise ValueError(f"unknown test policy {policy!r}; choose from {TEST_POLICIES}")
         self.defender, self.horizon, self.name, self.policy = defender, horizon, name, policy
-        self.stochastic = policy in ("uniform", "sample", "sided_sweep") or (policy == "mean" and defender.config.sided)
+        draws = policy in ("uniform", "sample", "sided_sweep") or (policy == "mean" and defender.config.sided)
+        self.stochastic = horizon > 0 and draws  # one that never moves draws nothing
 
     @property
     def perception_key(self) -> object:
