@@ -1,6 +1,6 @@
-# reinead evaluate's default: on 2 cores from nothing 25 min 2 s (12 min 33 s of it training);
-# 31 min 4 s on the machine's slower minutes before the grid stopped running full_pipeline_camera
-# and the sweeps' own settings twice (docs/results.md, robustness):
+# reinead evaluate's default: on 2 cores from nothing 39 min 35 s under the evaluation protocol
+# (ten judge draws, the adaptive attacks' K = 4 draws; 25 min 2 s before it; docs/results.md,
+# robustness):
 # 16 defenders against 14 attacks at the quick budgets (`reinead.attacks.presets.QUICK`) on 36
 # held-out scenes, with the demo's Rein-EAD run (`run: demo`, reused from reports/demo when it
 # matches). The rest is the default of `reinead.eval.evaluate_config.EvaluateConfig`; copy this
