@@ -25,7 +25,11 @@ def stream_seed(seed: int, name: str, *key: int) -> int:
     number of a judge draw); distinct names or keys give independent streams."""
     if name not in STREAMS:
         raise ValueError(f"unknown random stream {name!r}; choose from {STREAMS}")
-    sequence = np.random.SeedSequence(entropy=seed, spawn_key=(STREAMS.index(name), *key))
+    return _seed_of(np.random.SeedSequence(entropy=seed, spawn_key=(STREAMS.index(name), *key)))
+
+
+def _seed_of(sequence: np.random.SeedSequence) -> int:
+    """A 63-bit seed (torch's `manual_seed` takes no more) from a seed sequence."""
     return int(sequence.generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
@@ -38,4 +42,4 @@ def own_entropy() -> torch.Generator:
     """A generator seeded from fresh operating-system entropy: what a stochastic defender draws from
     when it is given no random source, so that it is never silently deterministic and never draws
     from (or moves) torch's global generator."""
-    return torch.Generator().manual_seed(int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> np.uint64(1)))
+    return torch.Generator().manual_seed(_seed_of(np.random.SeedSequence()))

@@ -20,6 +20,7 @@ Its draws come from the target's streams (`reinead.streams`), never from the jud
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import torch
@@ -63,6 +64,11 @@ class AdaptiveClimb(SignGradientAttack):
         """How many random draws one evaluation of the objective averages (0: it draws nothing, its
         value is a function of the patches). The defender's own: K where it is stochastic."""
         return self.samples if target.defense.stochastic else 0
+
+    def over_draws(self, target: AttackTarget, value: Callable[[], torch.Tensor]) -> torch.Tensor:
+        """The mean of `value()` (B values, one episode of the defender) over `draws(target)`
+        episodes, one where the defender draws nothing: the expectation over its own randomness."""
+        return torch.stack([value() for _ in range(max(1, self.draws(target)))]).mean(0)
 
     def optimise(self, target, patches):
         noise = target.stream("restarts")

@@ -38,11 +38,13 @@ class FullPipeline(AdaptiveClimb):
 
     def objective(self, target, patches):
         defense = target.defense
-        losses = [defense.task.attack_loss(defense.respond(target.scenes, patches, target.initial_states,
-                                                           target.generator, checkpointing=self.checkpointing,
-                                                           follow_camera=self.follow_camera)
-                                           .outputs[-1], target.labels) for _ in range(max(1, self.draws(target)))]
-        return torch.stack(losses).mean(0)
+
+        def episode() -> torch.Tensor:
+            response = defense.respond(target.scenes, patches, target.initial_states, target.generator,
+                                       checkpointing=self.checkpointing, follow_camera=self.follow_camera)
+            return defense.task.attack_loss(response.outputs[-1], target.labels)
+
+        return self.over_draws(target, episode)
 
 
 @register

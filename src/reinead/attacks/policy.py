@@ -63,12 +63,12 @@ class Policy(AdaptiveClimb):
         return (response.actions / bound.to(response.actions.device)).pow(2).sum(-1).mean(0)
 
     def objective(self, target, patches):
-        losses = []
-        for _ in range(max(1, self.draws(target))):
+        def episode() -> torch.Tensor:
             response = self._respond(target, patches)
             loss = target.defense.task.attack_loss(response.outputs[-1], target.labels)
-            losses.append(loss - self.c * self._movement(target, response).to(loss.device))
-        return torch.stack(losses).mean(0)
+            return loss - self.c * self._movement(target, response).to(loss.device)
+
+        return self.over_draws(target, episode)
 
     def optimise(self, target, patches):
         if self.search_steps == 0:

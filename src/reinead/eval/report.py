@@ -83,9 +83,7 @@ def markdown_table(results: dict[str, DefenderResult]) -> str:
               "| --- | ---: | " + " | ".join("---:" for _ in attacks) + (" | ---:" if robust else "") + " |"]
     lines = list(header)
     for name, result in results.items():
-        cells = [percent(result.clean_accuracy, result.clean_accuracy_std, result.intervals.get("clean_accuracy"))]
-        cells += [f"= {result.same_as[a]}" if a in result.same_as else
-                  percent(result.asr[a], result.asr_std.get(a, 0.0), result.intervals.get(a)) for a in attacks]
+        cells = row_cells(result, attacks, result.asr, result.asr_std)
         if robust:
             cells.append("" if result.robust_accuracy is None else
                          percent(result.robust_accuracy, 0.0, result.intervals.get("robust_accuracy")))
@@ -102,6 +100,16 @@ def markdown_table(results: dict[str, DefenderResult]) -> str:
     return text + worst_draw_table(results, attacks, header)
 
 
+def row_cells(result: DefenderResult, attacks: list[str], asr: dict[str, float], std: dict[str, float],
+              suffix: str = "") -> list[str]:
+    """A defender's clean accuracy, then each column's ASR from `asr` (± `std`, with the interval
+    filed under the column's name + `suffix`), or "= ATTACK" where the column was judged from
+    another attack's run."""
+    cells = [percent(result.clean_accuracy, result.clean_accuracy_std, result.intervals.get("clean_accuracy"))]
+    return cells + [f"= {result.same_as[a]}" if a in result.same_as else
+                    percent(asr[a], std.get(a, 0.0), result.intervals.get(a + suffix)) for a in attacks]
+
+
 def worst_draw_table(results: dict[str, DefenderResult], attacks: list[str], header: list[str]) -> str:
     """The stochastic defenders' worst-draw ASR per column (`DefenderResult.asr_any_draw`), or ""
     when no defender was judged on several draws."""
@@ -111,10 +119,7 @@ def worst_draw_table(results: dict[str, DefenderResult], attacks: list[str], hea
     lines = [header[0].removesuffix(" | Robust acc (%) |").removesuffix(" |") + " |",
              "| --- | ---: | " + " | ".join("---:" for _ in attacks) + " |"]
     for name, result in drawn.items():
-        cells = [percent(result.clean_accuracy, result.clean_accuracy_std, result.intervals.get("clean_accuracy"))]
-        cells += [f"= {result.same_as[a]}" if a in result.same_as else
-                  percent(result.asr_any_draw[a], 0.0, result.intervals.get(a + ANY_DRAW)) for a in attacks]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append(f"| {name} | " + " | ".join(row_cells(result, attacks, result.asr_any_draw, {}, ANY_DRAW)) + " |")
     return ("\nWorst draw: the share of the scenes a stochastic defender gets right clean on some judge draw that "
             "some draw breaks (what one unlucky draw costs), with its 95 % Wilson interval.\n\n"
             + "\n".join(lines) + "\n")
