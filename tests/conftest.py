@@ -75,7 +75,8 @@ def seed_stages(tmp_path_factory):
     `share_stages`, so that a command run there trains only what comes after them. For the
     tests whose subject is not the training; the demo test and the fault tests train their own."""
     from reinead.train.run_config import load_run_config
-    from reinead.train.stages import share_stages, train_stages
+    from reinead.train.stage_checkpoints import share_stages
+    from reinead.train.stages import train_stages
 
     library = tmp_path_factory.mktemp("stages")
     trained: dict[tuple, object] = {}

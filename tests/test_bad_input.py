@@ -201,7 +201,8 @@ def test_metrics_are_cut_back_to_the_checkpoints(tmp_path, capsys):
     first 3, a phase with nothing saved none, and a torn last line goes with a warning."""
     from reinead.train.checkpoint import PARTIAL_KEYS
     from reinead.train.run_config import RunConfig
-    from reinead.train.stages import Checkpoints, trim_metrics
+    from reinead.train.stage_checkpoints import Checkpoints
+    from reinead.train.stages import trim_metrics
 
     checkpoints = Checkpoints(tmp_path / "checkpoints", RunConfig())
     checkpoints.store.folder.mkdir()

@@ -279,7 +279,8 @@ def test_the_cache_capacity_bounds_the_run_world_and_no_artefact_depends_on_it(t
     with another capacity is reused whole and trains nothing."""
     import shutil
 
-    from reinead.train.stages import reusable, train_stages
+    from reinead.train.stage_checkpoints import reusable
+    from reinead.train.stages import train_stages
 
     config = load_run_config("tiny", None, [*SMALL_RUN, "online.iterations=2", "cache_capacity=3"])
     assert reusable(tiny_run, config)
@@ -294,7 +295,7 @@ def test_a_run_with_another_seed_reuses_the_backbone_and_bank_even_from_an_older
     """The backbone and OAPA stages do not depend on the run's seed (`STAGE_SECTIONS`): a run that
     differs in it alone takes them, also from checkpoints saved when their key held the seed
     (`RETIRED_SECTIONS`), and trains its own offline phase."""
-    from reinead.train.stages import Checkpoints, share_stages
+    from reinead.train.stage_checkpoints import Checkpoints, share_stages
 
     config = load_run_config("tiny", None, [*SMALL_RUN, "online.iterations=2"])
     older = tmp_path / "older"
@@ -426,7 +427,7 @@ def test_evaluate_runs_every_defender_on_the_other_tasks(tmp_path, seed_stages, 
 
 @pytest.mark.slow
 def test_ablation_trains_every_variant_once_and_shares_the_backbone(tmp_path):
-    from reinead.eval.ablation import VARIANTS, run_ablation
+    from reinead.pipeline.ablation import VARIANTS, run_ablation
 
     small = apply_overrides(RunConfig, preset("tiny"), list(SMALL_RUN))
     table = run_ablation(small, tmp_path, {"eot": {"steps": 1, "samples": 1}}, 6, 2, log=lambda line: None)

@@ -17,6 +17,7 @@ FLOORS = [
     {"attacks"},
     {"train"},
     {"eval"},
+    {"pipeline"},
     {"bench"},
     {"cli"},
     {"registration"},
@@ -24,11 +25,16 @@ FLOORS = [
 ]
 """From the ground up; docs/architecture.md draws the same floors."""
 MOST_LINES = 300
-STILL_TO_SPLIT = {
-    # Over MOST_LINES and being split into modules of their own jobs; until then they are held to
-    # the old limit of 400 lines. Remove a file from here once it is split.
-    "train/stages.py",
+STILL_TO_SPLIT: set[str] = set()
+"""Files over MOST_LINES being split into modules of their own jobs, held meanwhile to the old
+limit of 400 lines; a file leaves the set once it is split."""
+JUDGING_READS_OF_TRAINING = {
+    "run_config": "the run's settings, which an evaluation config holds",
+    "trained": "a trained run and the baselines' models, as the defenders use them",
+    "surrogate": "the transfer attack's surrogate, trained once on first use and kept for the process",
 }
+"""The only modules of the training floor the evaluation imports (`eval/` judges trained
+defenders; `pipeline/` trains what they need), each with its reason."""
 
 
 def floor(module: str) -> int:
@@ -52,6 +58,20 @@ def test_no_import_runs_up_the_house():
         upward += [f"{path.relative_to(SOURCE)} imports reinead.{name}" for name in imports(path)
                    if name != own and floor(name) >= floor(own)]
     assert upward == []
+
+
+def test_the_evaluation_trains_nothing():
+    """No module of eval/ imports a training module (the stages, the baselines' recipes, a phase)
+    beyond `JUDGING_READS_OF_TRAINING`."""
+    found = set()
+    for path in (SOURCE / "eval").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [node.module] if isinstance(node, ast.ImportFrom) and node.module else \
+                [alias.name for alias in node.names] if isinstance(node, ast.Import) else []
+            found |= {(path.name, name) for name in names if name.startswith("reinead.train")}
+    assert found, "the rule reads no import of the training floor: is eval/ where it was?"
+    assert sorted((file, name) for file, name in found
+                  if name.removeprefix("reinead.train.") not in JUDGING_READS_OF_TRAINING) == []
 
 
 def module_name(path: Path) -> str:

@@ -13,7 +13,7 @@ from reinead.train.oapa import OAPAConfig, PatchBank, build_patch_bank
 from reinead.train.offline import OfflineConfig, train_offline
 from reinead.train.online import OnlineConfig, train_online
 from reinead.train.run_config import preset
-from reinead.train.stages import build_defender
+from reinead.train.trained import build_defender
 from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World, WorldConfig
 
@@ -48,7 +48,7 @@ def test_oapa_bank_patch_raises_the_backbone_loss(trained, tmp_path):
 
 def test_the_backbone_and_the_bank_are_seeded_by_their_own_settings_not_the_run_seed(trained):
     """What lets runs that differ only in `RunConfig.seed` share these two stages' checkpoints
-    (`train.stages.STAGE_SECTIONS`): the same weights and patches whatever the global seed."""
+    (`train.stage_checkpoints.STAGE_SECTIONS`): the same weights and patches whatever the global seed."""
     world, task, dynamics, backbone, _ = trained
     made = []
     for run_seed in (0, 1):
@@ -141,7 +141,7 @@ def test_a_checkpoint_older_than_a_setting_matches_while_the_setting_keeps_its_d
 
     from reinead.config import to_dict
     from reinead.errors import ConfigError
-    from reinead.train.stages import Checkpoints
+    from reinead.train.stage_checkpoints import Checkpoints
 
     config = preset("tiny")
     checkpoints = Checkpoints(tmp_path, config)

@@ -172,7 +172,7 @@ def test_an_arcface_backbone_trains_restores_and_embeds(small_world):
     from reinead.tasks.detection import Detection
     from reinead.train.backbone import BackboneConfig, train_backbone
     from reinead.train.run_config import RunConfig
-    from reinead.train.stages import restore_backbone
+    from reinead.train.trained import restore_backbone
     from reinead.world.dynamics import OrbitDynamics
 
     config = RunConfig(task="verification", backbone=BackboneConfig(epochs=1, views_per_instance=2, margin=0.3))

@@ -44,7 +44,7 @@ _LAZY: dict[str, tuple[str, str]] = {
     "register_attack": ("reinead.attacks.base", "register"),
     "DEFENSES": ("reinead.defenses.registry", "DEFENSES"),
     "build_defenses": ("reinead.defenses.registry", "build_defenses"),
-    "defense_parts": ("reinead.train.stages", "defense_parts"),
+    "defense_parts": ("reinead.train.trained", "defense_parts"),
 }
 """Each lazy public name: the module it lives in and its name there. The attacks' names go through
 `reinead.attacks`, whose import registers every attack."""
@@ -64,7 +64,7 @@ def load_run(path: str | os.PathLike, device: str = "cpu") -> tuple[Any, Any]:
     checkpoints folder or its `defender_online.pt`: `(trained, config)`, the trained models
     (`trained.world`, `.backbone`, `.defender`, ...) and the `RunConfig` they were trained with.
     The networks go to `device`; nothing is trained, and a missing stage is an error."""
-    from reinead.train.stages import load_trained
+    from reinead.train.trained import load_trained
 
     return load_trained(Path(path), device)
 

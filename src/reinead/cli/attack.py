@@ -20,7 +20,7 @@ def command_attack(args: argparse.Namespace) -> None:
     from reinead.eval.attack_report import attack_defense, write_attack_report
     from reinead.eval.demo import demo_defenses
     from reinead.eval.scenes import evaluation_scenes
-    from reinead.train.stages import load_trained
+    from reinead.train.trained import load_trained
 
     if args.list:
         print("\n".join(sorted(ATTACKS)))

@@ -20,7 +20,7 @@ DEMO_DIR = Path("reports/demo")
 
 def command_demo(args: argparse.Namespace) -> None:
     from reinead.eval.demo import load_demo_config
-    from reinead.eval.evaluation import run_evaluation
+    from reinead.pipeline.evaluate import run_evaluation
 
     start = time.perf_counter()
     folder = Path(args.out or (DEMO_DIR if args.task == "classification" else f"{DEMO_DIR}-{args.task}"))
@@ -77,7 +77,7 @@ def command_train(args: argparse.Namespace) -> None:
 def command_evaluate(args: argparse.Namespace) -> None:
     from reinead.distributed import on_main
     from reinead.eval.evaluate_config import load_evaluate_config
-    from reinead.eval.evaluation import run_evaluation
+    from reinead.pipeline.evaluate import run_evaluation
 
     other = args.task != "classification"
     folder = Path(args.out or ("reports/evaluate" + (f"-{args.task}" if other else "")))

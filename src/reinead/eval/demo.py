@@ -1,4 +1,4 @@
-"""`reinead demo`: the evaluation driver (`eval.evaluation.run_evaluation`) at the demo's presets.
+"""`reinead demo`: the evaluation driver (`pipeline.evaluate.run_evaluation`) at the demo's presets.
 
 A demo preset is an `EvaluateConfig` that judges a run preset of the same name (`demo`, `paper`,
 `full`, `tiny`) with the defenders the run alone builds (`DEMO_DEFENSES`: the undefended
@@ -21,7 +21,7 @@ from reinead.eval.evaluate_config import EvaluateConfig, evaluate_config, for_ta
 from reinead.eval.tasks import task_evaluation
 from reinead.train.run_config import RunConfig
 from reinead.train.run_config import preset as run_preset
-from reinead.train.stages import Trained, defense_parts
+from reinead.train.trained import Trained, defense_parts
 
 DEMO_ATTACKS = {"mim": {"steps": 50}, "eot": {"steps": 100, "samples": 4},
                 "usp": {"steps": 50, "samples": 2, "max_steps": 100, "restarts": 1, "selection_draws": 8}}

@@ -15,8 +15,7 @@ from reinead.config import apply_overrides, from_dict, load_preset, load_yaml
 from reinead.defenses.registry import DEFENSES, check_defenses
 from reinead.errors import ConfigError, check_at_least
 from reinead.eval.tasks import task_evaluation
-from reinead.train.baselines import BaselinesConfig
-from reinead.train.run_config import RunConfig
+from reinead.train.run_config import BaselinesConfig, RunConfig
 from reinead.train.run_config import for_task as for_run_task
 from reinead.train.run_config import preset as run_preset
 from reinead.world.dynamics import with_geometry
@@ -37,7 +36,7 @@ class EvaluateConfig:
         seeds: judge draws of the randomness of each stochastic defender (at least 10 under the
             evaluation protocol: the tables give the expected and the worst-draw ASR).
         kind: "benchmark" (every defender, the tables and figures) or "ablation" (the variants
-            of `reinead.eval.ablation`, which ignore `baselines`, `defenders` and the sweeps).
+            of `reinead.pipeline.ablation`, which ignore `baselines`, `defenders` and the sweeps).
         figure_attack: the attack of the size, shape and iteration sweeps and the figures.
         patch_fractions: patch sizes of the size sweep (shares of the front-view box).
         patch_shapes: patch shapes of the shape sweep.

@@ -1,13 +1,12 @@
-"""The evaluation driver of `reinead evaluate` and `reinead demo` (a family of its presets,
-`eval.demo`): every defender of the config against every attack, with the paper's tables and figures.
+"""The judging half of `reinead evaluate` and `reinead demo`: trained defenders against every
+attack, with the paper's tables and figures. It trains nothing: `pipeline.evaluate` trains what
+the config's defenders need and hands them here.
 
-It trains what it needs (the Rein-EAD stages, reusing a demo run's checkpoints when they were
-made with the same settings; the segmenters of SAC and PatchZero, DOA's backbone and EAD's
-defender when the defenders need them), runs the defenders x attacks grid on the held-out scenes
-with fixed seeds (resumable, cell by cell), and whatever else its config asks for: the further
-blocks of other patch sizes, the sweeps of patch size, shape and attack iterations, the further
-geometries (each an evaluation of its own); then it measures every defender's computational
-overhead and writes the report folder.
+`judge` builds every defender of the config from the trained run and baselines and runs the
+defenders x attacks grid on the held-out scenes with fixed seeds (resumable, cell by cell), and
+whatever else its config asks for: the further blocks of other patch sizes, the sweeps of patch
+size, shape and attack iterations, the view map; `write_evaluation` measures every defender's
+computational overhead and writes the report folder.
 """
 
 from __future__ import annotations
@@ -17,7 +16,7 @@ import shutil
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
@@ -28,22 +27,19 @@ from reinead.attacks.adaptive import AdaptiveClimb
 from reinead.config import to_dict
 from reinead.defenses.base import Defense
 from reinead.defenses.registry import DEFENSES, build_defenses
-from reinead.distributed import barrier, on_main, ranks
+from reinead.distributed import on_main
 from reinead.errors import ConfigError
-from reinead.eval.ablation import run_ablation
 from reinead.eval.evaluate_config import EvaluateConfig
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
 from reinead.eval.grid import evaluate
 from reinead.eval.report import results_json
 from reinead.eval.scenes import HeldOutScenes, evaluation_scenes
 from reinead.eval.scoring import DefenderResult
-from reinead.eval.tasks import task_evaluation
-from reinead.eval.view_map import plot_view_map, view_map, view_map_table
-from reinead.io import load_checkpoint, write_json
+from reinead.eval.tasks import TaskEvaluation, task_evaluation
+from reinead.eval.view_map import ViewMap, plot_view_map, view_map, view_map_table
+from reinead.io import load_checkpoint
 from reinead.tasks import Task
-from reinead.train.baselines import Baselines, train_baselines
-from reinead.train.stages import Trained, defense_parts, reusable, share_stages, train_stages
-from reinead.world.dynamics import with_geometry
+from reinead.train.trained import Baselines, Trained, defense_parts
 
 
 def all_defenses(trained: Trained, baselines: Baselines, config: EvaluateConfig) -> dict[str, Defense]:
@@ -200,51 +196,30 @@ def evaluate_blocks(config: EvaluateConfig, defenses: list[Defense], task: Task,
     return sections, blocks
 
 
-def further_geometries(config: EvaluateConfig, folder: Path, resume: bool, device: str, log: Callable[[str], None],
-                       reuse: Path | None, fresh: bool, stages: Path) -> tuple[dict[str, str], dict[str, float]]:
-    """Each of `config.further_geometries` evaluated on its own in `folder/NAME` (its stages from
-    `reuse/NAME` when they match), on the backbone and OAPA bank of the main run (trained in
-    `stages`), with its own offline and online phases: its table as a report section, and its
-    seconds."""
-    sections, seconds = {}, {}
-    for name in config.further_geometries:
-        log(f"further geometry: {name} ({folder / name})")
-        run = replace(config.run, dynamics=with_geometry(config.run.dynamics, name),
-                      pretraining_dynamics=config.run.pretraining)
-        further = replace(config, run=run, further_geometries=())
-        outcome = run_evaluation(further, folder / name, resume, device, log,
-                                 None if reuse is None else reuse / name, fresh, pretrained=stages)
-        dynamics = run.dynamics
-        sections[f"Geometry {name}: yaw {list(dynamics.yaw_range)}, pitch {list(dynamics.pitch_range)}, "
-                 f"step {list(dynamics.max_step)} (the main run's backbone and OAPA bank, its own offline and "
-                 f"online phases, {folder / name})"] = outcome["table"]
-        seconds[f"geometry_{name}"] = outcome["seconds"]["total"]
-    return sections, seconds
+@dataclass
+class Judged:
+    """What judging the defenders made before the report is written: the defenders and the held-out
+    scenes they were judged on, the task's evaluation, the grid's results and the report's further
+    sections (the blocks', the view map's), results.json's further entries (`extra`, `blocks`,
+    the view map) and the seconds it took."""
+
+    defenses: dict[str, Defense]
+    data: HeldOutScenes
+    evaluation: TaskEvaluation
+    results: dict[str, DefenderResult]
+    extra: dict
+    sections: dict[str, str]
+    blocks: dict[str, dict]
+    views: ViewMap | None
+    seconds: float
 
 
-def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, device: str = "cpu",
-                   log: Callable[[str], None] = print, reuse: Path | None = None, fresh: bool = False,
-                   pretrained: Path | None = None) -> dict:
-    """Train what is missing, run the grid, the further blocks and the sweeps, write the report
-    into `folder`. The Rein-EAD stages come from `reuse` (a demo's run folder) when it holds them
-    made with `config.run`, else they are trained, or reused, in `folder` beside the baselines,
-    taking what of them the run in `pretrained` made with the same settings (`share_stages`).
-    `fresh` judges afresh, its cells in `folder/cells` (`prepare_output`, `cell_folder`)."""
-    prepare_output(folder, config, resume, fresh)
-    barrier()  # every rank has checked before rank 0 writes the config
-    start = time.perf_counter()
-    on_main(lambda: write_json(folder / "config.json", to_dict(config)))
-    if config.kind == "ablation":
-        table = run_ablation(config.run, folder, config.attacks, config.test_limit, config.seeds, device, log)
-        return {"table": table, "seconds": {"total": time.perf_counter() - start}}
-    stages = reuse if reuse is not None and reusable(reuse, config.run) else folder
-    if pretrained is not None and stages == folder:
-        on_main(lambda: share_stages(pretrained, folder, config.run))
-    log(f"Rein-EAD stages from {stages}")
-    trained = train_stages(config.run, stages, log, device)
-    baselines = train_baselines(trained, config.run, config.baselines, config.defenders, folder / "checkpoints",
-                                device)
-    judging, cells = time.perf_counter(), cell_folder(folder, fresh)
+def judge(config: EvaluateConfig, trained: Trained, baselines: Baselines, cells: Path,
+          log: Callable[[str], None]) -> Judged:
+    """Every defender of `config` built from the trained run and baselines, judged on the held-out
+    scenes: the grid, the further blocks and the sweeps the config asks for (their cells kept in
+    `cells`), the view map where its defenders are evaluated."""
+    judging = time.perf_counter()
     defenses = all_defenses(trained, baselines, config)
     data = evaluation_scenes(trained.world, config.run, config.test_limit, task=trained.task)
     evaluation = task_evaluation(config.run.task)
@@ -258,24 +233,32 @@ def run_evaluation(config: EvaluateConfig, folder: Path, resume: bool = False, d
         if set(VIEW_MAP_DEFENSES) <= set(defenses) else None
     if views is not None:
         sections[VIEW_MAP_TITLE] = view_map_table(views)
-    seconds = {"training": {**trained.seconds, **baselines.seconds}, "evaluation": time.perf_counter() - judging}
-    geometry_sections, geometry_seconds = further_geometries(config, folder, resume, device, log, reuse, fresh,
-                                                             stages)
-    if not ranks().main:  # rank 0 writes the report
-        return {"table": "", "results": results, "seconds": {"total": time.perf_counter() - start}}
+    return Judged(defenses, data, evaluation, results, extra, sections, blocks, views,
+                  time.perf_counter() - judging)
+
+
+def write_evaluation(config: EvaluateConfig, folder: Path, cells: Path, judged: Judged, trained: Trained,
+                     baselines: Baselines, further: dict[str, str], seconds: dict, start: float) -> dict:
+    """The report of a judged evaluation in `folder` (rank 0's job): every defender's overhead
+    measured, the `further` sections (other geometries') after the judged ones, results.json
+    with `seconds` and the total since `start`, the tables and figures. The outcome: the main
+    table, the sections, the results and the seconds."""
+    defenses, data, results, extra, views = judged.defenses, judged.data, judged.results, judged.extra, judged.views
     overhead = {name: {"parameters": parameter_count(d), **training_cost(name, trained, baselines),
                        "inference_ms": inference_ms(d, data)} for name, d in defenses.items()}
-    sections |= {**geometry_sections, "Computational overhead": overhead_table(overhead)}
-    seconds |= {**geometry_seconds, "total": time.perf_counter() - start}
+    sections = {**judged.sections, **further, "Computational overhead": overhead_table(overhead)}
+    seconds = {**seconds, "total": time.perf_counter() - start}
     meta = {"task": config.run.task, "backbone": trained.backbone_metrics, **extra,
-            **({"blocks": blocks} if blocks else {}), **({"view_map": asdict(views)} if views is not None else {}),
+            **({"blocks": judged.blocks} if judged.blocks else {}),
+            **({"view_map": asdict(views)} if views is not None else {}),
             "overhead": overhead, "baselines": baselines.metrics, "seconds": seconds, "test_scenes": len(data.labels),
             "patch_fraction": config.run.world.patch_fraction, "horizon": config.run.dynamics.horizon,
             "config": to_dict(config)}
     per_step = [name for name in config.per_step_defenders if name in results]
-    table = evaluation.write(folder, results, meta, sections, per_step, config.figure_attack, config.run.dynamics)
+    table = judged.evaluation.write(folder, results, meta, sections, per_step, config.figure_attack,
+                                    config.run.dynamics)
     if "rein_ead" in defenses:
-        evaluation.episode(defenses["rein_ead"], data, config.run.seed, folder / "episode.png")
+        judged.evaluation.episode(defenses["rein_ead"], data, config.run.seed, folder / "episode.png")
     if views is not None:
         plot_view_map(views, folder / "view_map.png")
     if "sweeps" in extra:

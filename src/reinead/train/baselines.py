@@ -7,7 +7,6 @@ it was made with.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -22,41 +21,12 @@ from reinead.models.backbone import freeze
 from reinead.models.defender import ActiveDefender
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 from reinead.train.artefacts import Artefacts
-from reinead.train.doa import DOAConfig, train_doa
+from reinead.train.doa import train_doa
 from reinead.train.ead import EADConfig, train_ead
-from reinead.train.run_config import RunConfig
+from reinead.train.run_config import BaselinesConfig, RunConfig
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
-from reinead.train.stages import (
-    RUN_DEFAULTS,
-    STAGE_SECTIONS,
-    Trained,
-    build_defender,
-    perception_backbone,
-    saved_peak,
-)
-
-
-@dataclass(frozen=True)
-class BaselinesConfig:
-    """Training of the baselines: the segmenter of SAC and PZ on Gaussian-noise patches, the
-    segmenter of SAC-dagger and PZ-dagger on EoT patches, DOA's fine-tuning, and EAD's phase
-    (from the run's offline-phase perception model)."""
-
-    segmenter: SegmenterConfig = field(default_factory=SegmenterConfig)
-    segmenter_dagger: SegmenterConfig = field(default_factory=lambda: SegmenterConfig(patches="eot"))
-    doa: DOAConfig = field(default_factory=DOAConfig)
-    ead: EADConfig = field(default_factory=EADConfig)
-
-
-@dataclass
-class Baselines:
-    """The trained baselines' models, by the `DefenseParts` field each fills (those the evaluated
-    defenders need), and each one's metrics, training seconds and peak MiB, by its training stage."""
-
-    models: dict[str, nn.Module]
-    metrics: dict[str, dict]
-    seconds: dict[str, float]
-    peak_mib: dict[str, float]
+from reinead.train.stage_checkpoints import RUN_DEFAULTS, STAGE_SECTIONS, saved_peak
+from reinead.train.trained import Baselines, Trained, build_defender, perception_backbone
 
 
 def trained_once(store: Artefacts, name: str, config: dict, train: Callable[[], tuple[nn.Module, dict]],

@@ -2,7 +2,8 @@
 and what each task changes in them.
 
 `RunConfig` is what `reinead train` reads (a preset, `presets/NAME.yaml`, then the task's
-settings, then a YAML file, then `--set`) and what the training stages (`train.stages`) take; how
+settings, then a YAML file, then `--set`) and what the training stages (`train.stages`) take;
+`BaselinesConfig`, what the baselines' training (`train.baselines`) takes; how
 `reinead demo` and `reinead evaluate` judge a run is `eval.evaluate_config.EvaluateConfig`, which
 holds one.
 """
@@ -19,9 +20,12 @@ from reinead.errors import ConfigError, check_at_least
 from reinead.models.defender import DefenderConfig
 from reinead.tasks import TASKS
 from reinead.train.backbone import BackboneConfig
+from reinead.train.doa import DOAConfig
+from reinead.train.ead import EADConfig
 from reinead.train.oapa import OAPAConfig
 from reinead.train.offline import OfflineConfig
 from reinead.train.online import OnlineConfig
+from reinead.train.segmenter import SegmenterConfig
 from reinead.world.cache import CAPACITY
 from reinead.world.dynamics import OrbitDynamics, with_geometry
 from reinead.world.world import WorldConfig
@@ -36,7 +40,7 @@ class RunConfig:
         dynamics: feasible region, action bound, horizon H.
         pretraining_dynamics: the region whose views pretrain the backbone and make the OAPA bank
             (`pretraining`); None: `dynamics`. A further geometry of an evaluation takes its main
-            run's (`eval.evaluation.further_geometries`), so both tables judge one backbone and
+            run's (`pipeline.evaluate.further_geometries`), so both tables judge one backbone and
             one bank, trained once.
         backbone, oapa, defender, offline, online: the stages.
         seed: seeds everything not seeded by a stage's own config.
@@ -73,6 +77,18 @@ PRESET_FOLDER = Path(__file__).parent / "presets"
 """The run presets, one YAML file each (`demo`, `paper`, `full`, `tiny`), every setting that
 differs from `RunConfig`'s defaults written beside the reason for it: a user copies one, edits it
 and passes it with `--config`."""
+
+
+@dataclass(frozen=True)
+class BaselinesConfig:
+    """Training of the baselines: the segmenter of SAC and PZ on Gaussian-noise patches, the
+    segmenter of SAC-dagger and PZ-dagger on EoT patches, DOA's fine-tuning, and EAD's phase
+    (from the run's offline-phase perception model)."""
+
+    segmenter: SegmenterConfig = field(default_factory=SegmenterConfig)
+    segmenter_dagger: SegmenterConfig = field(default_factory=lambda: SegmenterConfig(patches="eot"))
+    doa: DOAConfig = field(default_factory=DOAConfig)
+    ead: EADConfig = field(default_factory=EADConfig)
 
 
 @functools.cache

@@ -1,9 +1,10 @@
 """The training stages of a run: backbone, OAPA, offline phase, online phase (algorithm 1).
 
 `train_stages` is what `reinead train` does and what every evaluation starts from; each stage
-writes its artefact atomically into the run's checkpoint folder with the config it depends on, and
-a later run reuses what is there, so a stopped run continues at the first stage it had not
-finished. `load_trained` reads a finished run back without training.
+writes its artefact atomically into the run's checkpoint folder with the config it depends on
+(`train.stage_checkpoints`), and a later run reuses what is there, so a stopped run continues at
+the first stage it had not finished. `train.trained.load_trained` reads a finished run back
+without training.
 """
 
 from __future__ import annotations
@@ -12,126 +13,26 @@ import copy
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from reinead.config import from_dict, to_dict
-from reinead.defenses.base import Embodiment
-from reinead.defenses.registry import DefenseParts
 from reinead.distributed import gather, on_main, ranks
-from reinead.errors import ConfigError, warn
+from reinead.errors import warn
 from reinead.events import write_scalars
-from reinead.io import load_checkpoint, load_state, write_atomically
+from reinead.io import write_atomically
 from reinead.memory import PeakMemory
-from reinead.models.backbone import Backbone, freeze
-from reinead.models.defender import ActiveDefender
-from reinead.tasks import Task, create_task
-from reinead.train.artefacts import Artefacts
-from reinead.train.backbone import build_backbone, train_backbone
+from reinead.tasks import create_task
+from reinead.train.backbone import train_backbone
 from reinead.train.checkpoint import Resumable, partial_every, saved_iterations
 from reinead.train.oapa import PatchBank, build_patch_bank
 from reinead.train.offline import train_offline
 from reinead.train.online import train_online
 from reinead.train.run_config import RunConfig
+from reinead.train.stage_checkpoints import Checkpoints, saved_peak, saved_seconds
+from reinead.train.trained import Trained, build_defender, restore_backbone
 from reinead.world.world import World
-
-
-@dataclass
-class Trained:
-    """The artefacts of the training stages and the seconds and peak MiB each stage took to train
-    (also when it was loaded from its checkpoint; NaN for checkpoints older than that record); the
-    bank and the offline phase's defender weights (what EAD starts from, `train.ead`) are None when
-    a run is loaded for evaluation only."""
-
-    world: World
-    task: Task
-    backbone: Backbone
-    bank: PatchBank | None
-    defender: ActiveDefender
-    backbone_metrics: dict
-    seconds: dict[str, float]
-    offline_state: dict | None = None
-    peak_mib: dict[str, float] = field(default_factory=dict)
-
-
-def defense_parts(trained: Trained, config: RunConfig, **baselines: object) -> DefenseParts:
-    """What the defenders of a trained run are made of (`defenses.registry`), with the passive
-    baselines' models when they were trained (segmenter, segmenter_dagger, doa_backbone)."""
-    return DefenseParts(Embodiment(trained.world, trained.backbone, trained.task, config.dynamics), trained.defender,
-                        **baselines)
-
-
-def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) -> ActiveDefender:
-    dynamics = config.dynamics
-    return ActiveDefender(backbone.num_features, num_outputs, dynamics.max_step, tuple(dynamics.low),
-                          tuple(dynamics.high), config.defender)
-
-
-STAGE_SECTIONS = {
-    "backbone": ("task", "world", "dynamics", "backbone"),
-    "patch_bank": ("task", "world", "dynamics", "backbone", "oapa"),
-    "offline": ("task", "seed", "world", "dynamics", "pretraining_dynamics", "backbone", "oapa", "defender",
-                "offline"),
-    "online": ("task", "seed", "world", "dynamics", "pretraining_dynamics", "backbone", "oapa", "defender",
-               "offline", "online"),
-}
-"""The run sections each stage depends on. The backbone and the bank are made in the pretraining
-region (`RunConfig.pretraining`): their "dynamics" is that one, so a run that takes another run's
-region for them (a further geometry of an evaluation) reuses that run's checkpoints. They are
-seeded by their own sections (`backbone.seed`, `oapa.seed`), not by the run's seed, so runs that
-differ in it alone share them."""
-
-PRETRAINING_STAGES = ("backbone", "patch_bank")
-
-RETIRED_SECTIONS = {"backbone": ("seed",), "patch_bank": ("seed",)}
-"""The sections a stage's checkpoint was once saved with and no longer depends on (the run's seed,
-in checkpoints saved before commit a5423a3): left out when an older checkpoint is compared, so it
-is still reused."""
-
-
-def stage_config(config: RunConfig, stage: str) -> dict:
-    """The parts of the run's config that the stage's result depends on (`STAGE_SECTIONS`)."""
-    sections = to_dict(config)
-    if stage in PRETRAINING_STAGES:
-        sections["dynamics"] = to_dict(config.pretraining)
-    return {section: sections[section] for section in STAGE_SECTIONS[stage]}
-
-
-RUN_DEFAULTS = to_dict(RunConfig())
-"""Every section of `RunConfig` at its defaults: what a setting a checkpoint predates is taken to
-have been (`train.artefacts.same_config`)."""
-
-
-class Checkpoints:
-    """The run's checkpoint folder, an artefact store (`train.artefacts`) whose artefacts are the
-    stages, each saved with the parts of the config it depends on (`STAGE_SECTIONS`), so a run
-    with other settings for later stages reuses the earlier ones."""
-
-    def __init__(self, folder: Path, config: RunConfig) -> None:
-        self.store, self.config = Artefacts(folder, RUN_DEFAULTS, RETIRED_SECTIONS), config
-
-    def path(self, name: str) -> Path:
-        return self.store.path(name)
-
-    def stage_config(self, stage: str) -> dict:
-        """The parts of the config that the stage's result depends on."""
-        return stage_config(self.config, stage)
-
-    def load(self, name: str, stage: str) -> dict | None:
-        """The stage's saved state, or None; refuses one made with other settings."""
-        return self.store.load(name, self.stage_config(stage))
-
-    def save(self, name: str, stage: str, state: dict, seconds: float, peak_mib: float) -> None:
-        """Save a stage's state with its config and the seconds and peak MiB it took to make."""
-        self.store.save(name, self.stage_config(stage), state, seconds, peak_mib)
-
-    def made_once(self, name: str, stage: str, make: Callable[[], dict]) -> dict:
-        """The stage's saved state, made (by rank 0) and saved first when it is missing."""
-        return self.store.made_once(name, self.stage_config(stage), make)
-
 
 RANK_SEED_STRIDE = 1000
 """Rank r of a distributed run draws its episodes from seed + r * RANK_SEED_STRIDE (rank 0: the seed)."""
@@ -142,33 +43,6 @@ def _own(saved: object) -> object:
     A finished stage may be read by another number of processes (a single-process evaluation of
     a distributed run): ranks beyond the writers' wrap around."""
     return saved[ranks().rank % len(saved)] if isinstance(saved, list) else saved
-
-
-def saved_seconds(saved: dict) -> float:
-    """How long a checkpointed stage took to train (NaN for checkpoints older than that record)."""
-    return float(saved.get("seconds", float("nan")))
-
-
-def saved_peak(saved: dict) -> float:
-    """The peak MiB a checkpointed stage took to train (NaN for checkpoints older than that record)."""
-    return float(saved.get("peak_mib", float("nan")))
-
-
-def restore_backbone(saved: dict, config: RunConfig, world: World, device: str) -> tuple[Task, Backbone, dict]:
-    """The task, the frozen backbone as the defenders use it (`Task.bind`) and the backbone's
-    metrics, from the backbone checkpoint's state."""
-    pretraining = create_task(config.task, world)
-    backbone = build_backbone(config.backbone, pretraining.num_outputs).to(device)
-    backbone.load_state_dict(saved["state"])
-    task, backbone = pretraining.bind(freeze(backbone), world)
-    return task, backbone, saved["metrics"]
-
-
-def perception_backbone(config: RunConfig, world: World) -> Backbone:
-    """An untrained backbone of the run's architecture in the form the defenders use (`Task.bind`),
-    to load a fine-tuned copy's weights into (DOA)."""
-    pretraining = create_task(config.task, world)
-    return pretraining.bind(build_backbone(config.backbone, pretraining.num_outputs), world)[1]
 
 
 def trim_metrics(path: Path, checkpoints: Checkpoints) -> None:
@@ -273,48 +147,3 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
             offline_state = copy.deepcopy(defender.state_dict())
     defender.eval()
     return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds, offline_state, peaks)
-
-
-
-def share_stages(source: Path, target: Path, config: RunConfig) -> None:
-    """Copy the backbone, patch-bank and offline-phase checkpoints of the run in `source` into the
-    run in `target` when they were made with the settings `config` gives those stages, so runs
-    that differ only in later stages (the ablation's variants) train them once. A copied offline
-    stage carries its random generators, so the online phase continues exactly as after training."""
-    mine, theirs = Checkpoints(target / "checkpoints", config), Checkpoints(source / "checkpoints", config).store
-    for name, stage in (("backbone", "backbone"), ("patch_bank", "patch_bank"), ("defender_offline", "offline")):
-        path = theirs.path(name)
-        if not mine.path(name).is_file() and theirs.matches(name, mine.stage_config(stage)):
-            write_atomically(mine.path(name), lambda copy, path=path: copy.write_bytes(path.read_bytes()))
-
-
-def reusable(folder: Path, config: RunConfig) -> bool:
-    """Whether `folder` holds every training stage's checkpoint, made with this config's settings."""
-    checkpoints = Checkpoints(folder / "checkpoints", config)
-    stages = (("backbone", "backbone"), ("patch_bank", "patch_bank"), ("defender_offline", "offline"),
-              ("defender_online", "online"))
-    try:
-        return all(checkpoints.load(name, stage) is not None for name, stage in stages)
-    except ConfigError:
-        return False
-
-
-def load_trained(path: Path, device: str = "cpu") -> tuple[Trained, RunConfig]:
-    """A trained run from its folder, its checkpoints folder or its defender checkpoint file,
-    with the config it was trained with; nothing is trained, a missing stage is an error."""
-    folder = path / "checkpoints" if (path / "checkpoints").is_dir() else path
-    file = folder / "defender_online.pt" if folder.is_dir() else folder
-    if not file.is_file():
-        raise ConfigError(f"no defender checkpoint at {path}: give a run folder (reinead train --out, "
-                          "reinead demo --out) or its checkpoints/defender_online.pt")
-    saved = load_checkpoint(file, "defender checkpoint", ("config", "state"))
-    config = from_dict(RunConfig, saved["config"], str(file))
-    backbone_file = file.parent / "backbone.pt"
-    if not backbone_file.is_file():
-        raise ConfigError(f"{file} needs the backbone checkpoint beside it, {backbone_file}, which is missing")
-    world = World(config.world, config.cache_capacity)
-    task, backbone, metrics = restore_backbone(load_checkpoint(backbone_file, "backbone checkpoint", ("state",)),
-                                               config, world, device)
-    defender = build_defender(world, backbone, config, task.num_outputs).to(device)
-    load_state(defender, saved["state"], file, "defender checkpoint")
-    return Trained(world, task, backbone, None, defender.eval(), metrics, {}), config

@@ -1,4 +1,4 @@
-# Tables 2 and 4 of the paper: the variants of `reinead.eval.ablation`, each trained once on the
+# Tables 2 and 4 of the paper: the variants of `reinead.pipeline.ablation`, each trained once on the
 # demo's run, against four of the quick attacks.
 
 kind: ablation

@@ -28,7 +28,9 @@ from reinead.eval.grid import evaluate
 from reinead.eval.report import write_report
 from reinead.eval.scenes import evaluation_scenes
 from reinead.train.run_config import RunConfig
-from reinead.train.stages import defense_parts, share_stages, train_stages
+from reinead.train.stage_checkpoints import share_stages
+from reinead.train.stages import train_stages
+from reinead.train.trained import defense_parts
 
 NO_OAPA = ["offline.r_patch=0", "online.r_patch=0"]
 
