@@ -1,5 +1,6 @@
 """The evaluation grid: shared and per-defender attacks, and the adaptive worst case."""
 
+import dataclasses
 import json
 
 import pytest
@@ -7,8 +8,9 @@ import torch
 
 from conftest import ONE_CLIMB
 from reinead.defenses.base import Embodiment, Undefended
+from reinead.eval.cells import Cell, cell_from_record, cell_record, judge
 from reinead.eval.detection import DetectionResult
-from reinead.eval.grid import evaluate
+from reinead.eval.grid import Grid, evaluate
 from reinead.eval.intervals import wilson_interval
 from reinead.eval.scenes import held_out_scenes
 from reinead.eval.scoring import (
@@ -18,6 +20,7 @@ from reinead.eval.scoring import (
     attack_success_rate,
 )
 from reinead.eval.tasks import task_evaluation
+from reinead.tasks.detection import Detection
 from reinead.world.dynamics import OrbitDynamics
 
 
@@ -60,8 +63,8 @@ def test_every_threat_breaks_the_trained_run_and_the_worst_case_is_the_union(tra
     assert undefended["pgd"] > 0 and undefended["transfer"] > 0 and undefended["rgf"] > 0
     assert max(rein_ead["usp"], rein_ead["policy"]) > 0
     assert undefended["pgd"] > rein_ead["pgd"]  # the transferred white-box patch hurts the mover less
-    cells = {(c["defense"], c["attack"]): torch.tensor(c["correct"][0])
-             for c in map(json.loads, (tmp_path / "cells.jsonl").read_text().splitlines())}
+    cells = {(c.defense, c.attack): torch.tensor(c.correct[0])
+             for c in map(cell_from_record, map(json.loads, (tmp_path / "cells.jsonl").read_text().splitlines()))}
     for name, result in results.items():
         clean = cells[name, "clean"]
         broken = clean & (~cells[name, "usp"] | ~cells[name, "policy"])
@@ -97,6 +100,29 @@ def test_a_stopped_grid_resumes_with_the_cells_it_had_not_finished(small_world, 
     cells = (tmp_path / "cells.jsonl").read_text().splitlines()
     assert len(cells) == 2 + 2 + 2  # clean, fgsm, usp for each defender
     assert len(json.loads(cells[1])["correct"]) == 3  # the random mover, judged with three seeds
+
+
+def test_a_cell_keeps_per_scene_what_its_task_reads_and_reads_back_as_it_was(trained_run, tmp_path):
+    """In cells.jsonl each draw's right answers are a string of 0 and 1, the final outputs are kept
+    only for a task scored on them (detection's AP), the states of the first draw alone; a cell
+    reads back equal to the one judged, and a line of the older form (booleans, every draw's
+    states and answers) reads back as it was."""
+    trained, defenses = trained_run
+    data = held_out_scenes(trained.world, defenses["rein_ead_random"].dynamics, seed=1, limit=5)
+    cell = judge(defenses["rein_ead_random"], data, None, seed=0, draws=3, attack="clean")
+    assert cell.answers == [] and not trained.task.scored_on_answers and Detection.scored_on_answers
+    assert len(cell.correct) == 3 and len(cell.states) == 1 and len(cell.states[0][0]) == 5
+    record = cell_record(cell)
+    assert all(isinstance(draw, str) and set(draw) <= {"0", "1"} and len(draw) == 5 for draw in record["correct"])
+    assert cell_from_record(json.loads(json.dumps(record))) == cell
+    older = {**dataclasses.asdict(cell), "answers": [[[0.5, 0.5]]] * 3, "states": cell.states * 3}
+    assert cell_from_record(json.loads(json.dumps(older))) == Cell(**older)
+    grid = Grid(tmp_path, log=lambda line: None)
+    grid.add(cell)
+    assert len((tmp_path / "cells.jsonl").read_text()) < len(json.dumps(older)) / 2
+    again = Grid(tmp_path, log=lambda line: None)
+    again.load()
+    assert again.cells["rein_ead_random", "clean"] == cell
 
 
 def test_each_task_has_its_table_of_a_block():

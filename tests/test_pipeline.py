@@ -15,6 +15,7 @@ from reinead.config import apply_overrides
 from reinead.defenses.registry import DEFENSES, DEMO_DEFENSES
 from reinead.errors import ConfigError
 from reinead.eval.demo import demo_preset, load_demo_config
+from reinead.eval.grid import Grid
 from reinead.eval.report import percent
 from reinead.train.run_config import RunConfig, load_run_config, preset
 from reinead.world.dynamics import GEOMETRIES, OrbitDynamics, with_geometry
@@ -71,9 +72,12 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stage
     assert "usp against rein_ead_random = rein_ead_sweep = rein_ead_sided_sweep = rein_ead_mean = rein_ead:" in \
         result.stdout
     assert moves["rein_ead_sweep"]["attack_cost"]["usp"] == moves["rein_ead"]["attack_cost"]["usp"]
-    visited = np.array(moves["rein_ead_sweep"]["visited_states"]["clean"][0])
+    assert "visited_states" not in moves["rein_ead"]  # per scene: the cells keep them
+    grid = Grid(out / "cells" / "grid", log=lambda line: None)
+    grid.load()
+    visited = np.array(grid.cells["rein_ead_sweep", "clean"].states[0])
     assert visited.shape == (3, 12, 2) and np.all(visited[-1, :, 0] >= 85)  # at the edge, +-5 of the start
-    sided = np.array(moves["rein_ead_sided_sweep"]["visited_states"]["clean"][0])
+    sided = np.array(grid.cells["rein_ead_sided_sweep", "clean"].states[0])
     assert np.all(np.abs(sided[-1, :, 0]) >= 85) and sided[-1, :, 0].min() < 0 < sided[-1, :, 0].max()
     # the visible setting: its own run and table, in the region where the patch stays in sight, on
     # the backbone and bank of the paper region's run, and its own offline and online phases

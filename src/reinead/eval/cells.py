@@ -67,13 +67,16 @@ class Cell:
 
     Attributes:
         defense, attack: the names (attack "clean" for no patch).
-        correct: per judge draw ("seed"), B booleans: the final answer is right.
+        correct: per judge draw ("seed"), B booleans: the final answer is right (in cells.jsonl a
+            string of 0 and 1, a scene a character: `cell_record`).
         accuracy_per_step: per seed, the accuracy after each step.
         objective: the attack's mean objective along its iterations (empty when clean).
         cost: the attack's cost record (empty when clean).
-        answers: per seed, the B x K final outputs (what a detection AP is computed from).
+        answers: per seed, the B x K final outputs, kept for a task scored on them
+            (`Task.scored_on_answers`: a detection AP); empty otherwise.
         mean_abs_action: per seed, the mean |d_yaw|, |d_pitch| of each step's action (H x 2).
-        states: per seed, the (H + 1) x B x 2 camera states visited (where the policy goes).
+        states: the (H + 1) x B x 2 camera states visited on the first judge draw (where the
+            policy goes, what the visited-states figure draws), a list of one.
         same_as: the attack whose run the cell was judged from, where that is another attack that
             is provably the same on this defender (`eval.units.merge_followers`); "" otherwise.
     """
@@ -100,5 +103,19 @@ def judge(defense: Defense, data: HeldOutScenes, patches: torch.Tensor | None, s
     return Cell(defense.name, attack, [r.correct[-1].tolist() for r in runs],
                 [r.correct.float().mean(1).tolist() for r in runs],
                 [] if result is None else result.history, {} if result is None else asdict(result.cost),
-                [r.answers.tolist() for r in runs], [r.actions.abs().mean(1).tolist() for r in runs],
-                [r.states.round(decimals=2).tolist() for r in runs], "" if same_as == attack else same_as)
+                [r.answers.tolist() for r in runs] if defense.task.scored_on_answers else [],
+                [r.actions.abs().mean(1).tolist() for r in runs], [runs[0].states.round(decimals=2).tolist()],
+                "" if same_as == attack else same_as)
+
+
+def cell_record(cell: Cell) -> dict:
+    """The cell as a line of cells.jsonl: each judge draw's right answers as a string of 0 and 1
+    (a scene a character, a sixth of a JSON list of booleans)."""
+    return {**asdict(cell), "correct": ["".join("1" if right else "0" for right in draw) for draw in cell.correct]}
+
+
+def cell_from_record(record: dict) -> Cell:
+    """The cell of a line of cells.jsonl (`cell_record`; older lines list booleans and keep every
+    draw's states and answers, which read back as they are)."""
+    correct = [[c == "1" for c in draw] if isinstance(draw, str) else draw for draw in record["correct"]]
+    return Cell(**{**record, "correct": correct})

@@ -33,7 +33,7 @@ from reinead.attacks.base import AttackCost
 from reinead.defenses.base import Defense
 from reinead.distributed import barrier, claimed, gather, ranks
 from reinead.errors import warn
-from reinead.eval.cells import CLEAN, Cell, attack_target, convergence, judge
+from reinead.eval.cells import CLEAN, Cell, attack_target, cell_from_record, cell_record, convergence, judge
 from reinead.eval.scenes import HeldOutScenes
 from reinead.eval.scoring import DefenderResult, broken, summary
 from reinead.eval.units import merge_followers
@@ -61,8 +61,8 @@ class Grid:
         for path in sorted(self.folder.glob("cells*.jsonl")) if self.folder is not None else ():
             for number, line in enumerate(path.read_text().splitlines(), 1):
                 try:
-                    cell = Cell(**json.loads(line)) if line.strip() else None
-                except (json.JSONDecodeError, TypeError):
+                    cell = cell_from_record(json.loads(line)) if line.strip() else None
+                except (json.JSONDecodeError, TypeError, KeyError):
                     warn(f"{path} line {number} is torn or foreign (a kill mid-write?): that cell runs again")
                     continue
                 if cell is not None:
@@ -75,7 +75,7 @@ class Grid:
             self.folder.mkdir(parents=True, exist_ok=True)
             rank = ranks().rank
             with (self.folder / ("cells.jsonl" if rank == 0 else f"cells-rank-{rank}.jsonl")).open("a") as handle:
-                handle.write(json.dumps(asdict(cell)) + "\n")
+                handle.write(json.dumps(cell_record(cell)) + "\n")
 
     def _patch_file(self, name: str) -> Path | None:
         return None if self.folder is None else self.folder / "patches" / f"{name}.pt"

@@ -30,10 +30,16 @@ WORST_COLUMNS = (f"{ADAPTIVE_WORST.upper()}: broken by any adaptive attack (the 
                  "under every attack, over all scenes.")
 
 
+PER_SCENE = ("visited_states",)
+"""The per-scene fields of a defender's result that results.json leaves to the cells (grid/cells.jsonl
+keeps the first judge draw's states), so a report's summary stays small."""
+
+
 def results_json(results: dict, meta: dict) -> dict:
     """The shape the demo promises: {"defenders": {NAME: {"clean_accuracy", "asr": {ATTACK: ...}}}}
-    (for detection {"clean_ap", "ap": {ATTACK: ...}}), then the meta."""
-    return {"defenders": {name: asdict(result) for name, result in results.items()}, **meta}
+    (for detection {"clean_ap", "ap": {ATTACK: ...}}), then the meta; no per-scene field (`PER_SCENE`)."""
+    return {"defenders": {name: {key: value for key, value in asdict(result).items() if key not in PER_SCENE}
+                          for name, result in results.items()}, **meta}
 
 
 def write_results(folder: Path, results: dict, meta: dict, table: str, sections: dict[str, str] | None = None) -> None:

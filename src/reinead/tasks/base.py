@@ -38,6 +38,10 @@ class Task(ABC):
     """Share of training views and episodes whose target is left out of the scene
     (`World.scene(present=False)`): a detector's negatives, from which its objectness learns
     what no object looks like."""
+    scored_on_answers: bool = False
+    """Whether the task's metric reads the final outputs of every scene together (a detector's
+    AP), which an evaluation's cells then keep; a task scored scene by scene keeps its right
+    answers alone."""
 
     def labels(self, world: World, split: str) -> torch.Tensor:
         """The targets y of every scene of a split, in scene order (the class labels here)."""

@@ -75,6 +75,7 @@ class Detection(Task):
     name = "detection"
     num_outputs = 5
     absent_share = 0.25
+    scored_on_answers = True
 
     def __init__(self, confidence: float = 0.25, box_weight: float = 5.0) -> None:
         self.confidence, self.box_weight = confidence, box_weight
