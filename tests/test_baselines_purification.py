@@ -11,14 +11,15 @@ from reinead.defenses.base import Embodiment, Undefended
 from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG, jpeg_roundtrip
 from reinead.defenses.lgs import LGS, smooth
-from reinead.defenses.pad import PAD, locate_patch, mutual_information
+from reinead.defenses.pad import PAD, PADLevels, calibrate_levels, fused_map, locate_patch, mutual_information
+from reinead.defenses.registry import PADSettings
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone, SmallCNN, freeze
 from reinead.tasks import Classification
 from reinead.train.backbone import view_dataset
 from reinead.train.doa import GREY, DOAConfig, rectangle_masks, roa_accuracy, roa_images, train_doa
 from reinead.world.dynamics import OrbitDynamics
-from reinead.world.world import World, WorldConfig
+from reinead.world.world import World
 
 QUICK_ROA = DOAConfig(pgd_steps=5, batch_size=96)
 """ROA as the tests attack with: fewer PGD steps, all 96 test views in one batch."""
@@ -92,7 +93,7 @@ def test_bpda_gradient_is_the_identity(small_world, noise_patch, purifier):
     scenes = [small_world.scene("test", i) for i in range(3)]
     patches = noise_patch.expand(3, -1, -1, -1)
     body = Embodiment(small_world, backbone, task, dynamics)
-    undefended, defense = Undefended(body), purifier(body)
+    undefended, defense = Undefended(body), (PADSettings().build(body) if purifier is PAD else purifier(body))
     with torch.no_grad():
         assert not torch.allclose(defense.predict(scenes, patches, np.zeros((3, 2))),
                                   undefended.predict(scenes, patches, np.zeros((3, 2))))
@@ -102,7 +103,7 @@ def test_bpda_gradient_is_the_identity(small_world, noise_patch, purifier):
     elif purifier is LGS:
         expected = smooth(images, defense.window, defense.overlap, defense.threshold, defense.factor)
     else:
-        expected = images * (1 - locate_patch(images))
+        expected = images * (1 - locate_patch(images, defense.levels))
     assert torch.equal(defense.preprocess(images), expected)  # the forward value is the purifier's
     gradient = patch_gradient(defense, scenes, patches)
     assert gradient.abs().sum() > 0
@@ -130,21 +131,49 @@ def test_mutual_information_of_each_group_is_its_own_histograms():
         assert information[index].item() == pytest.approx(expected, rel=1e-6)
 
 
-def test_pad_locates_a_planted_patch_far_better_than_chance():
-    """On noise patches over 30 % of the box, PAD's mask finds most of the patch, and a pixel it
-    marks is patch several times as often as a pixel drawn at random is."""
-    world = World(WorldConfig(classes=("mug", "car", "table"), train_instances=2, test_instances=2,
-                              patch_fraction=0.3))
-    scenes = [world.scene("test", i) for i in range(6)]
-    patches = torch.rand(6, 3, 32, 32, generator=torch.Generator().manual_seed(0))
-    out = world.render(scenes, np.zeros((6, 2)), patches)
-    found, truth = locate_patch(out.image).bool(), out.patch_mask > 0.5
-    recall = (found & truth).sum() / truth.sum()
-    precision = (found & truth).sum() / found.sum()
-    chance = truth.float().mean()
-    assert recall > 0.7 and precision > 3 * chance
-    with pytest.raises(ConfigError, match="percentile"):
-        PAD(Embodiment(world, None, Classification(3), OrbitDynamics()), percentile=100)
+def first_views(world: World, split: str, patched: bool, count: int = 6, views: int = 4):
+    """The render of `count` scenes of a split from `views` first views each, drawn as an
+    evaluation draws them, where `patched` with patches of saturated noise (each texel 0 or 1 in
+    each channel: dense, as a PGD patch is, whose texels sit at the bounds)."""
+    scenes = [world.scene(split, i % world.num_scenes(split), patched=patched) for i in range(count * views)]
+    states = OrbitDynamics().initial_states(np.random.default_rng(3), len(scenes))
+    noise = torch.rand(len(scenes), 3, 32, 32, generator=torch.Generator().manual_seed(0))
+    patches = (noise < 0.5).float() if patched else None
+    return world.render(scenes, states, patches)
+
+
+def test_pad_leaves_clean_renders_whole_and_removes_most_of_a_patch(small_world):
+    """At its default levels (chosen on the quick run's clean training renders) PAD masks almost
+    nothing of a clean render, the object included, and nearly all of a noise patch's pixels; a pixel it
+    marks is patch many times as often as one drawn at random. A per-image percentile (the
+    reference's 80th, without SAM's refinement) masked a fifth of every clean render."""
+    pad = PADSettings().build(Embodiment(small_world, None, Classification(3), OrbitDynamics()))
+    clean = first_views(small_world, "test", patched=False)
+    masked = locate_patch(clean.image, pad.levels).bool()
+    assert masked.float().mean() < 0.01
+    assert masked[clean.object_mask > 0.5].float().mean() < 0.03
+    patched = first_views(small_world, "test", patched=True)
+    found, truth = locate_patch(patched.image, pad.levels).bool(), patched.patch_mask > 0.5
+    assert (found & truth).sum() / truth.sum() > 0.9
+    assert (found & truth).sum() / found.sum() > 5 * truth.float().mean()
+
+
+def test_pad_levels_come_from_clean_training_renders_alone(small_world):
+    """Calibrated on clean training renders, the threshold is exceeded by the share of their pixels
+    asked for, and PAD at those levels leaves clean test renders nearly whole and finds a patch."""
+    training = first_views(small_world, "train", patched=False).image
+    levels = calibrate_levels(training, share=0.002)
+    above = fused_map(training, levels.independence_scale, levels.heterogeneity_scale) > levels.threshold
+    assert above.float().mean().item() == pytest.approx(0.002, abs=2e-4)
+    assert locate_patch(first_views(small_world, "test", patched=False).image, levels).mean() < 0.01
+    patched = first_views(small_world, "test", patched=True)
+    truth = patched.patch_mask > 0.5
+    assert locate_patch(patched.image, levels).bool()[truth].float().mean() > 0.9
+    body = Embodiment(small_world, None, Classification(3), OrbitDynamics())
+    with pytest.raises(ConfigError, match="positive"):
+        PAD(body, PADLevels(0.5, 0.01, 0.0))
+    with pytest.raises(ConfigError, match="share"):
+        calibrate_levels(training, share=1.0)
 
 
 def test_lgs_leaves_a_linear_ramp_alone():
@@ -213,7 +242,7 @@ def test_every_defense_answers_and_passes_gradients(small_world, clean, doa, noi
     task, backbone = clean
     dynamics = OrbitDynamics()
     body = Embodiment(small_world, backbone, task, dynamics)
-    defenses = [JPEG(body), LGS(body), PAD(body), DOA(Embodiment(small_world, doa[0], task, dynamics))]
+    defenses = [JPEG(body), LGS(body), PADSettings().build(body), DOA(Embodiment(small_world, doa[0], task, dynamics))]
     scenes = [small_world.scene("test", i) for i in range(4)]
     patches = noise_patch.expand(4, -1, -1, -1)
     for defense in defenses:

@@ -23,7 +23,7 @@ from reinead.defenses.base import Defense, Embodiment, Undefended
 from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG
 from reinead.defenses.lgs import LGS
-from reinead.defenses.pad import PAD
+from reinead.defenses.pad import PAD, PADLevels
 from reinead.defenses.patchzero import PatchZero
 from reinead.defenses.random_movement import RandomMovement
 from reinead.defenses.rein_ead import ReinEAD
@@ -173,12 +173,24 @@ class LGSSettings:
 @register_defense("pad")
 @dataclass(frozen=True)
 class PADSettings:
-    """PAD (`defenses.pad`): the percentile of the fused map above which a pixel is patch."""
+    """PAD (`defenses.pad`): the scales its two maps are divided by and the fused map's level above
+    which a pixel is patch (`PADLevels`).
 
-    percentile: float = 80.0
+    Chosen on clean training renders of the quick run (its world: the embedded objects at 64 x 64)
+    by `defenses.pad.calibrate_levels(images, share)`, on the first views of 240 training scenes
+    spread over the split (`tests/test_baselines_purification.py` shows the same on the small
+    world): each scale is its map's 99th percentile over their pixels, the threshold the level 0.2 %
+    of their pixels exceed. Of the shares 2, 1, 0.5, 0.2 and 0.1 %, 0.2 % left the backbone's
+    accuracy on those clean views at the undefended's (98.8 %) and was best on the same views with
+    their OAPA bank's patches (82.1 %, against 42.9 % undefended; 74.2 % at 2 %): it masks 0.1 % of
+    a clean view and 96.5 % of a patch's pixels."""
+
+    independence_scale: float = 0.533
+    heterogeneity_scale: float = 0.0120
+    threshold: float = 1.088
 
     def build(self, body: Embodiment) -> Defense:
-        return PAD(body, self.percentile)
+        return PAD(body, PADLevels(self.independence_scale, self.heterogeneity_scale, self.threshold))
 
 
 @dataclass(frozen=True)
