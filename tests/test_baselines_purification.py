@@ -10,9 +10,9 @@ import torch
 from reinead.defenses.base import Embodiment, Undefended
 from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG, jpeg_roundtrip
-from reinead.defenses.lgs import LGS, smooth
+from reinead.defenses.lgs import LGS, calibrate_threshold, normalised_gradient, smooth, window_means
 from reinead.defenses.pad import PAD, PADLevels, calibrate_levels, fused_map, locate_patch, mutual_information
-from reinead.defenses.registry import PADSettings
+from reinead.defenses.registry import LGSSettings, PADSettings
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone, SmallCNN, freeze
 from reinead.tasks import Classification
@@ -194,6 +194,34 @@ def test_lgs_suppresses_a_noise_square(small_world):
     assert change[inside].mean() > 0.2
     assert change[~inside & ~border].mean() < 0.01
     assert change[inside].mean() > 50 * change[~inside & ~border].mean()
+
+
+def test_lgs_leaves_a_clean_render_alone_and_damps_a_patch(small_world):
+    """At its default threshold (chosen on the quick run's clean training renders) LGS barely
+    touches a clean render's object, and damps a dense patch by about half: at the published 0.1
+    it also blacked out the outline of the object, a fifth of a 64 x 64 render."""
+    lgs = LGSSettings().build(Embodiment(small_world, SmallCNN(3), Classification(3), OrbitDynamics()))
+
+    def damped(output, where):
+        """The share of the region's brightness LGS takes away."""
+        before, after = output.image.sum(1, keepdim=True), lgs.preprocess(output.image).sum(1, keepdim=True)
+        return 1 - after[where].sum() / before[where].sum()
+
+    clean = first_views(small_world, "test", patched=False)
+    patched = first_views(small_world, "test", patched=True)
+    assert damped(clean, clean.object_mask > 0.5) < 0.05
+    assert damped(patched, patched.patch_mask > 0.5) > 0.4
+    published = smooth(clean.image, lgs.window, lgs.overlap, 0.1, lgs.factor)
+    assert 1 - published.sum() / clean.image.sum() > 3 * (1 - lgs.preprocess(clean.image).sum() / clean.image.sum())
+
+
+def test_lgs_threshold_is_exceeded_by_the_share_of_clean_windows_asked_for(small_world):
+    training = first_views(small_world, "train", patched=False).image
+    threshold = calibrate_threshold(training, 3, 1, share=0.02)
+    means = window_means(normalised_gradient(training), 3, 1)
+    assert (means > threshold).float().mean().item() == pytest.approx(0.02, abs=2e-3)
+    with pytest.raises(ConfigError, match="share"):
+        calibrate_threshold(training, 3, 1, share=0.0)
 
 
 def test_lgs_refuses_bad_settings(small_world):

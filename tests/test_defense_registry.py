@@ -92,6 +92,7 @@ def test_parameters_default_to_the_papers_settings_and_are_checked_when_built(pa
     assert create_defense("jpeg", parts).quality == 75 and create_defense("jpeg", parts, quality=50).quality == 50
     lgs = create_defense("lgs", parts, threshold=0.2)
     assert (lgs.window, lgs.overlap, lgs.threshold, lgs.factor) == (3, 1, 0.2, 2.3)  # 15 and 5 scaled to 64 px
+    assert create_defense("lgs", parts).threshold == 0.28  # chosen on clean training renders
     assert create_defense("pad", parts).levels == (0.533, 0.0120, 1.088)
     assert create_defense("pad", parts, threshold=1.2).levels.threshold == 1.2
     dagger = create_defense("sac_dagger", parts, margin=0)

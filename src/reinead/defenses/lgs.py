@@ -9,12 +9,19 @@ image's gradient is large in a whole neighbourhood. In three stages:
    exceeds the threshold keep their gradients, every other pixel's is zeroed (`window_mask`);
 3. the image multiplied by 1 - clip(lambda * g, 0, 1).
 
-The defaults are those the paper keeps (appendix, "Local gradients smoothing"): window 15,
-overlap 5, threshold 0.1, smoothing factor lambda = 2.3, as published for 299 x 299 images
-and implemented at github.com/fabiobrau/local_gradients_smoothing. Window and overlap are in
-pixels, so they are scaled by image side / 299 (3 and 1 at 64 x 64); threshold and lambda act
-on normalised values and stay. The last row and column repeat their neighbours' differences,
-so the frame of the image is not mistaken for an edge. The adaptive attack uses BPDA: the gradient is the identity.
+The defaults are those the paper keeps (appendix, "Local gradients smoothing"), window 15,
+overlap 5, smoothing factor lambda = 2.3, as published for 299 x 299 images and implemented at
+github.com/fabiobrau/local_gradients_smoothing, save the threshold. Window and overlap are in
+pixels, so they are scaled by image side / 299 (3 and 1 at 64 x 64); lambda acts on normalised
+values and stays. The threshold departs from the published 0.1: on a photograph the object fills the
+frame and its edges are a small share of its windows, but a 64 x 64 render of an object a fifth of
+the image is mostly outline, and at 0.1 LGS damped 13 % of a clean render's windows, the
+outline blacked out (the backbone's clean accuracy fell from 94 to 80 %). The threshold is the
+window level that 2 % of the windows of clean training renders exceed (`calibrate_threshold`;
+the registry's settings say how it was chosen), which a dense patch, its normalised gradient
+high everywhere, still exceeds. The last row and column repeat their neighbours' differences,
+so the frame of the image is not mistaken for an edge. The adaptive attack uses BPDA: the
+gradient is the identity.
 """
 
 from __future__ import annotations
@@ -54,17 +61,34 @@ def normalised_gradient(images: torch.Tensor) -> torch.Tensor:
     return (magnitude - low) / (high - low).clamp_min(LEAST_RANGE)
 
 
+def window_means(gradient: torch.Tensor, window: int, overlap: int) -> torch.Tensor:
+    """B x 1 x R x C mean normalised gradient of each window that `window_mask` thresholds."""
+    stride = window - overlap
+    height, width = gradient.shape[-2:]
+    pad_y, pad_x = (-(side - window) % stride for side in (height, width))
+    return F.avg_pool2d(F.pad(gradient, (0, pad_x, 0, pad_y)), window, stride)
+
+
 def window_mask(gradient: torch.Tensor, window: int, overlap: int, threshold: float) -> torch.Tensor:
     """B x 1 x H x W: 1 where some window (side `window`, stride window - overlap) covering the
     pixel has a mean normalised gradient above `threshold`, else 0. The map is zero-padded on
     the right and bottom so the windows tile it."""
-    stride = window - overlap
     height, width = gradient.shape[-2:]
-    pad_y, pad_x = (-(side - window) % stride for side in (height, width))
-    padded = F.pad(gradient, (0, pad_x, 0, pad_y))
-    passes = F.avg_pool2d(padded, window, stride) > threshold
-    covered = F.conv_transpose2d(passes.float(), gradient.new_ones(1, 1, window, window), stride=stride)
+    passes = window_means(gradient, window, overlap) > threshold
+    covered = F.conv_transpose2d(passes.float(), gradient.new_ones(1, 1, window, window),
+                                 stride=window - overlap)
     return (covered[..., :height, :width] > 0).float()
+
+
+def calibrate_threshold(clean_images: torch.Tensor, window: int, overlap: int, share: float) -> float:
+    """The window threshold that `share` of the windows of N x 3 x H x W clean training renders
+    exceed: LGS then smooths that share of a clean image's windows, and all of a patch's that are
+    denser in gradient than the scene's own edges."""
+    if not 0.0 < share < 1.0:
+        raise ConfigError(f"LGS's share of clean windows must lie in (0, 1), got {share}")
+    with torch.no_grad():
+        means = window_means(normalised_gradient(clean_images), window, overlap)
+        return float(torch.quantile(means.flatten(), 1.0 - share))
 
 
 def smooth(images: torch.Tensor, window: int, overlap: int, threshold: float, factor: float) -> torch.Tensor:
@@ -81,14 +105,15 @@ class LGS(Undefended):
     Attributes:
         window: window side in pixels (15 at 299 pixels, scaled to the world's image side).
         overlap: overlap of neighbouring windows in pixels (5 at 299 pixels, scaled likewise).
-        threshold: mean normalised gradient above which a window is smoothed (0.1).
+        threshold: mean normalised gradient above which a window is smoothed (0.28, chosen on clean
+            training renders; the published 0.1 smooths the outline of a 64 x 64 render's object).
         factor: the smoothing factor lambda (2.3).
     """
 
     name = "lgs"
 
     def __init__(self, body: Embodiment, window: int | None = None, overlap: int | None = None,
-                 threshold: float = 0.1, factor: float = 2.3) -> None:
+                 threshold: float = 0.28, factor: float = 2.3) -> None:
         super().__init__(body)
         scale = self.world.config.image_size / PUBLISHED_SIDE
         self.window = max(2, round(15 * scale)) if window is None else window

@@ -159,11 +159,22 @@ class JPEGSettings:
 @dataclass(frozen=True)
 class LGSSettings:
     """Local gradient smoothing (`defenses.lgs`): window and overlap in pixels (None: the
-    published 15 and 5 scaled to the image side), threshold and smoothing factor lambda."""
+    published 15 and 5 scaled to the image side), threshold and smoothing factor lambda (the
+    published 2.3).
+
+    The threshold is not the published 0.1: chosen on clean training renders of the quick run (its
+    world: the embedded objects at 64 x 64) by `defenses.lgs.calibrate_threshold(images, 3, 1,
+    share)` on the first views of 240 training scenes spread over the split, it is the window level
+    that 2 % of their windows exceed (0.2796, rounded). At 0.1 LGS smoothed 13 % of those windows,
+    most of them the object's outline, which at 64 pixels is most of the object, and the backbone's
+    accuracy on the clean views fell from 98.8 to 84.2 %. Of the shares 10, 5, 3, 2, 1.5, 1 and
+    0.5 %, 2 % is the largest at which it stayed within 1.5 points of the undefended's (97.5 %),
+    and it is at the top of the accuracy on the same views with their OAPA bank's patches (58.7 %,
+    42.9 % undefended, 54.6 % at 0.1)."""
 
     window: int | None = None
     overlap: int | None = None
-    threshold: float = 0.1
+    threshold: float = 0.28
     factor: float = 2.3
 
     def build(self, body: Embodiment) -> Defense:
