@@ -23,7 +23,7 @@ from reinead.defenses.base import Defense, Embodiment, Undefended
 from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG
 from reinead.defenses.lgs import LGS
-from reinead.defenses.pad import PAD
+from reinead.defenses.pad import PAD, PADLevels
 from reinead.defenses.patchzero import PatchZero
 from reinead.defenses.random_movement import RandomMovement
 from reinead.defenses.rein_ead import ReinEAD
@@ -159,11 +159,22 @@ class JPEGSettings:
 @dataclass(frozen=True)
 class LGSSettings:
     """Local gradient smoothing (`defenses.lgs`): window and overlap in pixels (None: the
-    published 15 and 5 scaled to the image side), threshold and smoothing factor lambda."""
+    published 15 and 5 scaled to the image side), threshold and smoothing factor lambda (the
+    published 2.3).
+
+    The threshold is not the published 0.1: chosen on clean training renders of the quick run (its
+    world: the embedded objects at 64 x 64) by `defenses.lgs.calibrate_threshold(images, 3, 1,
+    share)` on the first views of 240 training scenes spread over the split, it is the window level
+    that 2 % of their windows exceed (0.2796, rounded). At 0.1 LGS smoothed 13 % of those windows,
+    most of them the object's outline, which at 64 pixels is most of the object, and the backbone's
+    accuracy on the clean views fell from 98.8 to 84.2 %. Of the shares 10, 5, 3, 2, 1.5, 1 and
+    0.5 %, 2 % is the largest at which it stayed within 1.5 points of the undefended's (97.5 %),
+    and it is at the top of the accuracy on the same views with their OAPA bank's patches (58.7 %,
+    42.9 % undefended, 54.6 % at 0.1)."""
 
     window: int | None = None
     overlap: int | None = None
-    threshold: float = 0.1
+    threshold: float = 0.28
     factor: float = 2.3
 
     def build(self, body: Embodiment) -> Defense:
@@ -173,12 +184,24 @@ class LGSSettings:
 @register_defense("pad")
 @dataclass(frozen=True)
 class PADSettings:
-    """PAD (`defenses.pad`): the percentile of the fused map above which a pixel is patch."""
+    """PAD (`defenses.pad`): the scales its two maps are divided by and the fused map's level above
+    which a pixel is patch (`PADLevels`).
 
-    percentile: float = 80.0
+    Chosen on clean training renders of the quick run (its world: the embedded objects at 64 x 64)
+    by `defenses.pad.calibrate_levels(images, share)`, on the first views of 240 training scenes
+    spread over the split (`tests/test_baselines_purification.py` shows the same on the small
+    world): each scale is its map's 99th percentile over their pixels, the threshold the level 0.2 %
+    of their pixels exceed. Of the shares 2, 1, 0.5, 0.2 and 0.1 %, 0.2 % left the backbone's
+    accuracy on those clean views at the undefended's (98.8 %) and was best on the same views with
+    their OAPA bank's patches (82.1 %, against 42.9 % undefended; 74.2 % at 2 %): it masks 0.1 % of
+    a clean view and 96.5 % of a patch's pixels."""
+
+    independence_scale: float = 0.533
+    heterogeneity_scale: float = 0.0120
+    threshold: float = 1.088
 
     def build(self, body: Embodiment) -> Defense:
-        return PAD(body, self.percentile)
+        return PAD(body, PADLevels(self.independence_scale, self.heterogeneity_scale, self.threshold))
 
 
 @dataclass(frozen=True)
