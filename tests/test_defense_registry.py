@@ -8,10 +8,10 @@ from dataclasses import dataclass, replace
 import pytest
 
 from reinead.defenses.base import Embodiment
+from reinead.defenses.parts import DefenseParts
 from reinead.defenses.registry import (
     DEFENSES,
     DEMO_DEFENSES,
-    DefenseParts,
     JPEGSettings,
     PADSettings,
     build_defenses,

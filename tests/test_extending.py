@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from reinead.attacks import ATTACKS
-from reinead.defenses.registry import DEFENSES, DefenseParts, create_defense
+from reinead.defenses.parts import DefenseParts
+from reinead.defenses.registry import DEFENSES, create_defense
 from reinead.errors import ConfigError
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 

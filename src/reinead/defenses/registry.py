@@ -24,6 +24,7 @@ from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG
 from reinead.defenses.lgs import LGS
 from reinead.defenses.pad import PAD, PADLevels
+from reinead.defenses.parts import TRAINED_BY, DefenseParts
 from reinead.defenses.patchzero import PatchZero
 from reinead.defenses.random_movement import RandomMovement
 from reinead.defenses.rein_ead import ReinEAD
@@ -32,40 +33,6 @@ from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
 from reinead.models.segmenter import PatchSegmenter
-
-
-@dataclass(frozen=True)
-class DefenseParts:
-    """What the defenders are made of: the embodiment they share (world, backbone bound to the
-    task, task, dynamics), the trained Rein-EAD defender, and the baselines' trained models
-    (None where nothing trained them): the segmenters, DOA's backbone, EAD's defender."""
-
-    body: Embodiment
-    defender: ActiveDefender
-    segmenter: PatchSegmenter | None = None
-    segmenter_dagger: PatchSegmenter | None = None
-    doa_backbone: Backbone | None = None
-    ead_defender: ActiveDefender | None = None
-
-    def needs(self, name: str, part: str) -> object:
-        """The part, or a ConfigError saying which defender wanted it."""
-        value = getattr(self, part)
-        if value is None:
-            raise ConfigError(f"defender {name} needs the trained {part}, which this run has not trained")
-        return value
-
-
-TRAINED_BY = {
-    "defender": ("oapa", "offline", "online"),
-    "segmenter": ("segmenter",),
-    "segmenter_dagger": ("segmenter_dagger",),
-    "doa_backbone": ("doa",),
-    "ead_defender": ("oapa", "offline", "ead"),
-}
-"""The training stages beyond the shared backbone that make each trained part of `DefenseParts`:
-the run's (`train.stages`) for the Rein-EAD defender, the baselines' (`train.baselines`) for the
-others (EAD's defender trains on from the run's offline phase)."""
-
 
 S = TypeVar("S", bound=type)
 

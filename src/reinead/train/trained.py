@@ -16,7 +16,7 @@ from torch import nn
 
 from reinead.config import from_dict
 from reinead.defenses.base import Embodiment
-from reinead.defenses.registry import DefenseParts
+from reinead.defenses.parts import DefenseParts
 from reinead.errors import ConfigError
 from reinead.io import load_checkpoint, load_state
 from reinead.models.backbone import Backbone, freeze
