@@ -8,11 +8,12 @@ import pytest
 import torch
 
 from reinead.defenses.base import Embodiment, Undefended
+from reinead.defenses.calibration import clean_training_views
 from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG, jpeg_roundtrip
 from reinead.defenses.lgs import LGS, calibrate_threshold, normalised_gradient, smooth, window_means
 from reinead.defenses.pad import PAD, PADLevels, calibrate_levels, fused_map, locate_patch, mutual_information
-from reinead.defenses.registry import LGSSettings, PADSettings
+from reinead.defenses.registry import JPEGSettings, LGSSettings, PADSettings
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone, SmallCNN, freeze
 from reinead.tasks import Classification
@@ -93,7 +94,8 @@ def test_bpda_gradient_is_the_identity(small_world, noise_patch, purifier):
     scenes = [small_world.scene("test", i) for i in range(3)]
     patches = noise_patch.expand(3, -1, -1, -1)
     body = Embodiment(small_world, backbone, task, dynamics)
-    undefended, defense = Undefended(body), (PADSettings().build(body) if purifier is PAD else purifier(body))
+    settings = {JPEG: JPEGSettings(), LGS: LGSSettings(), PAD: PADSettings(share=0.05)}[purifier]  # PAD: marks some
+    undefended, defense = Undefended(body), settings.build(body)
     with torch.no_grad():
         assert not torch.allclose(defense.predict(scenes, patches, np.zeros((3, 2))),
                                   undefended.predict(scenes, patches, np.zeros((3, 2))))
@@ -176,6 +178,27 @@ def test_pad_levels_come_from_clean_training_renders_alone(small_world):
         calibrate_levels(training, share=1.0)
 
 
+def test_the_purifiers_calibrate_on_clean_training_views_alone(small_world, monkeypatch):
+    """PAD and LGS set their thresholds on clean views of the training split, never the held-out
+    scenes an evaluation judges, every training scene once where there are enough; the threshold
+    given in LGS's settings is taken as it is."""
+    asked = []
+    scene = small_world.scene
+    monkeypatch.setattr(small_world, "scene", lambda split, index, **kw: asked.append((split, index, kw)) or
+                        scene(split, index, **kw))
+    body = Embodiment(small_world, SmallCNN(3), Classification(3), OrbitDynamics())
+    views = clean_training_views(body, small_world.num_scenes("train"))
+    side = small_world.config.image_size
+    assert views.shape == (small_world.num_scenes("train"), 3, side, side)
+    assert sorted(index for _, index, _ in asked) == list(range(small_world.num_scenes("train")))
+    asked.clear()
+    PADSettings().build(body), LGSSettings().build(body)
+    assert asked and {split for split, _, _ in asked} == {"train"}
+    assert all(kw == {"patched": False} for _, _, kw in asked)
+    asked.clear()
+    assert LGSSettings(threshold=0.1).build(body).threshold == 0.1 and asked == []
+
+
 def test_lgs_leaves_a_linear_ramp_alone():
     image = smooth_image()
     torch.testing.assert_close(smooth(image, 3, 1, 0.1, 2.3), image)
@@ -187,7 +210,7 @@ def test_lgs_suppresses_a_noise_square(small_world):
     inside[..., 20:36, 24:40] = True
     noise = torch.rand(image.shape, generator=torch.Generator().manual_seed(0))
     noisy = torch.where(inside, noise, image)
-    lgs = LGS(Embodiment(small_world, SmallCNN(3), Classification(3), OrbitDynamics()))
+    lgs = LGSSettings().build(Embodiment(small_world, SmallCNN(3), Classification(3), OrbitDynamics()))
     assert (lgs.window, lgs.overlap) == (3, 1)  # 15 and 5 of 299 pixels, at 64
     change = (lgs.preprocess(noisy) - noisy).abs().mean(1, keepdim=True)
     border = torch.nn.functional.max_pool2d(inside.float(), 7, 1, 3).bool() & ~inside  # windows straddle the edge
@@ -226,7 +249,7 @@ def test_lgs_threshold_is_exceeded_by_the_share_of_clean_windows_asked_for(small
 
 def test_lgs_refuses_bad_settings(small_world):
     with pytest.raises(ConfigError):
-        LGS(Embodiment(small_world, SmallCNN(3), Classification(3), OrbitDynamics()), window=3, overlap=3)
+        LGS(Embodiment(small_world, SmallCNN(3), Classification(3), OrbitDynamics()), 3, 3, 0.1, 2.3)
     with pytest.raises(ConfigError):
         JPEG(Embodiment(small_world, SmallCNN(3), Classification(3), OrbitDynamics()), quality=0)
     with pytest.raises(ConfigError):
@@ -270,7 +293,8 @@ def test_every_defense_answers_and_passes_gradients(small_world, clean, doa, noi
     task, backbone = clean
     dynamics = OrbitDynamics()
     body = Embodiment(small_world, backbone, task, dynamics)
-    defenses = [JPEG(body), LGS(body), PADSettings().build(body), DOA(Embodiment(small_world, doa[0], task, dynamics))]
+    defenses = [JPEG(body), LGSSettings().build(body), PADSettings().build(body),
+                DOA(Embodiment(small_world, doa[0], task, dynamics))]
     scenes = [small_world.scene("test", i) for i in range(4)]
     patches = noise_patch.expand(4, -1, -1, -1)
     for defense in defenses:

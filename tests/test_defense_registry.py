@@ -8,6 +8,9 @@ from dataclasses import dataclass, replace
 import pytest
 
 from reinead.defenses.base import Embodiment
+from reinead.defenses.calibration import clean_training_views
+from reinead.defenses.lgs import calibrate_threshold
+from reinead.defenses.pad import calibrate_levels
 from reinead.defenses.parts import DefenseParts
 from reinead.defenses.registry import (
     DEFENSES,
@@ -92,9 +95,11 @@ def test_parameters_default_to_the_papers_settings_and_are_checked_when_built(pa
     assert create_defense("jpeg", parts).quality == 75 and create_defense("jpeg", parts, quality=50).quality == 50
     lgs = create_defense("lgs", parts, threshold=0.2)
     assert (lgs.window, lgs.overlap, lgs.threshold, lgs.factor) == (3, 1, 0.2, 2.3)  # 15 and 5 scaled to 64 px
-    assert create_defense("lgs", parts).threshold == 0.28  # chosen on clean training renders
-    assert create_defense("pad", parts).levels == (0.533, 0.0120, 1.088)
-    assert create_defense("pad", parts, threshold=1.2).levels.threshold == 1.2
+    views = clean_training_views(parts.body)  # the purifiers' thresholds: calibrated on these
+    assert create_defense("lgs", parts).threshold == calibrate_threshold(views, 3, 1, 0.02)
+    assert create_defense("lgs", parts, share=0.1).threshold < create_defense("lgs", parts).threshold
+    assert create_defense("pad", parts).levels == calibrate_levels(views, 0.002)
+    assert create_defense("pad", parts, share=0.02).levels.threshold < create_defense("pad", parts).levels.threshold
     dagger = create_defense("sac_dagger", parts, margin=0)
     assert (dagger.name, dagger.segmenter, dagger.threshold, dagger.min_area, dagger.margin) == \
         ("sac_dagger", parts.segmenter_dagger, 0.5, 8, 0)

@@ -13,15 +13,14 @@ The defaults are those the paper keeps (appendix, "Local gradients smoothing"), 
 overlap 5, smoothing factor lambda = 2.3, as published for 299 x 299 images and implemented at
 github.com/fabiobrau/local_gradients_smoothing, save the threshold. Window and overlap are in
 pixels, so they are scaled by image side / 299 (3 and 1 at 64 x 64); lambda acts on normalised
-values and stays. The threshold departs from the published 0.1: on a photograph the object fills the
-frame and its edges are a small share of its windows, but a 64 x 64 render of an object a fifth of
-the image is mostly outline, and at 0.1 LGS damped 13 % of a clean render's windows, the
-outline blacked out (the backbone's clean accuracy fell from 94 to 80 %). The threshold is the
-window level that 2 % of the windows of clean training renders exceed (`calibrate_threshold`;
-the registry's settings say how it was chosen), which a dense patch, its normalised gradient
-high everywhere, still exceeds. The last row and column repeat their neighbours' differences,
-so the frame of the image is not mistaken for an edge. The adaptive attack uses BPDA: the
-gradient is the identity.
+values and stays. The published threshold of 0.1 suits a photograph the object fills, its edges a
+small share of its windows; a 64 x 64 render of an object a fifth of the image is mostly outline,
+and at 0.1 LGS damped 13 % of a clean render's windows, the outline blacked out (the backbone's
+clean accuracy fell from 94 to 80 %). The threshold is instead the window level that 2 % of the
+windows of the world's clean training views exceed (`calibrate_threshold`, when the defender is
+built: `defenses.calibration`), which a dense patch, its normalised gradient high everywhere,
+still exceeds. The last row and column repeat their neighbours' differences, so the frame of the
+image is not mistaken for an edge. The adaptive attack uses BPDA: the gradient is the identity.
 """
 
 from __future__ import annotations
@@ -99,32 +98,37 @@ def smooth(images: torch.Tensor, window: int, overlap: int, threshold: float, fa
         return images * (1.0 - (factor * gradient).clamp(0.0, 1.0))
 
 
+def published_window(image_size: int, window: int | None, overlap: int | None) -> tuple[int, int]:
+    """The window and overlap in pixels: those given, else the published 15 and 5 of 299 pixels
+    scaled to the image side (3 and 1 at 64)."""
+    scale = image_size / PUBLISHED_SIDE
+    window = max(2, round(15 * scale)) if window is None else window
+    return window, min(window - 1, round(5 * scale)) if overlap is None else overlap
+
+
 class LGS(Undefended):
-    """The backbone on the LGS-smoothed first view; BPDA for gradients.
+    """The backbone on the LGS-smoothed first view; BPDA for gradients. Its settings and their
+    defaults are the registry's (`LGSSettings`: the published window, overlap and lambda, the
+    threshold calibrated on clean training views).
 
     Attributes:
-        window: window side in pixels (15 at 299 pixels, scaled to the world's image side).
-        overlap: overlap of neighbouring windows in pixels (5 at 299 pixels, scaled likewise).
-        threshold: mean normalised gradient above which a window is smoothed (0.28, chosen on clean
-            training renders; the published 0.1 smooths the outline of a 64 x 64 render's object).
-        factor: the smoothing factor lambda (2.3).
+        window: window side in pixels.
+        overlap: overlap of neighbouring windows in pixels.
+        threshold: mean normalised gradient above which a window is smoothed.
+        factor: the smoothing factor lambda.
     """
 
     name = "lgs"
 
-    def __init__(self, body: Embodiment, window: int | None = None, overlap: int | None = None,
-                 threshold: float = 0.28, factor: float = 2.3) -> None:
+    def __init__(self, body: Embodiment, window: int, overlap: int, threshold: float, factor: float) -> None:
         super().__init__(body)
-        scale = self.world.config.image_size / PUBLISHED_SIDE
-        self.window = max(2, round(15 * scale)) if window is None else window
-        self.overlap = min(self.window - 1, round(5 * scale)) if overlap is None else overlap
-        if self.window < 1 or not 0 <= self.overlap < self.window:
-            raise ConfigError(f"LGS needs window >= 1 and 0 <= overlap < window, got {self.window}, {self.overlap}")
+        if window < 1 or not 0 <= overlap < window:
+            raise ConfigError(f"LGS needs window >= 1 and 0 <= overlap < window, got {window}, {overlap}")
         if not 0.0 <= threshold < 1.0:
             raise ConfigError(f"LGS threshold must lie in [0, 1), got {threshold}")
         if factor <= 0.0:
             raise ConfigError(f"LGS smoothing factor must be positive, got {factor}")
-        self.threshold, self.factor = threshold, factor
+        self.window, self.overlap, self.threshold, self.factor = window, overlap, threshold, factor
 
     def preprocess(self, images: torch.Tensor) -> torch.Tensor:
         return straight_through(smooth(images, self.window, self.overlap, self.threshold, self.factor), images)

@@ -20,10 +20,11 @@ from typing import ClassVar, TypeVar
 
 from reinead.config import from_params
 from reinead.defenses.base import Defense, Embodiment, Undefended
+from reinead.defenses.calibration import CALIBRATION_VIEWS, clean_training_views
 from reinead.defenses.doa import DOA
 from reinead.defenses.jpeg import JPEG
-from reinead.defenses.lgs import LGS
-from reinead.defenses.pad import PAD, PADLevels
+from reinead.defenses.lgs import LGS, calibrate_threshold, published_window
+from reinead.defenses.pad import PAD, calibrate_levels
 from reinead.defenses.parts import TRAINED_BY, DefenseParts
 from reinead.defenses.patchzero import PatchZero
 from reinead.defenses.random_movement import RandomMovement
@@ -126,49 +127,39 @@ class JPEGSettings:
 @dataclass(frozen=True)
 class LGSSettings:
     """Local gradient smoothing (`defenses.lgs`): window and overlap in pixels (None: the
-    published 15 and 5 scaled to the image side), threshold and smoothing factor lambda (the
-    published 2.3).
-
-    The threshold is not the published 0.1: chosen on clean training renders of the quick run (its
-    world: the embedded objects at 64 x 64) by `defenses.lgs.calibrate_threshold(images, 3, 1,
-    share)` on the first views of 240 training scenes spread over the split, it is the window level
-    that 2 % of their windows exceed (0.2796, rounded). At 0.1 LGS smoothed 13 % of those windows,
-    most of them the object's outline, which at 64 pixels is most of the object, and the backbone's
-    accuracy on the clean views fell from 98.8 to 84.2 %. Of the shares 10, 5, 3, 2, 1.5, 1 and
-    0.5 %, 2 % is the largest at which it stayed within 1.5 points of the undefended's (97.5 %),
-    and it is at the top of the accuracy on the same views with their OAPA bank's patches (58.7 %,
-    42.9 % undefended, 54.6 % at 0.1)."""
+    published 15 and 5 scaled to the image side), the window threshold (None: the level `share`
+    of the windows of `views` of the world's clean training views exceed, `defenses.calibration`;
+    the published 0.1 smooths a small render's outline) and the smoothing factor lambda (the
+    published 2.3). How the share was chosen: docs/results.md, "Passive baselines"."""
 
     window: int | None = None
     overlap: int | None = None
-    threshold: float = 0.28
+    threshold: float | None = None
+    share: float = 0.02
+    views: int = CALIBRATION_VIEWS
     factor: float = 2.3
 
     def build(self, body: Embodiment) -> Defense:
-        return LGS(body, self.window, self.overlap, self.threshold, self.factor)
+        window, overlap = published_window(body.world.config.image_size, self.window, self.overlap)
+        threshold = self.threshold if self.threshold is not None else \
+            calibrate_threshold(clean_training_views(body, self.views), window, overlap, self.share)
+        return LGS(body, window, overlap, threshold, self.factor)
 
 
 @register_defense("pad")
 @dataclass(frozen=True)
 class PADSettings:
-    """PAD (`defenses.pad`): the scales its two maps are divided by and the fused map's level above
-    which a pixel is patch (`PADLevels`).
+    """PAD (`defenses.pad`): its levels (`PADLevels`) calibrated on `views` of the world's clean
+    training views (`defenses.calibration`): each map's scale the `scale_quantile` of its values
+    there, the threshold the fused level `share` of their pixels exceed. How the share was chosen:
+    docs/results.md, "Passive baselines"."""
 
-    Chosen on clean training renders of the quick run (its world: the embedded objects at 64 x 64)
-    by `defenses.pad.calibrate_levels(images, share)`, on the first views of 240 training scenes
-    spread over the split (`tests/test_baselines_purification.py` shows the same on the small
-    world): each scale is its map's 99th percentile over their pixels, the threshold the level 0.2 %
-    of their pixels exceed. Of the shares 2, 1, 0.5, 0.2 and 0.1 %, 0.2 % left the backbone's
-    accuracy on those clean views at the undefended's (98.8 %) and was best on the same views with
-    their OAPA bank's patches (82.1 %, against 42.9 % undefended; 74.2 % at 2 %): it masks 0.1 % of
-    a clean view and 96.5 % of a patch's pixels."""
-
-    independence_scale: float = 0.533
-    heterogeneity_scale: float = 0.0120
-    threshold: float = 1.088
+    share: float = 0.002
+    scale_quantile: float = 0.99
+    views: int = CALIBRATION_VIEWS
 
     def build(self, body: Embodiment) -> Defense:
-        return PAD(body, PADLevels(self.independence_scale, self.heterogeneity_scale, self.threshold))
+        return PAD(body, calibrate_levels(clean_training_views(body, self.views), self.share, self.scale_quantile))
 
 
 @dataclass(frozen=True)
