@@ -104,7 +104,7 @@ def test_a_stopped_grid_resumes_with_the_cells_it_had_not_finished(small_world, 
 
 def test_a_cell_keeps_per_scene_what_its_task_reads_and_reads_back_as_it_was(trained_run, tmp_path):
     """In cells.jsonl each draw's right answers are a string of 0 and 1, the final outputs are kept
-    only for a task scored on them (detection's AP), the states of the first draw alone; a cell
+    only for a task scored on them (detection's AP), the states of the first draw alone in whole degrees; a cell
     reads back equal to the one judged, and a line of the older form (booleans, every draw's
     states and answers) reads back as it was."""
     trained, defenses = trained_run
@@ -112,6 +112,7 @@ def test_a_cell_keeps_per_scene_what_its_task_reads_and_reads_back_as_it_was(tra
     cell = judge(defenses["rein_ead_random"], data, None, seed=0, draws=3, attack="clean")
     assert cell.answers == [] and not trained.task.scored_on_answers and Detection.scored_on_answers
     assert len(cell.correct) == 3 and len(cell.states) == 1 and len(cell.states[0][0]) == 5
+    assert all(isinstance(angle, int) for step in cell.states[0] for state in step for angle in state)  # degrees
     record = cell_record(cell)
     assert all(isinstance(draw, str) and set(draw) <= {"0", "1"} and len(draw) == 5 for draw in record["correct"])
     assert cell_from_record(json.loads(json.dumps(record))) == cell

@@ -75,8 +75,8 @@ class Cell:
         answers: per seed, the B x K final outputs, kept for a task scored on them
             (`Task.scored_on_answers`: a detection AP); empty otherwise.
         mean_abs_action: per seed, the mean |d_yaw|, |d_pitch| of each step's action (H x 2).
-        states: the (H + 1) x B x 2 camera states visited on the first judge draw (where the
-            policy goes, what the visited-states figure draws), a list of one.
+        states: the (H + 1) x B x 2 camera states visited on the first judge draw, in whole
+            degrees (where the policy goes, what the visited-states figure draws), a list of one.
         same_as: the attack whose run the cell was judged from, where that is another attack that
             is provably the same on this defender (`eval.units.merge_followers`); "" otherwise.
     """
@@ -104,7 +104,7 @@ def judge(defense: Defense, data: HeldOutScenes, patches: torch.Tensor | None, s
                 [r.correct.float().mean(1).tolist() for r in runs],
                 [] if result is None else result.history, {} if result is None else asdict(result.cost),
                 [r.answers.tolist() for r in runs] if defense.task.scored_on_answers else [],
-                [r.actions.abs().mean(1).tolist() for r in runs], [runs[0].states.round(decimals=2).tolist()],
+                [r.actions.abs().mean(1).tolist() for r in runs], [runs[0].states.round().int().tolist()],
                 "" if same_as == attack else same_as)
 
 
