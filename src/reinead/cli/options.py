@@ -16,7 +16,7 @@ def world_arguments(parser: argparse.ArgumentParser) -> None:
                         help="'embedded' (procedural objects) or a mesh folder, one subfolder per class")
     parser.add_argument("--size", type=int, default=64, help="image height and width in pixels")
     parser.add_argument("--shape", default="rectangle", help="patch shape")
-    parser.add_argument("--fraction", type=float, default=0.2, help="patch share of the front-view box")
+    parser.add_argument("--fraction", type=float, help="patch share of the front-view box (default: the world's, 0.2)")
     parser.add_argument("--supersample", type=int, default=1, help="samples per pixel side")
     parser.add_argument("--seed", type=int, default=0, help="seeds the objects and the patch texture")
     parser.add_argument("--shades", type=int, default=1,
@@ -32,9 +32,10 @@ def world_config(args: argparse.Namespace):
     from reinead.world.fragments import RenderSettings
     from reinead.world.world import WorldConfig
 
-    return WorldConfig(source=args.source, image_size=args.size, patch_shape=args.shape, patch_fraction=args.fraction,
-                       seed=args.seed, shades=args.shades, render=RenderSettings(supersample=args.supersample),
-                       up_axis=args.up_axis, front_axis=args.front_axis)
+    fraction = {} if args.fraction is None else {"patch_fraction": args.fraction}
+    return WorldConfig(source=args.source, image_size=args.size, patch_shape=args.shape, seed=args.seed,
+                       shades=args.shades, render=RenderSettings(supersample=args.supersample),
+                       up_axis=args.up_axis, front_axis=args.front_axis, **fraction)
 
 
 def task_arguments(parser: argparse.ArgumentParser) -> None:

@@ -50,8 +50,8 @@ class RunConfig:
             it, and lowering it bounds the memory of a run over a large mesh folder.
     """
 
-    world: WorldConfig = field(default_factory=lambda: WorldConfig(patch_fraction=0.4))
-    dynamics: OrbitDynamics = field(default_factory=lambda: with_geometry(OrbitDynamics(horizon=4), "classification"))
+    world: WorldConfig = field(default_factory=WorldConfig)
+    dynamics: OrbitDynamics = field(default_factory=lambda: with_geometry(OrbitDynamics(), "classification"))
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     oapa: OAPAConfig = field(default_factory=OAPAConfig)
     defender: DefenderConfig = field(default_factory=DefenderConfig)

@@ -24,7 +24,8 @@ class OrbitDynamics:
             the paper's region of their task.
         pitch_range: feasible pitch (min, max) in degrees; positive looks down from above.
         max_step: largest |d_yaw| and |d_pitch| of one action, in degrees.
-        horizon: steps per episode H; the episode is truncated after H actions.
+        horizon: steps per episode H; the episode is truncated after H actions. 4, the demo's and
+            every preset's but `full` (8); the paper's Rein-EAD takes 16 in face recognition.
         initial_spread: the initial state is the front view (0, 0) plus a uniform offset
             of at most this many degrees in yaw and pitch, clipped to the region.
     """
@@ -32,7 +33,7 @@ class OrbitDynamics:
     yaw_range: tuple[float, float] = (-35.0, 35.0)
     pitch_range: tuple[float, float] = (0.0, 30.0)
     max_step: tuple[float, float] = (10.0, 10.0)
-    horizon: int = 8
+    horizon: int = 4
     initial_spread: tuple[float, float] = (5.0, 5.0)
 
     def __post_init__(self) -> None:

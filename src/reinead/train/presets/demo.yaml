@@ -7,7 +7,6 @@ world:
   shades: 3              # 36 classes: 12 objects in 3 shades
   train_instances: 20    # 720 training scenes
   test_instances: 5      # 180 held-out scenes
-  patch_fraction: 0.2    # the paper's 20 % of the front-view box
 backbone:
   epochs: 6
 online:

@@ -4,7 +4,6 @@ world:
   shades: 3
   train_instances: 20
   test_instances: 5
-  patch_fraction: 0.2
 backbone:
   epochs: 6
 offline:

@@ -4,6 +4,7 @@ world:
   classes: [mug, car, tree, house]
   train_instances: 4
   test_instances: 3
+  patch_fraction: 0.4    # twice the paper's 20 %, so a tiny run's few attack steps break something
 dynamics:
   horizon: 2
 backbone:
