@@ -334,14 +334,17 @@ def test_attack_a_trained_defender_writes_patches_success_and_cost(tiny_run, tmp
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((out / "results.json").read_text())
     assert report["attack"] == "pgd" and report["defense"] == "rein_ead" and report["params"] == {"steps": 10}
-    scenes = report["scenes"]
-    assert len(scenes) == 4 and all(s["success"] == (s["clean_correct"] and not s["attacked_correct"]) for s in scenes)
-    clean = sum(s["clean_correct"] for s in scenes)
-    assert report["asr"] == pytest.approx(sum(s["success"] for s in scenes) / clean if clean else 0.0)
+    scenes = report["scenes"]  # each scene's shares of the 10 judge draws of the sampled policy
+    assert report["judge_draws"] == 10 and len(scenes) == 4
+    assert all(s["success"] <= min(s["clean_correct"], 1 - s["attacked_correct"]) + 1e-9 for s in scenes)
+    assert all(s["broken_on_some_draw"] == (s["success"] > 0) for s in scenes)
+    some_clean = sum(s["clean_correct"] > 0 for s in scenes)
+    assert report["asr_any_draw"] == pytest.approx(sum(s["broken_on_some_draw"] for s in scenes) / some_clean)
+    assert report["asr_any_draw"] >= report["asr"]
     assert report["cost"]["iterations"] == 10 and len(report["objective"]) == 11
     saved = torch.load(out / "patches.pt", weights_only=True)
     assert saved["patches"].shape == (4, 3, 32, 32)
-    assert (out / "patches.png").is_file() and "| pgd | rein_ead | 4 |" in result.stdout
+    assert (out / "patches.png").is_file() and "| pgd | rein_ead | 4 | 10 |" in result.stdout
     assert "pgd steps: 10/10 (100 %)" in result.stderr
 
     star = tmp_path / "star"

@@ -1,6 +1,7 @@
 """The evaluation protocol of a randomised defender: disjoint random streams, the expectation over
 the defender's own draws, restarts and selection, convergence, and the worst-draw figures."""
 
+import pytest
 import torch
 
 from conftest import ONE_CLIMB
@@ -92,6 +93,24 @@ def test_no_judge_draw_replays_a_draw_an_attack_saw(small_world, small_backbone,
     attack_rows = {tuple(row.flatten().tolist()) for actions in seen["attack"] for row in actions.unbind(1)}
     judge_rows = {tuple(row.flatten().tolist()) for actions in seen["judge"] for row in actions.unbind(1)}
     assert not attack_rows & judge_rows
+
+
+def test_a_single_attack_judges_a_randomised_defender_on_the_protocols_draws(small_world, small_backbone):
+    """`reinead attack`'s judging is the evaluation's: a stochastic defender on JUDGE_DRAWS judge
+    draws (its expected and worst-draw ASR, as the grid's cells give them), a deterministic one once."""
+    from reinead.defenses.base import Undefended
+    from reinead.eval.attack_report import attack_defense
+    from reinead.eval.cells import JUDGE_DRAWS
+
+    defender = moving_defender(small_world, small_backbone)
+    data = held_out_scenes(small_world, defender.dynamics, seed=1, limit=4)
+    moving = attack_defense(defender, data, "fgsm", {}, seed=0)
+    assert moving.clean_correct.shape == moving.attacked_correct.shape == (JUDGE_DRAWS, 4) and moving.draws == 10
+    clean, broken = moving.clean_correct, moving.clean_correct & ~moving.attacked_correct
+    assert moving.asr == pytest.approx((broken.sum(1) / clean.sum(1)).mean().item())  # each draw's ASR, averaged
+    assert moving.asr_any_draw == pytest.approx(broken.any(0).sum().item() / clean.any(0).sum().item())
+    fixed = attack_defense(Undefended(defender.body), data, "fgsm", {}, seed=0)
+    assert fixed.draws == 1 and fixed.asr_any_draw is None
 
 
 def test_a_stochastic_defender_without_a_random_source_draws_fresh_entropy(small_world, small_backbone):

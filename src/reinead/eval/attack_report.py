@@ -1,7 +1,11 @@
 """One attack against one trained defender on the held-out scenes, written as a report folder.
 
 What `reinead attack` does: the patches as a tensor file and a picture, which scenes the
-attack broke, and what the attack cost, in results.json and results.md.
+attack broke, and what the attack cost, in results.json and results.md. A stochastic defender is
+judged as the evaluation judges it (docs/protocol.md): on `JUDGE_DRAWS` draws of its own
+randomness from the judge's stream, which the attack never sees, its expected ASR (the mean over
+the draws) beside its worst-draw ASR (the share of the scenes right clean on some draw that some
+draw breaks).
 """
 
 from __future__ import annotations
@@ -14,9 +18,9 @@ from PIL import Image
 
 from reinead.attacks import AttackResult, create_attack
 from reinead.errors import ConfigError
-from reinead.eval.cells import attack_target, correct_per_step
+from reinead.eval.cells import CLEAN, JUDGE_DRAWS, attack_target, judge
 from reinead.eval.scenes import HeldOutScenes
-from reinead.eval.scoring import attack_success_rate
+from reinead.eval.scoring import DefenderResult, summary
 from reinead.io import write_atomically, write_json
 from reinead.train.surrogate import hand_surrogate
 from reinead.world.render import to_uint8
@@ -29,7 +33,10 @@ class AttackReport:
     Attributes:
         attack: registry name; params: its non-default parameters; defense: the defender's name.
         data: the scenes attacked; result: patches, objective history and cost.
-        clean_correct, attacked_correct: B booleans, the defender's final answer right or not.
+        clean_correct, attacked_correct: draws x B booleans, the defender's final answer right or
+            not on each judge draw (one draw for a defender that draws nothing).
+        figures: the ASR over the draws (`asr`, `asr_std`, `asr_any_draw` and their intervals
+            under the attack's name, as in an evaluation's results).
     """
 
     attack: str
@@ -39,19 +46,35 @@ class AttackReport:
     result: AttackResult
     clean_correct: torch.Tensor
     attacked_correct: torch.Tensor
+    figures: DefenderResult
 
     @property
     def asr(self) -> float:
-        return attack_success_rate(self.clean_correct, self.attacked_correct)
+        """The expected ASR: the mean over the judge draws of the share of clean-correct scenes broken."""
+        return self.figures.asr[self.attack]
+
+    @property
+    def asr_any_draw(self) -> float | None:
+        """The worst-draw ASR (None for a defender judged once)."""
+        return self.figures.asr_any_draw.get(self.attack)
+
+    @property
+    def draws(self) -> int:
+        return len(self.clean_correct)
 
 
-def attack_defense(defense, data: HeldOutScenes, attack: str, params: dict, seed: int) -> AttackReport:
-    """Run the attack against the defense on the scenes and judge the defense's answers."""
+def attack_defense(defense, data: HeldOutScenes, attack: str, params: dict, seed: int,
+                   draws: int = JUDGE_DRAWS) -> AttackReport:
+    """Run the attack against the defense on the scenes and judge the defense's answers, on `draws`
+    judge draws of its randomness where it draws any (once where it draws none)."""
     built = hand_surrogate(create_attack(attack, **params), defense)
     result = built.run(attack_target(defense, data, seed), int(data.mask.shape[-1]))
-    clean = correct_per_step(defense, data.clean, None, data, seed).correct[-1]
-    attacked = correct_per_step(defense, data.patched, result.patches, data, seed).correct[-1]
-    return AttackReport(attack, params, defense.name, data, result, clean, attacked)
+    draws = draws if defense.stochastic else 1
+    cells = {(defense.name, CLEAN): judge(defense, data, None, seed, draws, CLEAN),
+             (defense.name, attack): judge(defense, data, result.patches, seed, draws, attack, result)}
+    clean, attacked = (torch.tensor(cells[defense.name, column].correct) for column in (CLEAN, attack))
+    return AttackReport(attack, params, defense.name, data, result, clean, attacked,
+                        summary(cells, [defense.name], [attack])[defense.name])
 
 
 def patch_sheet(patches: torch.Tensor, mask: torch.Tensor, columns: int = 8, scale: int = 3) -> Image.Image:
@@ -66,8 +89,15 @@ def patch_sheet(patches: torch.Tensor, mask: torch.Tensor, columns: int = 8, sca
     return sheet
 
 
+def share(draws: torch.Tensor) -> float | bool:
+    """A scene's share of judge draws on which something holds; a bool when it was judged once."""
+    return bool(draws[0]) if len(draws) == 1 else float(draws.mean())
+
+
 def write_attack_report(folder: Path, report: AttackReport, names: list[str], meta: dict) -> str:
-    """patches.pt, patches.png, results.json and results.md in `folder`; returns the summary table."""
+    """patches.pt, patches.png, results.json and results.md in `folder`; returns the summary table.
+    Each scene's clean_correct, attacked_correct and success are the shares of the judge draws on
+    which it was right clean, right under attack, and broken (booleans for one draw)."""
     if folder.exists() and not folder.is_dir():
         raise ConfigError(f"--out {folder} is a file, not a folder")
     result, data = report.result, report.data
@@ -75,18 +105,23 @@ def write_attack_report(folder: Path, report: AttackReport, names: list[str], me
         {"patches": result.patches, "labels": data.labels, "initial_states": torch.from_numpy(data.initial_states),
          "mask": data.mask}, target))
     write_atomically(folder / "patches.png", lambda target: patch_sheet(result.patches, data.mask).save(target, "PNG"))
-    scenes = [{"scene": name, "label": int(label), "clean_correct": bool(clean), "attacked_correct": bool(attacked),
-               "success": bool(clean and not attacked)}
-              for name, label, clean, attacked in zip(names, data.labels, report.clean_correct,
-                                                      report.attacked_correct, strict=True)]
+    clean, broken = report.clean_correct.float(), (report.clean_correct & ~report.attacked_correct).float()
+    scenes = [{"scene": name, "label": int(label), "clean_correct": share(clean[:, i]),
+               "attacked_correct": share(report.attacked_correct[:, i].float()), "success": share(broken[:, i]),
+               "broken_on_some_draw": bool(broken[:, i].any())}
+              for i, (name, label) in enumerate(zip(names, data.labels, strict=True))]
+    figures = report.figures
     write_json(folder / "results.json", {
-        "attack": report.attack, "params": report.params, "defense": report.defense,
-        "clean_accuracy": float(report.clean_correct.float().mean()), "asr": report.asr,
-        "cost": asdict(result.cost), "objective": result.history, "scenes": scenes, **meta})
-    table = ("| attack | defender | scenes | Acc (%) | ASR (%) | iterations | queries | seconds | peak MiB |\n"
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n"
-             f"| {report.attack} | {report.defense} | {len(scenes)} | {100 * report.clean_correct.float().mean():.1f} "
-             f"| {100 * report.asr:.1f} | {result.cost.iterations} | {result.cost.queries} | {result.cost.seconds:.1f} "
-             f"| {result.cost.peak_memory_mb:.0f} |\n")
+        "attack": report.attack, "params": report.params, "defense": report.defense, "judge_draws": report.draws,
+        "clean_accuracy": figures.clean_accuracy, "asr": report.asr, "asr_std": figures.asr_std[report.attack],
+        "asr_any_draw": report.asr_any_draw, "intervals": figures.intervals, "cost": asdict(result.cost),
+        "objective": result.history, "scenes": scenes, **meta})
+    worst = "" if report.asr_any_draw is None else f"{100 * report.asr_any_draw:.1f}"
+    table = ("| attack | defender | scenes | judge draws | Acc (%) | ASR (%) | ASR, worst draw (%) | iterations | "
+             "queries | seconds | peak MiB |\n"
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n"
+             f"| {report.attack} | {report.defense} | {len(scenes)} | {report.draws} | "
+             f"{100 * figures.clean_accuracy:.1f} | {100 * report.asr:.1f} | {worst} | {result.cost.iterations} | "
+             f"{result.cost.queries} | {result.cost.seconds:.1f} | {result.cost.peak_memory_mb:.0f} |\n")
     write_atomically(folder / "results.md", lambda target: target.write_text(table))
     return table

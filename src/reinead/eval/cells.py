@@ -17,6 +17,8 @@ from reinead.defenses.base import Defense
 from reinead.eval.scenes import HeldOutScenes
 
 CLEAN = "clean"
+JUDGE_DRAWS = 10
+"""Judge draws of a stochastic defender's randomness, by default: the protocol's least (docs/protocol.md)."""
 
 
 class Judgement(NamedTuple):

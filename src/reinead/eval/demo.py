@@ -17,6 +17,7 @@ from pathlib import Path
 from reinead.config import apply_overrides, load_preset
 from reinead.defenses.base import Defense
 from reinead.defenses.registry import DEMO_DEFENSES, build_defenses
+from reinead.eval.cells import JUDGE_DRAWS
 from reinead.eval.evaluate_config import EvaluateConfig, evaluate_config, for_task, with_user_settings
 from reinead.eval.tasks import task_evaluation
 from reinead.train.run_config import RunConfig
@@ -41,8 +42,8 @@ def demo_defaults(run: str) -> EvaluateConfig:
     """How the demo judges the run preset `run` where its file is silent: the run's own defenders,
     each drawn per step, `DEMO_ATTACKS` on every held-out scene, ten judge draws, no sweeps."""
     return replace(EvaluateConfig(), run=run_preset(run), defenders=DEMO_DEFENSES, per_step_defenders=DEMO_DEFENSES,
-                   attacks={name: dict(params) for name, params in DEMO_ATTACKS.items()}, test_limit=None, seeds=10,
-                   patch_fractions=(), patch_shapes=(), iterations=())
+                   attacks={name: dict(params) for name, params in DEMO_ATTACKS.items()}, test_limit=None,
+                   seeds=JUDGE_DRAWS, patch_fractions=(), patch_shapes=(), iterations=())
 
 
 @functools.cache

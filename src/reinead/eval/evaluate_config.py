@@ -14,6 +14,7 @@ from reinead.attacks.presets import QUICK
 from reinead.config import apply_overrides, from_dict, load_preset, load_yaml
 from reinead.defenses.registry import DEFENSES, check_defenses
 from reinead.errors import ConfigError, check_at_least
+from reinead.eval.cells import JUDGE_DRAWS
 from reinead.eval.tasks import task_evaluation
 from reinead.train.run_config import BaselinesConfig, RunConfig
 from reinead.train.run_config import for_task as for_run_task
@@ -58,7 +59,7 @@ class EvaluateConfig:
     defenders: tuple[str, ...] = tuple(DEFENSES)
     attacks: dict = field(default_factory=lambda: {name: dict(params) for name, params in QUICK.items()})
     test_limit: int | None = 36
-    seeds: int = 10
+    seeds: int = JUDGE_DRAWS
     kind: str = "benchmark"
     figure_attack: str = "eot"
     patch_fractions: tuple[float, ...] = (0.1, 0.2, 0.3)

@@ -99,16 +99,19 @@ class PairedComparison:
 
 
 def _side(report: dict) -> Side:
+    """A report's figures from its scenes' shares of judge draws right clean and broken (booleans
+    for a defender judged once)."""
     scenes = report["scenes"]
-    clean = sum(bool(s["clean_correct"]) for s in scenes)
-    broken = sum(bool(s["success"]) for s in scenes)
+    clean = sum(float(s["clean_correct"]) for s in scenes)
+    broken = sum(float(s["success"]) for s in scenes)
     name = f"{report.get('attack', '?')} against {report.get('defense', '?')}"
     return Side(name, broken / clean if clean else 0.0, wilson_interval(broken, clean), broken, clean)
 
 
 def compare_reports(a: dict, b: dict) -> PairedComparison:
-    """Compare two attack reports (`load_attack_report`) that judged the same scenes."""
-    broken = [{s["scene"]: bool(s["success"]) for s in report["scenes"]} for report in (a, b)]
+    """Compare two attack reports (`load_attack_report`) that judged the same scenes, each scene by
+    its share of judge draws broken under each."""
+    broken = [{s["scene"]: float(s["success"]) for s in report["scenes"]} for report in (a, b)]
     if broken[0].keys() != broken[1].keys():
         missing = sorted(broken[0].keys() ^ broken[1].keys())
         raise ConfigError(f"the reports judged different scenes ({len(missing)} in one only, e.g. {missing[0]}): "
