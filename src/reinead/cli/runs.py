@@ -121,7 +121,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     evaluate = commands.add_parser("evaluate", help="every defender against every attack: the paper's tables "
                                    "and figures")
     evaluate.add_argument("--preset", default="quick",
-                          help="quick (25 minutes on 2 cores from nothing), standard, full, ablation (tables 2 and 4) "
+                          help="quick (40 minutes on 2 cores from nothing), standard, full, ablation (tables 2 and 4) "
                           "or tiny (the files of reinead/eval/presets)")
     evaluate.add_argument("--config", help="YAML file of EvaluateConfig sections on top of the preset")
     evaluate.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
