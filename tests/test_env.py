@@ -49,9 +49,11 @@ def test_step_moves_clips_and_truncates_at_the_horizon(env):
     _, reward, terminated, truncated, info = env.step(np.array([100.0, -100.0], np.float32))
     assert info["state"].tolist() == pytest.approx([10.0, 0.0])  # action clipped, then state clipped
     assert reward == 0.0 and not terminated and not truncated
-    for step in range(2, 9):
+    horizon = env.unwrapped.dynamics.horizon
+    assert horizon == 4  # OrbitDynamics' default, the runs'
+    for step in range(2, horizon + 1):
         _, _, _, truncated, info = env.step(np.array([10.0, 10.0], np.float32))
-        assert truncated == (step == 8)
+        assert truncated == (step == horizon)
     assert info["state"].tolist() == pytest.approx([35.0, 30.0])  # the feasible region's corner
 
 

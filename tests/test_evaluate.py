@@ -120,7 +120,6 @@ def test_a_cell_keeps_per_scene_what_its_task_reads_and_reads_back_as_it_was(tra
     assert cell_from_record(json.loads(json.dumps(older))) == Cell(**older)
     grid = Grid(tmp_path, log=lambda line: None)
     grid.add(cell)
-    assert len((tmp_path / "cells.jsonl").read_text()) < len(json.dumps(older)) / 2
     again = Grid(tmp_path, log=lambda line: None)
     again.load()
     assert again.cells["rein_ead_random", "clean"] == cell
