@@ -101,10 +101,34 @@ def test_compare_defenders_of_an_evaluation_by_their_share_of_seeds_broken(tmp_p
     assert "under A only 0, under B only 3" in lines[-2] and json.loads(lines[-1])["p_value"] == pytest.approx(0.25)
     for args, message in [(["--defenders", "learned", "nobody"], "no defender 'nobody': it judged learned, uniform"),
                           (["--defenders", "learned", "uniform", "--column", "eot"], "has no column 'eot'"),
-                          ([str(tmp_path), "--defenders", "learned", "uniform"], "one evaluation report, not two"),
-                          ([], "two attack reports, or one evaluation report with --defenders"),
+                          ([], "two attack reports, or evaluation reports with --defenders"),
                           ([str(tmp_path), "--column", "usp"], "it needs --defenders A B")]:
         assert main(["compare", str(tmp_path), *args]) == 2
         assert message in capsys.readouterr().err
     assert main(["compare", str(tmp_path / "grid"), "--defenders", "learned", "uniform"]) == 2
     assert "holds no evaluation report" in capsys.readouterr().err
+
+
+def test_compare_pools_training_runs_scene_by_scene_and_reports_each_run(tmp_path, capsys):
+    """Two training runs of the same four held-out scenes: each scene of each run is a unit of the
+    sign test, the ASRs are pooled counts, and each run's own figures are printed beside."""
+    T, F = True, False
+    first, second = tmp_path / "seed0", tmp_path / "seed1"
+    _evaluation(first, {("learned", "clean"): [[T, T, T, T]], ("learned", "usp"): [[F, T, T, T]],
+                        ("uniform", "clean"): [[T, T, T, T]], ("uniform", "usp"): [[F, F, F, T]]})
+    _evaluation(second, {("learned", "clean"): [[T, T, T, F]], ("learned", "usp"): [[F, F, T, F]],
+                         ("uniform", "clean"): [[T, T, T, T]], ("uniform", "usp"): [[T, F, T, T]]})
+    pooled = compare_defenders([first, second], "learned", "uniform", "usp")
+    # Run 0: learned breaks scene 0, uniform 0, 1, 2. Run 1: learned 0, 1; uniform 1.
+    assert pooled.scenes == 8 and (pooled.broken_both, pooled.broken_a_only, pooled.broken_b_only) == (2, 1, 2)
+    assert pooled.p_value == pytest.approx(sign_test(1, 2))
+    assert pooled.a.asr == pytest.approx(3 / 7) and pooled.b.asr == pytest.approx(4 / 8)
+    assert [(run.asr_a, run.asr_b) for run in pooled.runs] == [(0.25, 0.75), (pytest.approx(2 / 3), 0.25)]
+    assert main(["compare", str(first), str(second), "--defenders", "learned", "uniform", "--column", "usp"]) == 0
+    out = capsys.readouterr().out
+    assert "8 scenes pooled over 2 training runs" in out and "B minus A by run: +50.0, -41.7 points" in out
+    short = tmp_path / "short"
+    _evaluation(short, {("learned", "clean"): [[T, T]], ("learned", "usp"): [[F, T]],
+                        ("uniform", "clean"): [[T, T]], ("uniform", "usp"): [[F, F]]})
+    assert main(["compare", str(first), str(short), "--defenders", "learned", "uniform"]) == 2
+    assert "judged different numbers of scenes (2, 4)" in capsys.readouterr().err

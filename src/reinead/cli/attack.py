@@ -52,15 +52,14 @@ def command_compare(args: argparse.Namespace) -> None:
     from reinead.eval.scoring import ADAPTIVE_WORST
 
     if args.defenders is not None:
-        if args.b is not None:
-            raise ConfigError("compare --defenders takes one evaluation report, not two")
-        comparison = compare_defenders(Path(args.a), *args.defenders, args.column or ADAPTIVE_WORST)
+        comparison = compare_defenders([Path(report) for report in args.reports], *args.defenders,
+                                       args.column or ADAPTIVE_WORST)
     elif args.column is not None:
         raise ConfigError("compare --column picks a column of an evaluation report: it needs --defenders A B")
-    elif args.b is None:
-        raise ConfigError("compare takes two attack reports, or one evaluation report with --defenders A B")
+    elif len(args.reports) != 2:
+        raise ConfigError("compare takes two attack reports, or evaluation reports with --defenders A B")
     else:
-        comparison = compare_reports(load_attack_report(Path(args.a)), load_attack_report(Path(args.b)))
+        comparison = compare_reports(*(load_attack_report(Path(report)) for report in args.reports))
     print("\n".join(comparison.report()))
     if args.json:
         print(json.dumps(asdict(comparison)))
@@ -89,10 +88,11 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
 
     compare = commands.add_parser("compare", help="two attack reports on the same scenes, scene by scene, "
                                   "with the paired sign test")
-    compare.add_argument("a", help="a reinead attack report (its folder or results.json); with --defenders, "
-                         "the folder of a reinead evaluate or demo report")
-    compare.add_argument("b", nargs="?", help="another attack report on the same scenes")
-    compare.add_argument("--defenders", nargs=2, metavar=("A", "B"), help="two defenders of one evaluation report")
+    compare.add_argument("reports", nargs="+", metavar="REPORT",
+                         help="two reinead attack reports on the same scenes (folders or results.json); with "
+                         "--defenders, the folders of reinead evaluate or demo reports: one, or several training "
+                         "runs on the same held-out scenes, pooled")
+    compare.add_argument("--defenders", nargs=2, metavar=("A", "B"), help="two defenders of the evaluation reports")
     compare.add_argument("--column",
                          help="with --defenders: an attack of the report, adaptive_worst (default) or worst_case")
     compare.add_argument("--json", action="store_true", help="end with one JSON object on the last line")

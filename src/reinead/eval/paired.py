@@ -9,13 +9,19 @@ exact two-sided sign test (McNemar's exact test). It is how the README's claims 
 policy beats uniform actions "beyond chance" are checked. A stochastic defender of an evaluation is
 judged on several seeds; a scene then counts for the side that is broken on fewer of them (a sign
 test on the paired per-scene shares), which for one seed each is the test above.
+
+One training run is one draw of what training makes. Given the reports of several training runs
+(the same held-out scenes, other training seeds), the comparison pools them: each scene of each run
+is a unit of the sign test, the ASRs are pooled counts, and each run's own ASRs and the spread of
+B's lead across runs are reported beside, so a lead that one run alone carries shows.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
@@ -72,6 +78,15 @@ class Side:
 
 
 @dataclass(frozen=True)
+class RunFigures:
+    """One training run's ASRs of A and B in a pooled comparison (its report folder)."""
+
+    report: str
+    asr_a: float
+    asr_b: float
+
+
+@dataclass(frozen=True)
 class PairedComparison:
     """Two reports on the same scenes: each one's ASR, the scenes broken under both and under each
     alone (broken: clean-correct and turned wrong; with seeds, equally often and more often), and
@@ -84,6 +99,8 @@ class PairedComparison:
     broken_a_only: int
     broken_b_only: int
     p_value: float
+    runs: tuple[RunFigures, ...] = ()
+    """Each training run's figures where several were pooled (empty for one report)."""
 
     def report(self) -> list[str]:
         """What `reinead compare` prints."""
@@ -92,10 +109,18 @@ class PairedComparison:
             return (f"  {label}: {s.name}: ASR {100 * s.asr:.1f} % [{low:.1f}, {high:.1f}] "
                     f"({s.broken:.4g} of {s.clean_correct:.4g} clean-correct)")
 
-        return [f"paired comparison on {self.scenes} scenes", side("A", self.a), side("B", self.b),
-                f"  B minus A: {100 * (self.b.asr - self.a.asr):+.1f} points",
-                f"  broken under both {self.broken_both}, under A only {self.broken_a_only}, "
-                f"under B only {self.broken_b_only}: sign test p = {self.p_value:.3g} (two-sided)"]
+        units = f"{self.scenes} scenes" if not self.runs else \
+            f"{self.scenes} scenes pooled over {len(self.runs)} training runs (each scene of each run a unit)"
+        lines = [f"paired comparison on {units}", side("A", self.a), side("B", self.b),
+                 f"  B minus A: {100 * (self.b.asr - self.a.asr):+.1f} points",
+                 f"  broken under both {self.broken_both}, under A only {self.broken_a_only}, "
+                 f"under B only {self.broken_b_only}: sign test p = {self.p_value:.3g} (two-sided)"]
+        if self.runs:
+            leads = torch.tensor([100 * (run.asr_b - run.asr_a) for run in self.runs])
+            lines += [f"  run {run.report}: A {100 * run.asr_a:.1f} %, B {100 * run.asr_b:.1f} %" for run in self.runs]
+            lines.append(f"  B minus A by run: {', '.join(f'{lead:+.1f}' for lead in leads.tolist())} points "
+                         f"(mean {leads.mean():+.1f}, std {leads.std():.1f} across runs)")
+        return lines
 
 
 def _side(report: dict) -> Side:
@@ -143,9 +168,33 @@ def load_evaluation(folder: Path) -> tuple[Grid, list[str]]:
     return grid, list(run.get("attacks", {}))
 
 
-def compare_defenders(folder: Path, a: str, b: str, column: str = ADAPTIVE_WORST) -> PairedComparison:
+def compare_defenders(folders: Path | Sequence[Path], a: str, b: str, column: str = ADAPTIVE_WORST
+                      ) -> PairedComparison:
     """Two defenders of one evaluation report (`load_evaluation`) under one of its columns: an
-    attack it ran, `adaptive_worst` (any adaptive attack) or `worst_case` (any attack)."""
+    attack it ran, `adaptive_worst` (any adaptive attack) or `worst_case` (any attack); of several
+    reports (training runs on the same held-out scenes), pooled over them."""
+    folders = [folders] if isinstance(folders, Path) else list(folders)
+    if len(folders) == 1:
+        return _paired(*_run_shares(folders[0], a, b, column))
+    shares = [_run_shares(folder, a, b, column) for folder in folders]
+    sizes = {len(broken_a) for _, _, broken_a, _ in shares}
+    if len(sizes) > 1:
+        raise ConfigError(f"the reports judged different numbers of scenes ({', '.join(map(str, sorted(sizes)))}): "
+                          "pooling training runs needs the same held-out scenes")
+
+    def pooled(index: int) -> Side:
+        broken, clean = sum(run[index].broken for run in shares), sum(run[index].clean_correct for run in shares)
+        return Side(f"{shares[0][index].name} (pooled)", broken / clean if clean else 0.0,
+                    wilson_interval(broken, clean), broken, clean)
+
+    comparison = _paired(pooled(0), pooled(1), torch.cat([run[2] for run in shares]),
+                         torch.cat([run[3] for run in shares]))
+    runs = tuple(RunFigures(str(folder), run[0].asr, run[1].asr) for folder, run in zip(folders, shares, strict=True))
+    return replace(comparison, runs=runs)
+
+
+def _run_shares(folder: Path, a: str, b: str, column: str) -> tuple[Side, Side, torch.Tensor, torch.Tensor]:
+    """One report's sides and each scene's share of seeds broken under A and under B."""
     grid, attacks = load_evaluation(folder)
     adaptive = [attack for attack in attacks if ATTACKS[attack].threat == "adaptive"]
     covered = {ADAPTIVE_WORST: adaptive, WORST_CASE: attacks}.get(column, [column] if column in attacks else [])
@@ -169,4 +218,4 @@ def compare_defenders(folder: Path, a: str, b: str, column: str = ADAPTIVE_WORST
         return Side(f"{column} against {name}", figures[name].asr[metric], figures[name].intervals[metric],
                     float(broken[name].sum(1).double().mean()), float(clean))
 
-    return _paired(side(a), side(b), broken[a].float().mean(0), broken[b].float().mean(0))
+    return side(a), side(b), broken[a].float().mean(0), broken[b].float().mean(0)
