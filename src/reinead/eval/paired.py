@@ -11,7 +11,8 @@ judged on several seeds; a scene then counts for the side that is broken on fewe
 test on the paired per-scene shares), which for one seed each is the test above.
 
 One training run is one draw of what training makes. Given the reports of several training runs
-(the same held-out scenes, other training seeds), the comparison pools them: each scene of each run
+(other training seeds, each judging both defenders on its held-out scenes, whose first views its
+seed draws), the comparison pools them: A and B are paired within each run, each scene of each run
 is a unit of the sign test, the ASRs are pooled counts, and each run's own ASRs and the spread of
 B's lead across runs are reported beside, so a lead that one run alone carries shows.
 """
@@ -172,7 +173,7 @@ def compare_defenders(folders: Path | Sequence[Path], a: str, b: str, column: st
                       ) -> PairedComparison:
     """Two defenders of one evaluation report (`load_evaluation`) under one of its columns: an
     attack it ran, `adaptive_worst` (any adaptive attack) or `worst_case` (any attack); of several
-    reports (training runs on the same held-out scenes), pooled over them."""
+    reports (training runs, each on as many held-out scenes), pooled over them."""
     folders = [folders] if isinstance(folders, Path) else list(folders)
     if len(folders) == 1:
         return _paired(*_run_shares(folders[0], a, b, column))
@@ -180,7 +181,7 @@ def compare_defenders(folders: Path | Sequence[Path], a: str, b: str, column: st
     sizes = {len(broken_a) for _, _, broken_a, _ in shares}
     if len(sizes) > 1:
         raise ConfigError(f"the reports judged different numbers of scenes ({', '.join(map(str, sorted(sizes)))}): "
-                          "pooling training runs needs the same held-out scenes")
+                          "pooling training runs needs as many held-out scenes in each")
 
     def pooled(index: int) -> Side:
         broken, clean = sum(run[index].broken for run in shares), sum(run[index].clean_correct for run in shares)
