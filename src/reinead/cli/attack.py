@@ -1,5 +1,5 @@
-"""`reinead attack | compare`: one registered attack on a trained run's defender, and two reports
-compared scene by scene with the paired sign test."""
+"""`reinead attack | compare | pool`: one registered attack on a trained run's defender, two reports
+compared scene by scene with the paired sign test, and several training runs' tables side by side."""
 
 from __future__ import annotations
 
@@ -65,8 +65,20 @@ def command_compare(args: argparse.Namespace) -> None:
         print(json.dumps(asdict(comparison)))
 
 
+def command_pool(args: argparse.Namespace) -> None:
+    from reinead.eval.across_runs import across_runs
+    from reinead.io import write_atomically
+
+    table = across_runs([Path(report) for report in args.reports])
+    if args.out:
+        out = Path(args.out)
+        check_output_folder(out.parent)
+        write_atomically(out, lambda target: target.write_text(table))
+    print(table, end="")
+
+
 def add_commands(commands: argparse._SubParsersAction) -> None:
-    """The parsers of `attack` and `compare`."""
+    """The parsers of `attack`, `compare` and `pool`."""
     attack = commands.add_parser("attack", help="attack a trained defender with one registered attack")
     attack.add_argument("--list", action="store_true", help="print the registered attacks, one a line")
     attack.add_argument("--attack", help="registry name (see --list)")
@@ -97,3 +109,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                          help="with --defenders: an attack of the report, adaptive_worst (default) or worst_case")
     compare.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
     compare.set_defaults(run=command_compare)
+
+    pool = commands.add_parser("pool", help="the tables of several training runs: each figure's mean, std and "
+                               "range across runs")
+    pool.add_argument("reports", nargs="+", metavar="REPORT", help="report folders of reinead evaluate or demo")
+    pool.add_argument("--out", help="also write the table to this Markdown file")
+    pool.set_defaults(run=command_pool)
