@@ -39,9 +39,8 @@ def test_the_readme_quotes_the_committed_demo_report():
         "(undefended {}, broken by USP on every scene)": expected["undefended"]["Acc (%)"],
         "model {} % (worst draw": expected["rein_ead_random"][usp],
         "(worst draw {})": worst_draw["rein_ead_random"][usp],
-        "Rein-EAD's mean actions {} and": expected["rein_ead_mean"][usp],
         "the hand-made sweeps {} and": expected["rein_ead_sweep"][usp],
-        "and {}, not told apart": expected["rein_ead_sided_sweep"][usp],
+        "and {}. Over two training seeds": expected["rein_ead_sided_sweep"][usp],
     }
     text = summary()
     for words, cell in quoted.items():
