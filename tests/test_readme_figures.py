@@ -40,7 +40,7 @@ def test_the_readme_quotes_the_committed_demo_report():
         "model {} % (worst draw": expected["rein_ead_random"][usp],
         "(worst draw {})": worst_draw["rein_ead_random"][usp],
         "the hand-made sweeps {} and": expected["rein_ead_sweep"][usp],
-        "and {}. Over two training seeds": expected["rein_ead_sided_sweep"][usp],
+        "and {}. Over three training seeds": expected["rein_ead_sided_sweep"][usp],
     }
     text = summary()
     for words, cell in quoted.items():
