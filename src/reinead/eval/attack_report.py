@@ -69,7 +69,6 @@ def attack_defense(defense, data: HeldOutScenes, attack: str, params: dict, seed
     judge draws of its randomness where it draws any (once where it draws none)."""
     built = hand_surrogate(create_attack(attack, **params), defense)
     result = built.run(attack_target(defense, data, seed), int(data.mask.shape[-1]))
-    draws = draws if defense.stochastic else 1
     cells = {(defense.name, CLEAN): judge(defense, data, None, seed, draws, CLEAN),
              (defense.name, attack): judge(defense, data, result.patches, seed, draws, attack, result)}
     clean, attacked = (torch.tensor(cells[defense.name, column].correct) for column in (CLEAN, attack))

@@ -98,10 +98,11 @@ class Cell:
 def judge(defense: Defense, data: HeldOutScenes, patches: torch.Tensor | None, seed: int, draws: int,
           attack: str, result: AttackResult | None = None, same_as: str = "") -> Cell:
     """The defender's answers on the scenes (patched when `patches` is given) on `draws` judge draws
-    of the run's `seed` (one is enough for a defender that draws nothing); `same_as` names the
+    of the run's `seed`, once for a defender that draws nothing (`Defense.stochastic`); `same_as` names the
     attack whose patches they are, when it is not `attack` itself."""
     scenes = data.clean if patches is None else data.patched
-    runs = [correct_per_step(defense, scenes, patches, data, seed, draw) for draw in range(draws)]
+    runs = [correct_per_step(defense, scenes, patches, data, seed, draw)
+            for draw in range(draws if defense.stochastic else 1)]
     return Cell(defense.name, attack, [r.correct[-1].tolist() for r in runs],
                 [r.correct.float().mean(1).tolist() for r in runs],
                 [] if result is None else result.history, {} if result is None else asdict(result.cost),

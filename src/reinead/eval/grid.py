@@ -186,8 +186,8 @@ class Grid:
                                   size)
         cells = []
         for defense, judged in unit:
-            cells.append(judge(defense, data, None if result is None else result.patches, seed,
-                               seeds if defense.stochastic else 1, judged, result, name))
+            cells.append(judge(defense, data, None if result is None else result.patches, seed, seeds, judged,
+                               result, name))
             self.add(cells[-1])
         return cells
 
