@@ -146,10 +146,10 @@ def test_an_expectation_over_more_views_than_memory_holds_keeps_one_draws_graph_
 
 def test_policy_attack_stills_the_trained_policy(world, trained_run):
     """The policy attack's patches make the trained policy's mean actions smaller than its random
-    start does (`rein_ead_mean`: Rein-EAD's sampled actions keep their std whatever the patch), and
+    start does (`rein_ead`, its mean actions: sampled ones keep their std whatever the patch), and
     the bisection for c runs search_steps rounds of `steps` iterations."""
     attack = create_attack("policy", steps=6, search_steps=2, samples=1, **ONE_CLIMB)
-    target = make_target(world, trained_run[1]["rein_ead_mean"])
+    target = make_target(world, trained_run[1]["rein_ead"])
     result = attack.run(target)
     assert result.cost.iterations == 12
     start = torch.rand(result.patches.shape, generator=torch.Generator().manual_seed(0))  # run()'s start

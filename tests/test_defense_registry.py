@@ -30,8 +30,10 @@ from reinead.world.dynamics import OrbitDynamics
 def parts(trained_run):
     trained, _ = trained_run
     body = Embodiment(trained.world, trained.backbone, trained.task, OrbitDynamics(horizon=3))
+    sided = copy.deepcopy(trained.defender)
+    sided.config = replace(sided.config, sided=True)
     return DefenseParts(body, trained.defender, freeze_segmenter(PatchSegmenter(8)),
-                        freeze_segmenter(PatchSegmenter(8)), trained.backbone, copy.deepcopy(trained.defender))
+                        freeze_segmenter(PatchSegmenter(8)), trained.backbone, copy.deepcopy(trained.defender), sided)
 
 
 def test_only_a_defender_that_moves_at_random_is_stochastic(parts):
@@ -49,15 +51,19 @@ def test_only_a_defender_that_moves_at_random_is_stochastic(parts):
 def test_every_registered_defender_builds_under_its_name(parts):
     built = build_defenses(tuple(DEFENSES), parts)
     assert list(built) == list(DEFENSES) and all(defense.name == name for name, defense in built.items())
-    assert list(DEFENSES)[:2] == ["undefended", "random_movement"] and list(DEFENSES)[-1] == "rein_ead"
+    assert list(DEFENSES)[:2] == ["undefended", "random_movement"]
+    assert list(DEFENSES)[-3:] == ["rein_ead", "rein_ead_sided_random", "rein_ead_sided"]
     horizons = {name: getattr(built[name], "horizon", None) for name in DEMO_DEFENSES}
     assert horizons == {"undefended": 0, "random_movement": 3, "rein_ead_single_view": 0, "rein_ead_random": 3,
-                        "rein_ead_sweep": 3, "rein_ead_sided_sweep": 3, "rein_ead_mean": 3, "rein_ead": 3}
-    assert [built[name].policy for name in ("rein_ead_random", "rein_ead_sweep", "rein_ead_mean", "rein_ead")] == \
-        ["uniform", "sweep", "mean", "sample"]
+                        "rein_ead_sweep": 3, "rein_ead_sided_sweep": 3, "rein_ead": 3}
+    assert [built[name].policy for name in ("rein_ead_random", "rein_ead_sweep", "rein_ead", "rein_ead_sided_random",
+                                            "rein_ead_sided")] == ["uniform", "sweep", "mean", "uniform", "sample"]
     assert [name for name, defense in built.items() if defense.stochastic] == \
-        ["random_movement", "rein_ead_random", "rein_ead_sided_sweep", "rein_ead"]
+        ["random_movement", "rein_ead_random", "rein_ead_sided_sweep", "rein_ead_sided_random", "rein_ead_sided"]
     assert built["rein_ead_sided_sweep"].policy == "sided_sweep"
+    assert built["rein_ead_sided"].defender is parts.sided_defender is built["rein_ead_sided_random"].defender
+    assert DEFENSES["rein_ead_sided"].stages == ("oapa", "offline", "sided")
+    assert not DEFENSES["rein_ead"].departs and "adversarial training" in DEFENSES["rein_ead_sided"].departs
     assert built["ead"].policy == "mean"
     assert built["sac"].segmenter is parts.segmenter and built["pz_dagger"].segmenter is parts.segmenter_dagger
     assert DEFENSES["sac_dagger"].stages == ("segmenter_dagger",) and DEFENSES["jpeg"].stages == ()
@@ -72,10 +78,12 @@ def test_a_defender_without_its_trained_model_or_name_is_refused(parts):
         build_defenses(("doa",), replace(parts, doa_backbone=None))
     with pytest.raises(ConfigError, match="defender ead needs the trained ead_defender"):
         build_defenses(("ead",), replace(parts, ead_defender=None))
+    with pytest.raises(ConfigError, match="defender rein_ead_sided needs the trained sided_defender"):
+        build_defenses(("rein_ead_sided",), replace(parts, sided_defender=None))
     with pytest.raises(ConfigError, match="unknown defenders jpg"):
         build_defenses(("jpg",), parts)
-    assert list(build_defenses(DEMO_DEFENSES, replace(parts, segmenter=None, doa_backbone=None))) == \
-        list(DEMO_DEFENSES)  # the demo's defenders need no baseline
+    assert list(build_defenses(DEMO_DEFENSES, replace(parts, segmenter=None, doa_backbone=None, ead_defender=None,
+                                                      sided_defender=None))) == list(DEMO_DEFENSES)  # the run's own
 
 
 @pytest.mark.parametrize("policy_input", ["belief", "state"])
@@ -86,9 +94,10 @@ def test_only_a_learned_policy_reading_the_belief_can_be_steered_by_a_patch(part
         return defender
 
     built = build_defenses(tuple(DEFENSES), replace(parts, defender=reading(parts.defender),
-                                                    ead_defender=reading(parts.ead_defender)))
+                                                    ead_defender=reading(parts.ead_defender),
+                                                    sided_defender=reading(parts.sided_defender)))
     steered = [name for name, defense in built.items() if defense.steered_by_views]
-    assert steered == (["ead", "rein_ead_mean", "rein_ead"] if policy_input == "belief" else [])
+    assert steered == (["ead", "rein_ead", "rein_ead_sided"] if policy_input == "belief" else [])
 
 
 def test_parameters_default_to_the_papers_settings_and_are_checked_when_built(parts):

@@ -66,7 +66,7 @@ def test_the_guides_attack_and_defender_run_through_the_evaluation(guide_modules
     parts = DefenseParts(defenses["undefended"].body, trained.defender, freeze_segmenter(PatchSegmenter(8)))
     toys = importlib.import_module("toy_evaluation")
     assert ATTACKS["view_mean"].threat == "white_box"
-    assert list(DEFENSES)[-3:] == ["rein_ead", "blur", "blur_segmented"]  # after the paper's, in order
+    assert list(DEFENSES)[-3:] == ["rein_ead_sided", "blur", "blur_segmented"]  # after the paper's, in order
     assert DEFENSES["blur"].stages == () and DEFENSES["blur_segmented"].stages == ("segmenter",)
     results = toys.toy_evaluation(parts, scenes=6)
     assert list(results) == ["undefended", "blur", "blur_segmented"]

@@ -69,8 +69,7 @@ def test_demo_on_the_tiny_preset_writes_the_promised_report(tmp_path, seed_stage
     assert moves["rein_ead_single_view"]["mean_abs_action"]["clean"] == []
     assert moves["rein_ead_sweep"]["mean_abs_action"]["eot"] == [[45.0, 0.0], [45.0, 0.0]]
     # USP drives the camera itself: one attack for the perception model under its three policies
-    assert "usp against rein_ead_random = rein_ead_sweep = rein_ead_sided_sweep = rein_ead_mean = rein_ead:" in \
-        result.stdout
+    assert "usp against rein_ead_random = rein_ead_sweep = rein_ead_sided_sweep = rein_ead:" in result.stdout
     assert moves["rein_ead_sweep"]["attack_cost"]["usp"] == moves["rein_ead"]["attack_cost"]["usp"]
     assert "visited_states" not in moves["rein_ead"]  # per scene: the cells keep them
     grid = Grid(out / "cells" / "grid", log=lambda line: None)
@@ -234,20 +233,22 @@ def test_the_run_sections_may_stand_beside_the_evaluation_fields_or_under_run(tm
         load_demo_config("tiny", None, ["onlne.lr=0.1"])
 
 
-def test_each_task_runs_in_the_paper_region_and_the_demo_also_in_the_visible_one():
+def test_each_task_runs_in_the_paper_region_with_the_papers_rein_ead_and_the_demo_beside_the_sided_variant():
     demo = load_demo_config("demo", None, [])
     assert demo.run.world.shades == 3 and demo.run.world.patch_fraction == 0.2
-    assert demo.further_geometries == ("visible",)
+    assert demo.further_geometries == () and demo.test_limit == 72
     assert (demo.run.dynamics.yaw_range, demo.run.dynamics.pitch_range) == ((-90, 90), (0, 90))
-    policy = (demo.run.defender.sided, demo.run.defender.policy_input)
-    assert policy == (True, "state") and (preset("paper").defender.sided, preset("paper").defender.policy_input) == \
-        (False, "belief")
+    for run in (demo.run, preset("paper")):  # the paper's pi(b_t) on the OAPA bank alone
+        assert (run.defender.sided, run.defender.policy_input, run.online.refresh_every) == (False, "belief", 0)
+    assert demo.defenders == (*DEMO_DEFENSES, "rein_ead_sided_random", "rein_ead_sided")
+    assert (demo.baselines.sided.policy_input, demo.baselines.sided.refresh_every) == ("state", 20)
     regions = {"verification": ((-20, 20), (-14, 14)), "detection": ((-60, 60), (0, 30))}
     for task, region in regions.items():
         config = load_demo_config("demo", None, [], task)
         assert config.further_geometries == () and config.run.online.r_patch == 0.4
         assert (config.run.dynamics.yaw_range, config.run.dynamics.pitch_range) == region
         assert (config.run.defender.sided, config.run.defender.policy_input) == (False, "belief")
+        assert config.defenders == DEMO_DEFENSES  # the sided variant was measured on classification alone
     for name in GEOMETRIES:  # every edge two actions from the front view (visible: the demo's four)
         dynamics = with_geometry(OrbitDynamics(), name)
         actions = 4 if name == "visible" else 2
@@ -329,12 +330,12 @@ def test_attack_lists_the_registry(capsys):
 def test_attack_a_trained_defender_writes_patches_success_and_cost(tiny_run, tmp_path, monkeypatch):
     monkeypatch.setenv("REINEAD_PROGRESS_SECONDS", "1e-9")  # a progress line after every step
     out = tmp_path / "pgd"
-    result = reinead("attack", "--attack", "pgd", "--run", str(tiny_run), "--preset", "quick", "--limit", "4",
-                     "--out", str(out))
+    result = reinead("attack", "--attack", "pgd", "--run", str(tiny_run), "--defense", "rein_ead_random",
+                     "--preset", "quick", "--limit", "4", "--out", str(out))
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((out / "results.json").read_text())
-    assert report["attack"] == "pgd" and report["defense"] == "rein_ead" and report["params"] == {"steps": 10}
-    scenes = report["scenes"]  # each scene's shares of the 10 judge draws of the sampled policy
+    assert report["attack"] == "pgd" and report["defense"] == "rein_ead_random" and report["params"] == {"steps": 10}
+    scenes = report["scenes"]  # each scene's shares of the 10 judge draws of the uniform actions
     assert report["judge_draws"] == 10 and len(scenes) == 4
     assert all(s["success"] <= min(s["clean_correct"], 1 - s["attacked_correct"]) + 1e-9 for s in scenes)
     assert all(s["broken_on_some_draw"] == (s["success"] > 0) for s in scenes)
@@ -344,7 +345,7 @@ def test_attack_a_trained_defender_writes_patches_success_and_cost(tiny_run, tmp
     assert report["cost"]["iterations"] == 10 and len(report["objective"]) == 11
     saved = torch.load(out / "patches.pt", weights_only=True)
     assert saved["patches"].shape == (4, 3, 32, 32)
-    assert (out / "patches.png").is_file() and "| pgd | rein_ead | 4 | 10 |" in result.stdout
+    assert (out / "patches.png").is_file() and "| pgd | rein_ead_random | 4 | 10 |" in result.stdout
     assert "pgd steps: 10/10 (100 %)" in result.stderr
 
     star = tmp_path / "star"
@@ -381,8 +382,8 @@ def test_evaluate_writes_every_defender_and_resumes(tiny_evaluation):
     report = json.loads((tiny_evaluation / "results.json").read_text())
     assert list(report["defenders"]) == ["undefended", "random_movement", "jpeg", "lgs", "pad", "sac", "sac_dagger",
                                          "pz", "pz_dagger", "doa", "ead", "rein_ead_single_view",
-                                         "rein_ead_random", "rein_ead_sweep", "rein_ead_sided_sweep", "rein_ead_mean",
-                                         "rein_ead"]
+                                         "rein_ead_random", "rein_ead_sweep", "rein_ead_sided_sweep", "rein_ead",
+                                         "rein_ead_sided_random", "rein_ead_sided"]
     for figures in report["defenders"].values():
         assert set(figures["asr"]) == {"eot", "usp", "policy", "adaptive_worst", "worst_case"}
         assert figures["asr"]["adaptive_worst"] >= max(figures["asr"]["usp"], figures["asr"]["policy"])

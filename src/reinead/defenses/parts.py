@@ -17,8 +17,9 @@ from reinead.models.segmenter import PatchSegmenter
 @dataclass(frozen=True)
 class DefenseParts:
     """What the defenders are made of: the embodiment they share (world, backbone bound to the
-    task, task, dynamics), the trained Rein-EAD defender, and the baselines' trained models
-    (None where nothing trained them): the segmenters, DOA's backbone, EAD's defender."""
+    task, task, dynamics), the trained Rein-EAD defender, and the models trained beside it (None
+    where nothing trained them): the segmenters, DOA's backbone, EAD's defender and the sided
+    variant's (`train.sided`)."""
 
     body: Embodiment
     defender: ActiveDefender
@@ -26,6 +27,7 @@ class DefenseParts:
     segmenter_dagger: PatchSegmenter | None = None
     doa_backbone: Backbone | None = None
     ead_defender: ActiveDefender | None = None
+    sided_defender: ActiveDefender | None = None
 
     def needs(self, name: str, part: str) -> object:
         """The part, or a ConfigError saying which defender wanted it."""
@@ -41,7 +43,8 @@ TRAINED_BY = {
     "segmenter_dagger": ("segmenter_dagger",),
     "doa_backbone": ("doa",),
     "ead_defender": ("oapa", "offline", "ead"),
+    "sided_defender": ("oapa", "offline", "sided"),
 }
 """The training stages beyond the shared backbone that make each trained part of `DefenseParts`:
 the run's (`train.stages`) for the Rein-EAD defender, the baselines' (`train.baselines`) for the
-others (EAD's defender trains on from the run's offline phase)."""
+others (EAD's and the sided variant's defenders train on from the run's offline phase)."""

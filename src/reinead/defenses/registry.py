@@ -40,11 +40,14 @@ S = TypeVar("S", bound=type)
 
 @dataclass(frozen=True)
 class Registered:
-    """A registered defender: its name, its parameters' dataclass, and the trained parts it needs."""
+    """A registered defender: its name, its parameters' dataclass, the trained parts it needs, and
+    how it departs from the paper ("" where it does not; the tables dagger its name and print
+    this as its footnote)."""
 
     name: str
     settings: type
     needs: tuple[str, ...] = ()
+    departs: str = ""
 
     @property
     def stages(self) -> tuple[str, ...]:
@@ -61,11 +64,12 @@ DEFENSES: dict[str, Registered] = {}
 """The registered defenders by name, in the order of the paper's tables (the order of registration)."""
 
 
-def register_defense(name: str, needs: Sequence[str] = ()) -> Callable[[S], S]:
+def register_defense(name: str, needs: Sequence[str] = (), departs: str = "") -> Callable[[S], S]:
     """Class decorator: file the frozen dataclass of a defender's parameters under `name`. Its
     method `build(body, *models) -> Defense` makes the defender from the shared `Embodiment` and
     the trained parts of `DefenseParts` it `needs`, handed over in that order. One dataclass may be
-    filed under several names (SAC on either segmenter)."""
+    filed under several names (SAC on either segmenter). A defender beyond the paper says how in
+    `departs`, which the tables print as its footnote."""
     def register(cls: S) -> S:
         if not is_dataclass(cls) or not cls.__dataclass_params__.frozen or not callable(getattr(cls, "build", None)):
             raise ValueError(f"defender {name} must be registered as a frozen dataclass with a build method")
@@ -76,7 +80,7 @@ def register_defense(name: str, needs: Sequence[str] = ()) -> Callable[[S], S]:
         known = DEFENSES.get(name)
         if known is not None and known.settings.__qualname__ != cls.__qualname__:
             raise ValueError(f"defender {name} is registered already, by {known.settings.__qualname__}")
-        DEFENSES[name] = Registered(name, cls, tuple(needs))
+        DEFENSES[name] = Registered(name, cls, tuple(needs), departs)
         return cls
 
     return register
@@ -211,10 +215,13 @@ class EADSettings:
 
 @dataclass(frozen=True)
 class ReinEADSettings:
-    """Rein-EAD: the run's defender for the dynamics' horizon, its actions drawn from the learned
-    policy; the controls below keep its perception model and change how it moves."""
+    """Rein-EAD as the paper tests it: the run's defender for the dynamics' horizon, moving by the
+    learned policy's mean actions (the classification appendix: the action head's output "in
+    testing, we use it directly as the actual action value"; the paper is silent for the other
+    tasks, which take the same); the controls below keep its perception model and change how it
+    moves."""
 
-    policy: ClassVar[str] = "sample"
+    policy: ClassVar[str] = "mean"
     moves: ClassVar[bool] = True
 
     def build(self, body: Embodiment, defender: ActiveDefender) -> Defense:
@@ -226,7 +233,6 @@ class ReinEADSettings:
 class SingleViewSettings(ReinEADSettings):
     """The same perception model stopped after its first observation."""
 
-    policy: ClassVar[str] = "mean"
     moves: ClassVar[bool] = False
 
 
@@ -254,19 +260,29 @@ class SidedSweepSettings(ReinEADSettings):
     policy: ClassVar[str] = "sided_sweep"
 
 
-@register_defense("rein_ead_mean", needs=("defender",))
+register_defense("rein_ead", needs=("defender",))(ReinEADSettings)  # after its controls, as in the tables
+
+
+
 @dataclass(frozen=True)
-class MeanActionsSettings(ReinEADSettings):
-    """The learned policy's mean actions: one deterministic trajectory per scene."""
+class SampledSettings(ReinEADSettings):
+    """Rein-EAD's actions drawn from its policy at test, a_t ~ pi(.), as the sided variant moves."""
 
-    policy: ClassVar[str] = "mean"
+    policy: ClassVar[str] = "sample"
 
 
-register_defense("rein_ead", needs=("defender",))(ReinEADSettings)  # last, as in the tables
+SIDED = ("beyond the paper (`train.sided`), Rein-EAD whose policy turns to one side per episode, a fair coin "
+         "picking it, reading the camera state instead of b_t, its actions sampled at test, trained on a bank that "
+         "USP re-makes against it during its online phase (`baselines.sided.refresh_every`): adversarial training "
+         "with the evaluation's own attack, where the paper's Rein-EAD involves none.")
+register_defense("rein_ead_sided_random", needs=("sided_defender",),
+                 departs="rein_ead_sided's perception model moving by uniform random actions.")(UniformActionsSettings)
+register_defense("rein_ead_sided", needs=("sided_defender",), departs=SIDED)(SampledSettings)
 
 DEMO_DEFENSES = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
-                 "rein_ead_sided_sweep", "rein_ead_mean", "rein_ead")
-"""The defenders a run alone can build (no baseline trained): the demo's and `reinead attack`'s."""
+                 "rein_ead_sided_sweep", "rein_ead")
+"""The defenders a run alone can build (no model trained beside it): `reinead attack`'s, and the
+demo's beside the sided variant's."""
 
 
 def check_defenses(names: Sequence[str]) -> None:

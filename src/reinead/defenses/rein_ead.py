@@ -1,6 +1,7 @@
-"""Rein-EAD as a defense: the trained active defender, moving with actions drawn from its policy
-(registered as `rein_ead`; EAD's, the same architecture trained by `train.ead`, moves with the
-policy's mean actions)."""
+"""Rein-EAD as a defense: the trained active defender, moving by its policy's mean actions as the
+paper tests it (registered as `rein_ead`; EAD's, the same architecture trained by `train.ead`,
+moves the same way), by actions drawn from its policy (the sided variant, `rein_ead_sided`), or
+by a control's."""
 
 from __future__ import annotations
 
@@ -19,12 +20,12 @@ class ReinEAD(Defense):
     region's edge at full speed (`rollout.sweep_actions`), and with `policy="sided_sweep"` to the
     edge of a side a fair coin picks per episode (stochastic: no attack can know the side). These
     are the policy-free controls that tell what the learned policy adds to the same perception
-    model. With `policy="sample"` (Rein-EAD as registered) the learned policy draws its actions
-    around its mean with its std, a_t ~ pi(b_t), as the paper's framework executes its policy: a
-    trajectory an attacker cannot know in advance. `policy="mean"` (`rein_ead_mean`) takes the mean
-    actions, one deterministic trajectory per scene, which an attack that follows it exploits
-    (docs/results.md); one of two, by the episode's coin, where the policy is sided
-    (`DefenderConfig.sided`)."""
+    model. `policy="mean"` (`rein_ead`, the paper's test: "we use it directly as the actual
+    action value") takes the mean actions, one deterministic trajectory per scene, which an attack
+    that follows it can exploit (docs/results.md); one of two, by the episode's coin, where the
+    policy is sided (`DefenderConfig.sided`). With `policy="sample"` (`rein_ead_sided`) the
+    learned policy draws its actions around its mean with its std, a_t ~ pi(.), as it explores
+    in training: a trajectory an attacker cannot know in advance."""
 
     def __init__(self, body: Embodiment, defender: ActiveDefender, horizon: int,
                  name: str = "rein_ead", policy: str = "sample") -> None:

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from reinead.errors import ConfigError
-from reinead.eval.report import ordered_attacks
+from reinead.eval.report import footnotes, ordered_attacks, table_name
 from reinead.eval.scoring import ADAPTIVE_WORST
 
 CLEAN_COLUMN = "clean"
@@ -65,5 +65,6 @@ def across_runs(folders: Sequence[Path]) -> str:
     lines = [f"Mean ± std [min, max] over {len(runs)} training runs (%): "
              + ", ".join(str(folder) for folder in folders) + "\n",
              "| defender | " + " | ".join(columns) + " |", "| --- |" + " ---: |" * len(columns)]
-    lines += [f"| {name} | " + " | ".join(cell(name, column) for column in columns) + " |" for name in defenders]
-    return "\n".join(lines) + "\n"
+    lines += [f"| {table_name(name)} | " + " | ".join(cell(name, column) for column in columns) + " |"
+              for name in defenders]
+    return "\n".join(lines) + "\n" + footnotes(defenders)

@@ -21,7 +21,7 @@ from PIL import Image, ImageDraw
 from reinead.defenses.base import Defense
 from reinead.eval.cells import CLEAN
 from reinead.eval.grid import Grid
-from reinead.eval.report import noise_episode, ordered_attacks, percent, write_results
+from reinead.eval.report import footnotes, noise_episode, ordered_attacks, percent, table_name, write_results
 from reinead.eval.scenes import HeldOutScenes
 from reinead.io import write_atomically
 from reinead.tasks.detection import Detection, average_precision, box_iou, decode
@@ -74,11 +74,11 @@ def detection_table(results: dict[str, DetectionResult]) -> str:
     attacks = ordered_attacks(list(next(iter(results.values())).ap))
     lines = ["| defender | Clean | " + " | ".join(a.upper() for a in attacks) + " |",
              "| --- | ---: | " + " | ".join("---:" for _ in attacks) + " |"]
-    lines += [f"| {name} | {percent(r.clean_ap, r.clean_ap_std)} | "
+    lines += [f"| {table_name(name)} | {percent(r.clean_ap, r.clean_ap_std)} | "
               + " | ".join(percent(r.ap[a], r.ap_std.get(a, 0.0)) for a in attacks) + " |"
               for name, r in results.items()]
     return "\n".join(lines) + ("\n\nCells are AP@[.50:.95] in % (COCO evaluation, pycocotools); hiding attacks "
-                              "lower it.\n")
+                              "lower it.\n") + footnotes(list(results))
 
 
 def write_detection_report(folder: Path, results: dict[str, DetectionResult], meta: dict,

@@ -32,7 +32,7 @@ from reinead.errors import ConfigError
 from reinead.eval.evaluate_config import EvaluateConfig
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
 from reinead.eval.grid import evaluate
-from reinead.eval.report import results_json
+from reinead.eval.report import results_json, table_name
 from reinead.eval.scenes import HeldOutScenes, evaluation_scenes
 from reinead.eval.scoring import DefenderResult
 from reinead.eval.tasks import TaskEvaluation, task_evaluation
@@ -79,8 +79,8 @@ def overhead_table(rows: dict[str, dict[str, float]]) -> str:
     """The computational overhead table of appendix C.6, measured here."""
     lines = ["| defender | parameters | training (s) | training peak (MiB) | inference (ms / instance) |",
              "| --- | ---: | ---: | ---: | ---: |"]
-    lines += [f"| {name} | {row['parameters']:,} | {row['training_seconds']:.0f} | {row['training_peak_mib']:.0f} | "
-              f"{row['inference_ms']:.2f} |" for name, row in rows.items()]
+    lines += [f"| {table_name(name)} | {row['parameters']:,} | {row['training_seconds']:.0f} | "
+              f"{row['training_peak_mib']:.0f} | {row['inference_ms']:.2f} |" for name, row in rows.items()]
     return "\n".join(lines) + "\n"
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from PIL import Image, ImageDraw
 from reinead.attacks import ATTACKS, THREATS
 from reinead.attacks.ascent import LEVELLED
 from reinead.defenses.base import Defense, Response
+from reinead.defenses.registry import DEFENSES
 from reinead.eval.cells import CLEAN
 from reinead.eval.intervals import wilson_interval
 from reinead.eval.scenes import HeldOutScenes
@@ -65,6 +67,19 @@ def ordered_attacks(names: list[str]) -> list[str]:
     return known + [n for n in names if column_attack(n) is None]
 
 
+def table_name(name: str) -> str:
+    """A defender's name as the tables print it: with a dagger where it departs from the paper
+    (`defenses.registry.Registered.departs`)."""
+    registered = DEFENSES.get(name)
+    return f"{name}†" if registered is not None and registered.departs else name
+
+
+def footnotes(names: Sequence[str]) -> str:
+    """The notes of the daggered defenders among `names`, one paragraph each ("" where none departs)."""
+    return "".join(f"\n† {name}: {DEFENSES[name].departs}\n" for name in names
+                   if name in DEFENSES and DEFENSES[name].departs)
+
+
 def percent(mean: float, std: float, interval: list[float] | None = None) -> str:
     """A proportion in percent, with the std over seeds when there is one and its 95 % interval
     in brackets when it is known."""
@@ -93,7 +108,7 @@ def markdown_table(results: dict[str, DefenderResult]) -> str:
         if robust:
             cells.append("" if result.robust_accuracy is None else
                          percent(result.robust_accuracy, 0.0, result.intervals.get("robust_accuracy")))
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append(f"| {table_name(name)} | " + " | ".join(cells) + " |")
     scenes = max(result.scenes for result in results.values())
     counted = (f" on {scenes} held-out scenes; in brackets the 95 % Wilson interval (about ±"
                f"{100 * 1.96 * (0.25 / scenes) ** 0.5:.0f} points at 50 %)") if scenes else ""
@@ -103,7 +118,7 @@ def markdown_table(results: dict[str, DefenderResult]) -> str:
     text = ("\n".join(lines) + f"\n\nCells are ASR in %: the share of clean-correct scenes the attack turns wrong"
             f"{counted}; a stochastic defender's are the expected ASR over its judge draws (mean ± std).{worst}{same}"
             f"{capped_caption(results)}\n")
-    return text + worst_draw_table(results, attacks, header)
+    return text + footnotes(list(results)) + worst_draw_table(results, attacks, header)
 
 
 def row_cells(result: DefenderResult, attacks: list[str], asr: dict[str, float], std: dict[str, float],
@@ -125,7 +140,8 @@ def worst_draw_table(results: dict[str, DefenderResult], attacks: list[str], hea
     lines = [header[0].removesuffix(" | Robust acc (%) |").removesuffix(" |") + " |",
              "| --- | ---: | " + " | ".join("---:" for _ in attacks) + " |"]
     for name, result in drawn.items():
-        lines.append(f"| {name} | " + " | ".join(row_cells(result, attacks, result.asr_any_draw, {}, ANY_DRAW)) + " |")
+        lines.append(f"| {table_name(name)} | " + " | ".join(row_cells(result, attacks, result.asr_any_draw, {},
+                                                                      ANY_DRAW)) + " |")
     return ("\nWorst draw: the share of the scenes a stochastic defender gets right clean on some judge draw that "
             "some draw breaks (what one unlucky draw costs), with its 95 % Wilson interval.\n\n"
             + "\n".join(lines) + "\n")
@@ -174,9 +190,10 @@ def plot_accuracy_per_step(results: dict[str, DefenderResult], attack: str, path
     return path
 
 
-MOVERS = ("rein_ead", "rein_ead_random", "random_movement")
-"""The defenders whose visited states `plot_visited_states` draws: the learned policy beside
-uniform random actions of the same perception model and of the backbone."""
+MOVERS = ("rein_ead", "rein_ead_sided", "rein_ead_random", "random_movement")
+"""The defenders whose visited states `plot_visited_states` draws: the learned policies (the
+paper's and the sided variant's) beside uniform random actions of the paper's perception model
+and of the backbone."""
 
 
 def plot_visited_states(results: dict[str, DefenderResult], attack: str, region: tuple[tuple[float, float], ...],

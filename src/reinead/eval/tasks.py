@@ -5,6 +5,7 @@ table, the report and the picture of one episode."""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import ClassVar
@@ -12,6 +13,7 @@ from typing import ClassVar
 import torch
 
 from reinead.defenses.base import Defense
+from reinead.defenses.registry import DEMO_DEFENSES
 from reinead.errors import ConfigError
 from reinead.eval.detection import boxes_episode, detection_table, evaluate_detection, write_detection_report
 from reinead.eval.grid import evaluate
@@ -20,6 +22,10 @@ from reinead.eval.scenes import HeldOutScenes
 from reinead.eval.verification import evaluate_verification, verification_sections
 from reinead.world.dynamics import OrbitDynamics
 from reinead.world.world import World
+
+RUN_ALONE = f"defenders={json.dumps(list(DEMO_DEFENSES))}"
+"""The demo's defenders for a task other than classification: the run's own, without the sided
+variant (`train.sided`), which was measured on classification alone."""
 
 
 class TaskEvaluation:
@@ -85,8 +91,9 @@ class VerificationEvaluation(TaskEvaluation):
 
     name: ClassVar[str] = "verification"
     sweeps: ClassVar[bool] = False
-    demo_overrides: ClassVar[tuple[str, ...]] = ("further_geometries=[]", "test_limit=120")
-    """One setting, 120 held-out identities, so that the demo keeps to its time."""
+    demo_overrides: ClassVar[tuple[str, ...]] = (RUN_ALONE, "further_geometries=[]", "test_limit=120")
+    """The run's own defenders in one setting on 120 held-out identities, so that the demo keeps to
+    its time."""
 
     def grid(self, world, defenses, attacks, data, seed=0, log=print, seeds=1, folder=None):
         results, calibration = evaluate_verification(world, defenses, attacks, data, seed, log, seeds, folder)
@@ -115,9 +122,10 @@ class DetectionEvaluation(TaskEvaluation):
     sweeps: ClassVar[bool] = False
     attacks: ClassVar[tuple[str, ...] | None] = ("eot", "uap", "sib", "advcat", "usp")
     """The hiding attacks of tables 5 and 6."""
-    demo_overrides: ClassVar[tuple[str, ...]] = ("further_geometries=[]", "test_limit=60")
-    """One setting; the room makes every render about 4.5 times dearer, so the demo judges 60
-    held-out scenes (all 120 of the twelve-class world took 24 minutes on 2 cores)."""
+    demo_overrides: ClassVar[tuple[str, ...]] = (RUN_ALONE, "further_geometries=[]", "test_limit=60")
+    """The run's own defenders in one setting; the room makes every render about 4.5 times dearer,
+    so the demo judges 60 held-out scenes (all 120 of the twelve-class world took 24 minutes on 2
+    cores)."""
 
     def grid(self, world, defenses, attacks, data, seed=0, log=print, seeds=1, folder=None):
         return evaluate_detection(world, defenses, attacks, data, seed, log, seeds, folder), {}, {}

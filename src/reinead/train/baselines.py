@@ -1,7 +1,7 @@
-"""The passive baselines' training and EAD's (the models `reinead evaluate`'s defenders need beyond
-the Rein-EAD run): the segmenters of SAC and PatchZero, DOA's fine-tuned backbone and EAD's
-defender, each trained once on the run's world and kept in the artefact store with the settings
-it was made with.
+"""The models `reinead evaluate`'s defenders need beyond the Rein-EAD run: the passive baselines'
+(the segmenters of SAC and PatchZero, DOA's fine-tuned backbone), EAD's defender and the sided
+variant's (`train.sided`), each trained once on the run's world and kept in the artefact store
+with the settings it was made with.
 """
 
 from __future__ import annotations
@@ -23,8 +23,10 @@ from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
 from reinead.train.artefacts import Artefacts
 from reinead.train.doa import train_doa
 from reinead.train.ead import EADConfig, train_ead
+from reinead.train.online import train_online
 from reinead.train.run_config import BaselinesConfig, RunConfig
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
+from reinead.train.sided import SidedConfig, sided_run
 from reinead.train.stage_checkpoints import RUN_DEFAULTS, STAGE_SECTIONS, saved_peak
 from reinead.train.trained import Baselines, Trained, build_defender, perception_backbone
 
@@ -56,19 +58,45 @@ def ead_defender(trained: Trained, run: RunConfig, settings: EADConfig, device: 
     return defender, metrics
 
 
+HEADS = ("action_head.", "value_head.", "log_std")
+"""The defender's state entries that the offline phase leaves untrained (its policy is uniform)."""
+
+
+def sided_defender(trained: Trained, run: RunConfig, settings: SidedConfig, device: str
+                   ) -> tuple[ActiveDefender, dict]:
+    """The sided variant's defender: its heads initialised as the run's are (by its seed), the
+    perception model of the run's offline phase, then the online phase of `sided_run` from the
+    random streams the run's own online phase started from."""
+    if trained.offline_state is None or trained.offline_streams is None or trained.bank is None:
+        raise ConfigError("the sided variant trains from the run's offline phase and OAPA bank, which a loaded "
+                          "run lacks")
+    config = sided_run(run, settings)
+    torch.manual_seed(run.seed)  # the heads' initial weights, drawn as the run's own stages draw them
+    defender = build_defender(trained.world, trained.backbone, config, trained.task.num_outputs).to(device)
+    perception = {key: value for key, value in trained.offline_state.items() if not key.startswith(HEADS)}
+    defender.load_state_dict({**defender.state_dict(), **perception})
+    rng, generator = np.random.default_rng(), torch.Generator()
+    rng.bit_generator.state = trained.offline_streams[0]
+    generator.set_state(trained.offline_streams[1])
+    train_online(trained.world, trained.backbone, defender, trained.task, trained.bank, config.dynamics,
+                 config.dynamics.horizon, config.online, rng, generator)
+    return defender, {}
+
+
 def train_baselines(trained: Trained, run: RunConfig, settings: BaselinesConfig, defenders: Sequence[str],
                     folder: Path, device: str = "cpu") -> Baselines:
-    """The models of the baselines that `defenders` need (the segmenters, DOA's backbone, EAD's
-    defender), trained on the run's world against its frozen backbone and kept in the artefact
-    store `folder`; each is saved with the run sections it builds on (the backbone's, or the
-    offline phase's for EAD) and its own settings."""
+    """The models that `defenders` need beyond the run (the segmenters, DOA's backbone, EAD's and
+    the sided variant's defenders), trained on the run's world against its frozen backbone and
+    kept in the artefact store `folder`; each is saved with the run sections it builds on (the
+    backbone's, the offline phase's for EAD, the online phase's for the sided variant, which takes
+    the run's online settings) and its own settings."""
     world, task, backbone = trained.world, trained.task, trained.backbone
     # A segmenter learns in the run's own region, on the backbone of its pretraining one; the run's
     # seed stays in the key, as the models were saved with it before the backbone stage dropped it.
     sections = to_dict(run)
     after = {stage: {section: sections[section] for section in {*STAGE_SECTIONS[stage], "pretraining_dynamics",
                                                                 "seed"}}
-             for stage in ("backbone", "offline")}
+             for stage in ("backbone", "offline", "online")}
 
     def segmenter(key: str) -> tuple:
         chosen: SegmenterConfig = getattr(settings, key)
@@ -83,6 +111,9 @@ def train_baselines(trained: Trained, run: RunConfig, settings: BaselinesConfig,
                 lambda: perception_backbone(run, world), freeze),
         "ead": ("ead_defender", "offline", lambda: ead_defender(trained, run, settings.ead, device),
                 lambda: build_defender(world, backbone, run, task.num_outputs), lambda model: model.eval()),
+        "sided": ("sided_defender", "online", lambda: sided_defender(trained, run, settings.sided, device),
+                  lambda: build_defender(world, backbone, sided_run(run, settings.sided), task.num_outputs),
+                  lambda model: model.eval()),
     }
     needed = {stage for name in defenders for stage in DEFENSES[name].stages}
     models, metrics, seconds, peaks = {}, {}, {}, {}

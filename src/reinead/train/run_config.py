@@ -26,6 +26,7 @@ from reinead.train.oapa import OAPAConfig
 from reinead.train.offline import OfflineConfig
 from reinead.train.online import OnlineConfig
 from reinead.train.segmenter import SegmenterConfig
+from reinead.train.sided import SidedConfig
 from reinead.world.cache import CAPACITY
 from reinead.world.dynamics import OrbitDynamics, with_geometry
 from reinead.world.world import WorldConfig
@@ -81,14 +82,16 @@ and passes it with `--config`."""
 
 @dataclass(frozen=True)
 class BaselinesConfig:
-    """Training of the baselines: the segmenter of SAC and PZ on Gaussian-noise patches, the
-    segmenter of SAC-dagger and PZ-dagger on EoT patches, DOA's fine-tuning, and EAD's phase
-    (from the run's offline-phase perception model)."""
+    """Training of what the defenders need beyond the run: the segmenter of SAC and PZ on
+    Gaussian-noise patches, the segmenter of SAC-dagger and PZ-dagger on EoT patches, DOA's
+    fine-tuning, EAD's phase (from the run's offline-phase perception model) and the sided
+    variant's online phase (`train.sided`, beyond the paper)."""
 
     segmenter: SegmenterConfig = field(default_factory=SegmenterConfig)
     segmenter_dagger: SegmenterConfig = field(default_factory=lambda: SegmenterConfig(patches="eot"))
     doa: DOAConfig = field(default_factory=DOAConfig)
     ead: EADConfig = field(default_factory=EADConfig)
+    sided: SidedConfig = field(default_factory=SidedConfig)
 
 
 @functools.cache
@@ -118,23 +121,19 @@ class TaskSettings:
         return apply_overrides(RunConfig, config, list(self.overrides))
 
 
-PAPER_POLICY = ("defender.sided=false", "defender.policy_input=belief")
-"""The paper's Gaussian policy pi(b_t), where a preset (the demo's) chose the sided, state-reading
-one beyond the paper, which has been measured on classification only."""
-
 TASK_SETTINGS: dict[str, TaskSettings] = {
     "classification": TaskSettings(),
-    "verification": TaskSettings("face", ("offline.r_patch=0.4", "online.r_patch=0.4", *PAPER_POLICY)),
+    "verification": TaskSettings("face", ("offline.r_patch=0.4", "online.r_patch=0.4")),
     "detection": TaskSettings("detection", ("offline.r_patch=0.4", "online.r_patch=0.4", "world.ground=true",
                                             "world.distractors=3", "world.patch_fraction=0.25",
-                                            "dynamics.initial_spread=[0, 0]", *PAPER_POLICY)),
+                                            "dynamics.initial_spread=[0, 0]")),
 }
 """Each task in the paper's region of its hyper-parameter table (`world.dynamics.GEOMETRIES`).
 Verification keeps the demo's horizon of 4 where the paper's Rein-EAD takes 16 steps (a budget
 cut: `--set dynamics.horizon=16` is the paper's). Both other tasks train on the paper's r_patch of
-0.4 (classification's is 0.8, the default), with the paper's policy (`PAPER_POLICY`). Detection
-scenes stand in a room among three distractors, with the paper's 25 % patch on the side the first
-view sees, every episode starting at the front view (the view whose box is the answer)."""
+0.4 (classification's is 0.8, the default). Detection scenes stand in a room among three
+distractors, with the paper's 25 % patch on the side the first view sees, every episode starting
+at the front view (the view whose box is the answer)."""
 
 
 def for_task(config: C, task: str) -> C:

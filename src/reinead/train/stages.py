@@ -120,7 +120,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
     generator = torch.Generator().manual_seed(config.seed + RANK_SEED_STRIDE * rank)
     torch.manual_seed(config.seed)  # the same initial defender on every rank, trained or resumed
     defender = build_defender(world, backbone, config, task.num_outputs).to(device)
-    offline_state = None
+    offline_state = offline_streams = None
     for phase, train, phase_config in (("offline", train_offline, config.offline),
                                        ("online", train_online, config.online)):
         stage = time.perf_counter()
@@ -145,5 +145,7 @@ def train_stages(config: RunConfig, folder: Path, log: Callable[[str], None] = p
         done(f"{phase} phase done ({seconds[phase]:.0f} s)")
         if phase == "offline":
             offline_state = copy.deepcopy(defender.state_dict())
+            offline_streams = (copy.deepcopy(rng.bit_generator.state), generator.get_state())
     defender.eval()
-    return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds, offline_state, peaks)
+    return Trained(world, task, backbone, bank, defender, backbone_metrics, seconds, offline_state, peaks,
+                   offline_streams)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import torch
 from torch import nn
 
 from reinead.config import from_dict
@@ -32,8 +33,9 @@ from reinead.world.world import World
 class Trained:
     """The artefacts of the training stages and the seconds and peak MiB each stage took to train
     (also when it was loaded from its checkpoint; NaN for checkpoints older than that record); the
-    bank and the offline phase's defender weights (what EAD starts from, `train.ead`) are None when
-    a run is loaded for evaluation only."""
+    bank, the offline phase's defender weights and the random streams the online phase started
+    from (numpy's, then torch's: what EAD and the sided variant start from, `train.ead`,
+    `train.sided`) are None when a run is loaded for evaluation only."""
 
     world: World
     task: Task
@@ -44,11 +46,13 @@ class Trained:
     seconds: dict[str, float]
     offline_state: dict | None = None
     peak_mib: dict[str, float] = field(default_factory=dict)
+    offline_streams: tuple[dict, torch.Tensor] | None = None
 
 
 def defense_parts(trained: Trained, config: RunConfig, **baselines: object) -> DefenseParts:
-    """What the defenders of a trained run are made of (`defenses.registry`), with the passive
-    baselines' models when they were trained (segmenter, segmenter_dagger, doa_backbone)."""
+    """What the defenders of a trained run are made of (`defenses.registry`), with the models
+    trained beside the run when they were (`Baselines.models`: the segmenters, DOA's backbone,
+    EAD's and the sided variant's defenders)."""
     return DefenseParts(Embodiment(trained.world, trained.backbone, trained.task, config.dynamics), trained.defender,
                         **baselines)
 
