@@ -33,17 +33,19 @@ def test_the_readme_quotes_the_committed_demo_report():
     expected, worst_draw = tables(REPORT.read_text())[:2]  # the paper's region: expected, then worst draw
     usp = "USP (adaptive)"
     quoted = {  # what the summary says, in its words, and the report's cell it must equal
-        "Rein-EAD {} % ASR under USP": expected["rein_ead"][usp],
-        "and {} % on its worst draw": worst_draw["rein_ead"][usp],
+        "its mean actions judged once, {} % ASR under USP": expected["rein_ead"][usp],
         "at {} % clean accuracy": expected["rein_ead"]["Acc (%)"],
         "(undefended {}, broken by USP on every scene)": expected["undefended"]["Acc (%)"],
-        "model {} % (worst draw": expected["rein_ead_random"][usp],
-        "(worst draw {})": worst_draw["rein_ead_random"][usp],
+        "uniform actions of its perception model, {} %": expected["rein_ead_random"][usp],
+        "(worst draw {};": worst_draw["rein_ead_random"][usp],
         "the hand-made sweeps {} and": expected["rein_ead_sweep"][usp],
-        "and {}. Over three training seeds": expected["rein_ead_sided_sweep"][usp],
+        "and {}. The sided variant": expected["rein_ead_sided_sweep"][usp],
+        "reads {} % expected": expected["rein_ead_sided†"][usp],
+        "and {} % on its worst draw": worst_draw["rein_ead_sided†"][usp],
+        "uniform actions of its own perception model {}": expected["rein_ead_sided_random†"][usp],
     }
     text = summary()
     for words, cell in quoted.items():
         assert words.format(figure(cell)) in text, f"README's summary lacks: {words.format(figure(cell))}"
     assert figure(expected["undefended"][usp]) == "100.0"
-    assert "[13, 32]" in text and "[13, 32]" in expected["rein_ead"][usp]
+    assert "[31, 54]" in text and "[31, 54]" in expected["rein_ead"][usp]
