@@ -15,6 +15,7 @@ import torch
 WORKER = Path(__file__).with_name("distributed_worker.py")
 LATE_WORKER = Path(__file__).with_name("late_rank_worker.py")
 CLAIM_WORKER = Path(__file__).with_name("claim_worker.py")
+ALONE_WORKER = Path(__file__).with_name("alone_worker.py")
 
 
 def launch(processes: int, *arguments: object, worker: Path = WORKER) -> subprocess.CompletedProcess:
@@ -30,6 +31,16 @@ def test_the_group_waits_for_a_late_rank_up_to_its_timeout():
     assert short.returncode != 0 and "Timed out" in short.stderr
     result = launch(2, late, worker=LATE_WORKER)
     assert result.returncode == 0, result.stderr[-3000:]
+
+
+@pytest.mark.slow
+def test_work_rank_0_runs_alone_is_a_single_process_run(tmp_path):
+    """Inside `on_main` the helpers see one process: the batch is not shared out and no collective
+    waits for ranks that take no part (before, rank 0's gradient all-reduce met rank 1's barrier)."""
+    result = launch(2, tmp_path, worker=ALONE_WORKER)
+    assert result.returncode == 0, result.stderr[-3000:]
+    seen = json.loads((tmp_path / "alone.json").read_text())
+    assert seen == {"ranks": [0, 1], "share": 8, "gathered": [0], "grad": 8.0}
 
 
 @pytest.mark.slow

@@ -7,13 +7,15 @@ before each optimiser step, so the parameters stay identical. Rank 0 alone write
 metrics and reports; the others wait for it where they need its files. The evaluation grid is
 split into units of work (a defender clean, an attack shared by all defenders, or an attack on
 one defender) that each rank takes in order as it becomes free (`claimed`), and the finished
-cells are gathered on every rank.
+cells are gathered on every rank. What rank 0 makes alone (`on_main`: a baseline's model, EAD's
+and the sided variant's training) it makes as a single process would, the others waiting.
 
 With one process (no torchrun), nothing here communicates and every helper is a no-op.
 """
 
 from __future__ import annotations
 
+import contextvars
 import itertools
 import os
 from collections.abc import Callable, Iterable, Iterator
@@ -32,6 +34,10 @@ T = TypeVar("T")
 # 30-minute default the waiting rank's collective would raise and end the run. A rank that dies
 # does not leave the others waiting this long: torchrun stops the whole group when one fails.
 GROUP_TIMEOUT = timedelta(hours=24)
+
+# Set while rank 0 runs work of its own (`on_main`): the others take no part in it, so inside it the
+# run is one process and no helper communicates.
+_ALONE = contextvars.ContextVar("reinead_alone", default=False)
 
 # Numbers the calls of `claimed`, which every rank makes in the same order, so that each call's
 # claims have keys of their own in the group's store.
@@ -52,8 +58,9 @@ class Ranks:
 
 
 def ranks() -> Ranks:
-    """The current run's ranks (one process when torch.distributed is not initialised)."""
-    if dist.is_available() and dist.is_initialized():
+    """The current run's ranks (one process when torch.distributed is not initialised, and inside
+    work that rank 0 runs alone, `on_main`)."""
+    if not _ALONE.get() and dist.is_available() and dist.is_initialized():
         return Ranks(dist.get_rank(), dist.get_world_size())
     return Ranks()
 
@@ -112,8 +119,16 @@ def barrier() -> None:
 
 
 def on_main(work: Callable[[], T]) -> T | None:
-    """Run `work` on rank 0 only, then let every rank go on once it is done."""
-    result = work() if ranks().main else None
+    """Run `work` on rank 0 only, as one process (its episodes unshared, its gradients its own: the
+    other ranks take no part, so a collective inside would wait for them forever), then let every
+    rank go on once it is done."""
+    result = None
+    if ranks().main:
+        alone = _ALONE.set(True)
+        try:
+            result = work()
+        finally:
+            _ALONE.reset(alone)
     barrier()
     return result
 
