@@ -1,7 +1,9 @@
 """The backbone registry: the default CNN, local weights, refusals, a timm model when timm loads, and
 ArcFace's cosine head and margin loss."""
 
+import importlib.abc
 import math
+import sys
 
 import pytest
 import torch
@@ -38,6 +40,22 @@ def test_weights_come_from_a_local_file(tmp_path):
 def test_unknown_backbone_is_refused():
     with pytest.raises(ConfigError, match="unknown backbone 'vgg99'"):
         create_backbone("vgg99", 3)
+
+
+class _MismatchedTorchvision(importlib.abc.MetaPathFinder):
+    """Makes `import timm` fail as it does beside a torchvision built for another torch."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name == "timm":
+            raise RuntimeError("operator torchvision::nms does not exist")
+        return None
+
+
+def test_a_timm_that_fails_to_import_is_one_line_naming_torchvision(monkeypatch):
+    monkeypatch.delitem(sys.modules, "timm", raising=False)
+    monkeypatch.setattr(sys, "meta_path", [_MismatchedTorchvision(), *sys.meta_path])
+    with pytest.raises(ConfigError, match="timm failed to import, its torchvision does not match torch"):
+        create_backbone("timm:resnet18", 3)
 
 
 def test_a_small_timm_model_runs_through_the_defender():

@@ -89,6 +89,9 @@ class TimmBackbone(Backbone):
             import timm
         except ImportError as error:  # timm needs torchvision, which not every torch build has
             raise ConfigError(f"backbone timm:{name} needs timm (pip install 'reinead[timm]'): {error}") from error
+        except RuntimeError as error:  # a torchvision built for another torch fails as timm imports it
+            raise ConfigError(f"backbone timm:{name}: timm failed to import, its torchvision does not match "
+                              f"torch {torch.__version__} (install the torchvision built for it): {error}") from error
         try:
             self.model = timm.create_model(name, pretrained=False, num_classes=num_outputs)
         except RuntimeError as error:
