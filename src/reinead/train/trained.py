@@ -33,9 +33,10 @@ from reinead.world.world import World
 class Trained:
     """The artefacts of the training stages and the seconds and peak MiB each stage took to train
     (also when it was loaded from its checkpoint; NaN for checkpoints older than that record); the
-    bank, the offline phase's defender weights and the random streams the online phase started
-    from (numpy's, then torch's: what EAD and the sided variant start from, `train.ead`,
-    `train.sided`) are None when a run is loaded for evaluation only."""
+    bank, the offline phase's defender weights (what EAD and the sided variant train on from,
+    `train.ead`, `train.sided`) and the random streams the online phase started from (numpy's,
+    then torch's: the sided variant's online phase starts from them too) are None when a run is
+    loaded for evaluation only."""
 
     world: World
     task: Task

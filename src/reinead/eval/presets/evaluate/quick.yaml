@@ -6,7 +6,7 @@
 # matches). The rest is the default of `reinead.eval.evaluate_config.EvaluateConfig`; copy this
 # file and edit it, then pass it with `--config FILE`.
 
-# Left to the standard preset (and the demo), to keep this one near its 30 minutes on 2 cores: the
+# Left to the standard preset (and the demo), to spare this one's time on 2 cores: the
 # sided variant beyond the paper (rein_ead_sided and its control rein_ead_sided_random, which the
 # demo measures on every seed), and the query attacks RGF and NAttack (409 s at 100 queries):
 # USP's ASR was at least theirs on every defender in the quick runs that had them, and without
