@@ -263,7 +263,6 @@ class SidedSweepSettings(ReinEADSettings):
 register_defense("rein_ead", needs=("defender",))(ReinEADSettings)  # after its controls, as in the tables
 
 
-
 @dataclass(frozen=True)
 class SampledSettings(ReinEADSettings):
     """Rein-EAD's actions drawn from its policy at test, a_t ~ pi(.), as the sided variant moves."""

@@ -67,17 +67,21 @@ def ordered_attacks(names: list[str]) -> list[str]:
     return known + [n for n in names if column_attack(n) is None]
 
 
-def table_name(name: str) -> str:
-    """A defender's name as the tables print it: with a dagger where it departs from the paper
-    (`defenses.registry.Registered.departs`)."""
+def departure(name: str) -> str:
+    """How a defender departs from the paper (`defenses.registry.Registered.departs`): "" where it
+    does not, or where it is not registered (an ablation's variant)."""
     registered = DEFENSES.get(name)
-    return f"{name}†" if registered is not None and registered.departs else name
+    return "" if registered is None else registered.departs
+
+
+def table_name(name: str) -> str:
+    """A defender's name as the tables print it: with a dagger where it departs from the paper."""
+    return f"{name}†" if departure(name) else name
 
 
 def footnotes(names: Sequence[str]) -> str:
     """The notes of the daggered defenders among `names`, one paragraph each ("" where none departs)."""
-    return "".join(f"\n† {name}: {DEFENSES[name].departs}\n" for name in names
-                   if name in DEFENSES and DEFENSES[name].departs)
+    return "".join(f"\n† {name}: {departure(name)}\n" for name in names if departure(name))
 
 
 def percent(mean: float, std: float, interval: list[float] | None = None) -> str:
