@@ -162,6 +162,33 @@ def test_the_expectation_draws_the_defenders_own_randomness_k_times(small_world,
     assert len(calls) == 6
 
 
+def test_k_draws_batched_into_one_render_are_the_k_draws_in_turn(small_world, small_backbone, monkeypatch):
+    """With `batch_draws` the defender responds once, to K copies of the B scenes; on a defender whose
+    draws barely move the camera, value and gradient are those of the K episodes in turn, scene by
+    scene (a copy-major reshape gone wrong mixes the scenes' losses)."""
+    from reinead.eval.cells import attack_target
+
+    task, backbone = small_backbone
+    still = OrbitDynamics(horizon=2, max_step=(1e-6, 1e-6))
+    defender = RandomMovement(Embodiment(small_world, backbone, task, still), 2)
+    data = held_out_scenes(small_world, defender.dynamics, seed=1, limit=3)
+    patches = torch.rand(3, 3, 32, 32)
+    results, calls, respond = [], [], RandomMovement.respond
+    monkeypatch.setattr(RandomMovement, "respond",
+                        lambda self, scenes, *a, **k: calls.append(len(scenes)) or respond(self, scenes, *a, **k))
+    for batched in (False, True):
+        calls.clear()
+        attack = create_attack("full_pipeline", steps=1, samples=4, batch_draws=batched, **ONE_CLIMB)
+        leaf = patches.clone().requires_grad_(True)
+        value = attack.objective(attack_target(defender, data, 0), leaf)
+        results.append((value.detach(), torch.autograd.grad(value.sum(), leaf)[0]))
+        assert calls == ([12] if batched else [3] * 4)
+    (value, gradient), (batched_value, batched_gradient) = results
+    assert value.shape == batched_value.shape == (3,) and value.std() > 1e-3
+    assert torch.allclose(value, batched_value, atol=1e-4)
+    assert torch.allclose(gradient, batched_gradient, atol=1e-5 * gradient.abs().max().item())
+
+
 def test_the_worst_draw_counts_a_scene_broken_on_any_draw():
     """Two draws of three scenes: draw 0 breaks scene 0, draw 1 breaks scene 1; each draw's ASR is
     1/3 (expected 1/3), while two of the three scenes were broken on some draw (2/3)."""

@@ -42,6 +42,10 @@ class AdaptiveClimb(SignGradientAttack):
         restarts: climbs per attack, the first from the given start.
         selection_draws: the fixed draws each scene's patch is chosen on (0: each climb's best by
             its own objective, as a fixed-length attack keeps it).
+        batch_draws: render the defender's K draws as one batch of K x B episodes instead of K
+            batches in turn (the same distribution, other draws). Off by default: on 2 CPU cores
+            it is no faster (the renders' cost is their work, not their number; docs/results.md,
+            cost); a device whose width K batches fill is where it pays.
     """
 
     steps: int = 100
@@ -51,6 +55,7 @@ class AdaptiveClimb(SignGradientAttack):
     max_steps: int = 1000
     restarts: int = 3
     selection_draws: int = 32
+    batch_draws: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -65,10 +70,15 @@ class AdaptiveClimb(SignGradientAttack):
         value is a function of the patches). The defender's own: K where it is stochastic."""
         return self.samples if target.defense.stochastic else 0
 
-    def over_draws(self, target: AttackTarget, value: Callable[[], torch.Tensor]) -> torch.Tensor:
-        """The mean of `value()` (B values, one episode of the defender) over `draws(target)`
-        episodes, one where the defender draws nothing: the expectation over its own randomness."""
-        return torch.stack([value() for _ in range(max(1, self.draws(target)))]).mean(0)
+    def over_draws(self, target: AttackTarget, patches: torch.Tensor,
+                   episode: Callable[[AttackTarget, torch.Tensor], torch.Tensor]) -> torch.Tensor:
+        """The mean of `episode(target, patches)` (B values, one episode of the defender) over
+        `draws(target)` episodes, one where the defender draws nothing: the expectation over its own
+        randomness; with `batch_draws`, one episode of the stacked target (`AttackTarget.stacked`)."""
+        draws = max(1, self.draws(target))
+        if self.batch_draws and draws > 1:
+            return episode(target.stacked(draws), patches.repeat(draws, 1, 1, 1)).view(draws, -1).mean(0)
+        return torch.stack([episode(target, patches) for _ in range(draws)]).mean(0)
 
     def optimise(self, target, patches):
         noise = target.stream("restarts")

@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import NamedTuple
 
@@ -60,6 +60,13 @@ class AttackTarget:
         """A fresh generator of the run's stream `name` ("restarts", "selection": `reinead.streams`);
         each call starts the stream anew, so two calls draw the same numbers."""
         return streams.generator(self.seed, name)
+
+    def stacked(self, copies: int) -> AttackTarget:
+        """The same target `copies` times over as one batch of copies x B episodes (copy-major):
+        K draws of a defender rendered together (`AdaptiveClimb.batch_draws`)."""
+        return replace(self, scenes=list(self.scenes) * copies,
+                       labels=self.labels.repeat(copies, *[1] * (self.labels.dim() - 1)),
+                       initial_states=np.tile(self.initial_states, (copies, 1)))
 
     @cached_property
     def clean_scenes(self) -> list[Scene]:

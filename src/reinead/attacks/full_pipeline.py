@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import torch
 
 from reinead.attacks.adaptive import AdaptiveClimb
-from reinead.attacks.base import register
+from reinead.attacks.base import AttackTarget, register
 
 
 @register
@@ -37,14 +37,13 @@ class FullPipeline(AdaptiveClimb):
     follow_camera: bool = False
 
     def objective(self, target, patches):
-        defense = target.defense
+        return self.over_draws(target, patches, self.episode)
 
-        def episode() -> torch.Tensor:
-            response = defense.respond(target.scenes, patches, target.initial_states, target.generator,
-                                       checkpointing=self.checkpointing, follow_camera=self.follow_camera)
-            return defense.task.attack_loss(response.outputs[-1], target.labels)
-
-        return self.over_draws(target, episode)
+    def episode(self, target: AttackTarget, patches: torch.Tensor) -> torch.Tensor:
+        """B final losses along one episode of the defender's own trajectory."""
+        response = target.defense.respond(target.scenes, patches, target.initial_states, target.generator,
+                                          checkpointing=self.checkpointing, follow_camera=self.follow_camera)
+        return target.defense.task.attack_loss(response.outputs[-1], target.labels)
 
 
 @register

@@ -63,12 +63,13 @@ class Policy(AdaptiveClimb):
         return (response.actions / bound.to(response.actions.device)).pow(2).sum(-1).mean(0)
 
     def objective(self, target, patches):
-        def episode() -> torch.Tensor:
-            response = self._respond(target, patches)
-            loss = target.defense.task.attack_loss(response.outputs[-1], target.labels)
-            return loss - self.c * self._movement(target, response).to(loss.device)
+        return self.over_draws(target, patches, self.episode)
 
-        return self.over_draws(target, episode)
+    def episode(self, target: AttackTarget, patches: torch.Tensor) -> torch.Tensor:
+        """B final losses less c times the squared actions, along one episode of the defender."""
+        response = self._respond(target, patches)
+        loss = target.defense.task.attack_loss(response.outputs[-1], target.labels)
+        return loss - self.c * self._movement(target, response).to(loss.device)
 
     def optimise(self, target, patches):
         if self.search_steps == 0:

@@ -1,7 +1,8 @@
 """`reinead bench attacks`: the memory of an attack's gradient (the full pipeline with and without
 gradient checkpointing, EoT's views kept and recomputed) and the seconds of one iteration of
 every attack, on an untrained Rein-EAD (speed and memory do not depend on the weights), and of the
-full-pipeline attack at the evaluation protocol's K = 16 draws of the defender's own randomness."""
+full-pipeline attack at the evaluation protocol's K = 16 draws of the defender's own randomness, the
+draws in turn and batched into one render (`AdaptiveClimb.batch_draws`)."""
 
 from __future__ import annotations
 
@@ -24,7 +25,8 @@ class AttackBenchmark:
     """Figures of `bench attacks`: the full-pipeline attack's memory with and without gradient
     checkpointing, EoT's over `eot_views` views of `eot_scenes` scenes with their graphs kept and
     recomputed (`attacks.ascent.VIEWS_IN_MEMORY`), the seconds one iteration of every attack takes
-    at its quick preset, and of the full pipeline at the protocol's K draws (docs/protocol.md)."""
+    at its quick preset, and of the full pipeline at the protocol's K draws (docs/protocol.md), in
+    turn and batched into one render."""
 
     batch: int
     horizon: int
@@ -39,6 +41,7 @@ class AttackBenchmark:
     seconds_per_iteration: dict[str, float]
     protocol_draws: int
     seconds_protocol: float
+    seconds_protocol_batched: float
 
     def eot_summary(self) -> str:
         """The EoT gradient's peak memory and seconds, kept and recomputed, in one line."""
@@ -55,7 +58,8 @@ class AttackBenchmark:
                 f"  {self.eot_summary()}", "  seconds per iteration (quick preset, H = 4):",
                 *(f"    {name:14s} {seconds:8.3f}" for name, seconds in self.seconds_per_iteration.items()),
                 f"  full pipeline at the protocol's K = {self.protocol_draws} draws a step: "
-                f"{self.seconds_protocol:.3f} s per iteration"]
+                f"{self.seconds_protocol:.3f} s per iteration in turn, {self.seconds_protocol_batched:.3f} s "
+                f"batched into one render"]
 
 
 def _bench_target(batch: int, horizon: int):
@@ -135,9 +139,10 @@ def bench_attacks(batch: int = 16, horizon: int = 8, iterations: int = 2, eot_sc
         attack = hand_surrogate(create_attack(name, **params), target.defense)  # training outside the timing
         result = attack.run(target)
         seconds[name] = result.cost.seconds / max(1, result.cost.iterations)
-    protocol = create_attack("full_pipeline", steps=iterations, max_steps=0, restarts=1, selection_draws=0)
-    cost = protocol.run(target).cost
+    protocol = {batched: create_attack("full_pipeline", steps=iterations, max_steps=0, restarts=1, selection_draws=0,
+                                       batch_draws=batched).run(target).cost for batched in (False, True)}
+    protocol_seconds = {batched: cost.seconds / max(1, cost.iterations) for batched, cost in protocol.items()}
     return AttackBenchmark(batch, horizon, plain[0], checkpointed[0], plain[1], checkpointed[1], eot_scenes, eot_views,
                            {kind: mib for kind, (mib, _) in eot.items()},
                            {kind: second for kind, (_, second) in eot.items()}, seconds,
-                           protocol.samples, cost.seconds / max(1, cost.iterations))
+                           ATTACKS["full_pipeline"].samples, protocol_seconds[False], protocol_seconds[True])
