@@ -1,6 +1,6 @@
-# reinead evaluate's default: on 2 cores from nothing 41 min 14 s under the evaluation protocol
-# (ten judge draws, the adaptive attacks' K = 4 draws), 15 min 51 s of it training, with the
-# paper's rein_ead judged once; the 30-minute target is missed (docs/results.md, robustness):
+# reinead evaluate's default: on 2 cores from nothing 18 min 46 s on a fast machine, 41 min 14 s
+# on one about 3.5 times slower, under the evaluation protocol (ten judge draws, the adaptive
+# attacks' K = 4 draws), with the paper's rein_ead judged once (docs/results.md, robustness):
 # 16 defenders against 14 attacks at the quick budgets (`reinead.attacks.presets.QUICK`) on 36
 # held-out scenes, with the demo's Rein-EAD run (`run: demo`, reused from reports/demo when it
 # matches). The rest is the default of `reinead.eval.evaluate_config.EvaluateConfig`; copy this
