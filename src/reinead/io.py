@@ -49,13 +49,20 @@ def current_umask() -> int:
     return mask
 
 
+LEGACY_MAGIC = b"\x80\x02\x8a\x0a"
+"""How a file of torch's format before 1.6 starts (a pickle of its magic number), as published
+weights of that time are: it has no zip directory to show it whole."""
+
+
 def load_checkpoint(path: Path, what: str, keys: tuple[str, ...] = ()) -> dict:
     """The dict saved in `path` (on the CPU, tensors and plain data only), or a ConfigError that
     names the file: missing, unreadable (truncated, corrupt, not a torch file) or not a `what`
     (not a dict, or lacking one of `keys`)."""
     if not path.is_file():
         raise ConfigError(f"{what} {path} does not exist")
-    if not zipfile.is_zipfile(path):  # torch.save writes a zip archive; its directory is at the very end
+    with path.open("rb") as stream:
+        legacy = stream.read(len(LEGACY_MAGIC)) == LEGACY_MAGIC
+    if not legacy and not zipfile.is_zipfile(path):  # torch.save writes a zip archive, its directory at the end
         raise ConfigError(f"{what} {path} is not a torch checkpoint: truncated, empty or another kind of file")
     try:
         saved = torch.load(path, map_location="cpu", weights_only=True)

@@ -2,9 +2,13 @@
 
 Like timm's models, a backbone exposes `forward_features` (images to a feature vector),
 `forward_head` (features to the task's outputs) and `num_features`. The default is a small
-CNN trained here on clean renders (`train.backbone`); `timm:NAME` builds any timm model
-with `pretrained=False` (weights only from a local file, nothing is downloaded).
-Images enter as B x 3 x H x W floats in [0, 1]; each backbone normalises them itself.
+CNN trained here on clean renders (`train.backbone`); `efficientnet_lite0` is EfficientNet-Lite0 in
+plain torch, which starts from ImageNet weights (`load_pretrained("imagenet")`, the optional extra)
+and is fine-tuned on the world's views, as the paper's backbones are; `timm:NAME` builds any timm
+model with `pretrained=False` (weights only from a local file, nothing is downloaded).
+Images enter as B x 3 x H x W floats in [0, 1]; each backbone normalises them itself, after
+resizing them to its `input_size` where one is set (an ImageNet network sees objects at the size
+it learned them, not at the render's 64 pixels).
 """
 
 from __future__ import annotations
@@ -18,21 +22,43 @@ from torch import nn
 
 from reinead.errors import ConfigError
 from reinead.io import load_checkpoint, load_state
+from reinead.models.efficientnet import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    EfficientNetLite0,
+    load_in_order,
+    pretrained_weights,
+)
 
 
 class Backbone(nn.Module):
-    """A feature extractor with a linear head."""
+    """A feature extractor with a linear head; `input_size` (None: as rendered) is the side its
+    network sees images at (`sized`)."""
 
     num_features: int
+    input_size: int | None = None
 
     @property
     def device(self) -> torch.device:
         """Where the parameters live; images rendered on the CPU are moved there."""
         return next(self.parameters()).device
 
+    def sized(self, images: torch.Tensor) -> torch.Tensor:
+        """The images on the backbone's device at `input_size` (bilinear, so gradients pass)."""
+        images = images.to(self.device)
+        if self.input_size is None or images.shape[-2:] == (self.input_size, self.input_size):
+            return images
+        return F.interpolate(images, size=(self.input_size, self.input_size), mode="bilinear", align_corners=False)
+
     def forward_features(self, images: torch.Tensor) -> torch.Tensor:
         """B x num_features features of B x 3 x H x W images in [0, 1], on the backbone's device."""
         raise NotImplementedError
+
+    def load_pretrained(self, weights: str) -> None:
+        """Start from pretrained weights of the network (`weights`: a known name or a file's path),
+        the head left for the task's outputs; refused by backbones that have none."""
+        raise ConfigError(f"backbone {type(self).__name__} starts from random weights only: leave backbone.weights "
+                          "unset, or choose efficientnet_lite0 or timm:NAME")
 
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:
         """B x num_outputs outputs of the features."""
@@ -71,7 +97,7 @@ class SmallCNN(Backbone):
         self.to(memory_format=torch.channels_last)
 
     def forward_features(self, images: torch.Tensor) -> torch.Tensor:
-        return self.features(((images.to(self.device) - 0.5) / 0.25).contiguous(memory_format=torch.channels_last))
+        return self.features(((self.sized(images) - 0.5) / 0.25).contiguous(memory_format=torch.channels_last))
 
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:
         return self.head(features)
@@ -102,14 +128,49 @@ class TimmBackbone(Backbone):
         self.register_buffer("std", torch.tensor(config.get("std", (0.229, 0.224, 0.225))).view(1, 3, 1, 1))
 
     def forward_features(self, images: torch.Tensor) -> torch.Tensor:
-        features = self.model.forward_features((images.to(self.device) - self.mean) / self.std)
+        features = self.model.forward_features((self.sized(images) - self.mean) / self.std)
         return self.model.forward_head(features, pre_logits=True)
+
+    def load_pretrained(self, weights: str) -> None:
+        """A timm state dict from a file (no name: nothing is downloaded); its classifier is dropped."""
+        path = Path(weights)
+        state = load_checkpoint(path, "pretrained weights")
+        head = {f"{self.model.pretrained_cfg.get('classifier', 'fc')}.{part}" for part in ("weight", "bias")}
+        load_state(self.model, {**{k: v for k, v in state.items() if k not in head},
+                                **{k: v for k, v in self.model.state_dict().items() if k in head}},
+                   path, "pretrained weights")
 
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:
         return self.model.get_classifier()(features)
 
     def classifier_weight(self) -> torch.Tensor:
         return self.model.get_classifier().weight
+
+
+class EfficientNetBackbone(Backbone):
+    """EfficientNet-Lite0 (`models.efficientnet`) with ImageNet normalisation and a head of the task's outputs."""
+
+    def __init__(self, num_outputs: int) -> None:
+        super().__init__()
+        self.network = EfficientNetLite0(num_outputs)
+        self.num_features = self.network.num_features
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1))
+
+    def forward_features(self, images: torch.Tensor) -> torch.Tensor:
+        return self.network.features((self.sized(images) - self.mean) / self.std)
+
+    def forward_head(self, features: torch.Tensor) -> torch.Tensor:
+        return self.network.classifier(features)
+
+    def classifier_weight(self) -> torch.Tensor:
+        return self.network.classifier.weight
+
+    def load_pretrained(self, weights: str) -> None:
+        """"imagenet" (the extra's weights, `efficientnet.pretrained_weights`) or a file of the same
+        network's weights under any names, loaded in order (`efficientnet.load_in_order`)."""
+        path = pretrained_weights() if weights == "imagenet" else Path(weights)
+        load_in_order(self.network, load_checkpoint(path, "pretrained weights"), skip_head=True)
 
 
 class CosineClassifier(Backbone):
@@ -140,17 +201,20 @@ class CosineClassifier(Backbone):
         return self.backbone.classifier_weight()
 
 
-BACKBONES: dict[str, Callable[[int], Backbone]] = {"small_cnn": SmallCNN}
+BACKBONES: dict[str, Callable[[int], Backbone]] = {"small_cnn": SmallCNN, "efficientnet_lite0": EfficientNetBackbone}
 
 
-def create_backbone(name: str, num_outputs: int, weights: str | Path | None = None) -> Backbone:
-    """Build a registered backbone (or `timm:NAME`), optionally loading a local state dict."""
+def create_backbone(name: str, num_outputs: int, weights: str | Path | None = None,
+                    input_size: int | None = None) -> Backbone:
+    """Build a registered backbone (or `timm:NAME`) that sees images at `input_size` (None: as
+    rendered), optionally loading a local state dict of the whole backbone (a trained one's)."""
     if name.startswith("timm:"):
         backbone = TimmBackbone(name.removeprefix("timm:"), num_outputs)
     elif name in BACKBONES:
         backbone = BACKBONES[name](num_outputs)
     else:
         raise ConfigError(f"unknown backbone {name!r}; choose from {', '.join(BACKBONES)} or timm:NAME")
+    backbone.input_size = input_size
     if weights is not None:
         path = Path(weights)
         load_state(backbone, load_checkpoint(path, "backbone weights"), path, "backbone weights")

@@ -30,6 +30,12 @@ class BackboneConfig:
 
     Attributes:
         name: registered backbone name, or timm:NAME.
+        weights: where training starts: None from random weights; "imagenet" for the ImageNet
+            weights of efficientnet_lite0 (the extra `reinead[efficientnet]`); or the path of a
+            state dict of the network (its classifier is replaced by the task's head). The paper
+            fine-tunes ImageNet-pretrained backbones on its scenes, then freezes them.
+        input_size: the side images are resized to before the network (None: as rendered); an
+            ImageNet network is fine-tuned best near the sizes it learned (224, or 128 on 2 cores).
         epochs: passes over the training instances, each with fresh views.
         views_per_instance: random feasible views of every instance per epoch.
         batch_size: images per optimiser step.
@@ -45,6 +51,8 @@ class BackboneConfig:
     """
 
     name: str = "small_cnn"
+    weights: str | None = None
+    input_size: int | None = None
     epochs: int = 10
     views_per_instance: int = 6
     batch_size: int = 64
@@ -58,13 +66,18 @@ class BackboneConfig:
         check_at_least(1, **{"backbone.epochs": self.epochs, "backbone.views_per_instance": self.views_per_instance,
                              "backbone.batch_size": self.batch_size})
         check_positive(**{"backbone.lr": self.lr, "backbone.scale": self.scale})
+        if self.input_size is not None:
+            check_at_least(8, **{"backbone.input_size": self.input_size})
         check_at_least(0, **{"backbone.weight_decay": self.weight_decay})
         check_within(0, math.pi / 2, **{"backbone.margin": self.margin})
 
 
-def build_backbone(config: BackboneConfig, num_outputs: int) -> Backbone:
-    """The untrained backbone `config` names, with a cosine head when it trains with a margin."""
-    backbone = create_backbone(config.name, num_outputs)
+def build_backbone(config: BackboneConfig, num_outputs: int, pretrained: bool = False) -> Backbone:
+    """The backbone `config` names, with a cosine head when it trains with a margin: untrained, or
+    with `pretrained` from `config.weights` (where training starts)."""
+    backbone = create_backbone(config.name, num_outputs, input_size=config.input_size)
+    if pretrained and config.weights is not None:
+        backbone.load_pretrained(config.weights)
     return CosineClassifier(backbone, config.scale) if config.margin > 0 else backbone
 
 
@@ -162,7 +175,7 @@ def train_backbone(world: World, task: Task, dynamics: OrbitDynamics, config: Ba
     if config.margin > 0 and not isinstance(task, Classification):
         raise ConfigError(f"backbone.margin trains a classifier of identities or classes; the {task.name} "
                           "backbone has no classes to widen the margin of: set backbone.margin=0")
-    backbone = build_backbone(config, task.num_outputs).to(device)
+    backbone = build_backbone(config, task.num_outputs, pretrained=True).to(device)
     optimizer = torch.optim.AdamW(backbone.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     steps_per_epoch = -(-world.num_scenes("train") * config.views_per_instance // config.batch_size)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.lr, total_steps=config.epochs * steps_per_epoch)
