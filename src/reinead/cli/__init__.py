@@ -1,11 +1,11 @@
-"""The command line: `reinead demo | train | attack | evaluate | render | bench`.
+"""The command line: `reinead demo | train | attack | evaluate | render | bench | data`.
 
 Every command reports bad input in one line on stderr and exits with status 2, and writes
 its files whole or not at all.
 
 One module per group of subcommands, each adding its parsers (`add_commands`): `runs` (demo,
-train, evaluate), `render` (the contact sheet), `attack` (attack, compare) and `bench`; `options`
-holds the options and checks they share.
+train, evaluate), `render` (the contact sheet), `attack` (attack, compare), `bench` and `data`
+(mesh folders built from archives); `options` holds the options and checks they share.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from reinead.cli import attack, bench, render, runs
+from reinead.cli import attack, bench, data, render, runs
 from reinead.errors import ReineadError
 
 
@@ -25,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_commands(commands)
     attack.add_commands(commands)
     bench.add_commands(commands)
+    data.add_commands(commands)
     return parser
 
 
