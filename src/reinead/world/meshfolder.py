@@ -30,6 +30,7 @@ from PIL import Image
 from reinead.config import load_yaml
 from reinead.errors import AssetError, ConfigError
 from reinead.world.cache import CAPACITY
+from reinead.world.decimate import decimated
 from reinead.world.library import AssetLibrary, check_split
 from reinead.world.mesh import TexturedMesh, box_projection_uvs, normalized
 from reinead.world.scene import ObjectAsset
@@ -137,8 +138,10 @@ def to_textured_mesh(mesh: trimesh.Trimesh, texture_size: int) -> TexturedMesh:
     return normalized(TexturedMesh(vertices, faces, uvs, white * 0.7))
 
 
-def load_mesh(path: Path, texture_size: int = 128, orientation: Orientation = Orientation()) -> TexturedMesh:
-    """Read one mesh file (all its parts merged into one mesh), turned to the world's axes."""
+def load_mesh(path: Path, texture_size: int = 128, orientation: Orientation = Orientation(),
+              face_budget: int | None = None) -> TexturedMesh:
+    """Read one mesh file (all its parts merged into one mesh), turned to the world's axes, with at
+    most `face_budget` faces (`decimate.decimated`; None: all of them)."""
     try:
         loaded = trimesh.load(path, force="mesh", process=False)
     except Exception as error:  # trimesh raises many kinds for unreadable files
@@ -149,7 +152,8 @@ def load_mesh(path: Path, texture_size: int = 128, orientation: Orientation = Or
     rotation[:3, :3] = orientation.rotation()
     loaded.apply_transform(rotation)
     try:
-        return to_textured_mesh(loaded, texture_size)
+        mesh = to_textured_mesh(loaded, texture_size)
+        return mesh if face_budget is None else decimated(mesh, face_budget)
     except AssetError as error:
         raise AssetError(f"mesh {path}: {error}") from error
 
@@ -159,14 +163,14 @@ class MeshFolderLibrary(AssetLibrary):
 
     def __init__(self, root: str | Path, test_fraction: float = 0.2, seed: int = 0,
                  texture_size: int = 128, cache_capacity: int = CAPACITY, up_axis: str | None = None,
-                 front_axis: str | None = None) -> None:
+                 front_axis: str | None = None, face_budget: int | None = None) -> None:
         super().__init__(cache_capacity)
         if not 0.0 < test_fraction < 1.0:
             raise ConfigError(f"test fraction must lie in (0, 1), got {test_fraction}")
         meshes = find_meshes(Path(root))
         self.orientation = folder_orientation(Path(root), up_axis, front_axis)
         self.class_names = tuple(meshes)
-        self._texture_size = texture_size
+        self._texture_size, self._face_budget = texture_size, face_budget
         self._splits: tuple[list[tuple[int, Path]], list[tuple[int, Path]]] = ([], [])
         rng = np.random.default_rng(seed)
         for label, files in enumerate(meshes.values()):
@@ -183,5 +187,5 @@ class MeshFolderLibrary(AssetLibrary):
 
     def _load(self, split: str, index: int) -> ObjectAsset:
         label, path = self._splits[check_split(split)][index]
-        mesh = load_mesh(path, self._texture_size, self.orientation)
+        mesh = load_mesh(path, self._texture_size, self.orientation, self._face_budget)
         return ObjectAsset(self.class_names[label], label, str(path), mesh)

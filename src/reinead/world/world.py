@@ -15,9 +15,10 @@ from weakref import WeakKeyDictionary
 import numpy as np
 import torch
 
-from reinead.errors import ConfigError
+from reinead.errors import ConfigError, check_at_least
 from reinead.world.cache import CAPACITY, BoundedCache
 from reinead.world.camera import Camera
+from reinead.world.decimate import FEWEST_FACES
 from reinead.world.distractors import choose_distractors
 from reinead.world.fragments import RenderOutput, RenderSettings
 from reinead.world.library import AssetLibrary, ProceduralLibrary, check_split
@@ -48,6 +49,9 @@ class WorldConfig:
         seed: seeds the procedural instances and the mesh-folder split.
         image_size: observation height and width in pixels.
         texture_size: side of every object texture, in texels.
+        face_budget: the most faces a mesh-folder mesh keeps (None: all of them); a mesh with more
+            is simplified by vertex clustering (`world.decimate`), as the paper simplifies its
+            scans to 10k faces. The embedded objects have a few hundred each.
         patch_fraction: share of the front-view bounding box the patch covers, in (0, 0.6].
         patch_shape: rectangle, ellipse, diamond, pentagon, octagon or star.
         patch_texture_size: side of the patch texture, in texels.
@@ -70,6 +74,7 @@ class WorldConfig:
     seed: int = 0
     image_size: int = 64
     texture_size: int = 128
+    face_budget: int | None = None
     patch_fraction: float = 0.2
     patch_shape: str = "rectangle"
     patch_texture_size: int = 32
@@ -94,6 +99,8 @@ class WorldConfig:
         check_fraction(self.patch_fraction)
         outline(self.patch_shape)  # refuses unknown shapes
         Camera(self.image_size)  # refuses small images
+        if self.face_budget is not None:
+            check_at_least(FEWEST_FACES, **{"world.face_budget": self.face_budget})
 
 
 def open_library(config: WorldConfig, cache_capacity: int = CAPACITY) -> AssetLibrary:
@@ -102,7 +109,7 @@ def open_library(config: WorldConfig, cache_capacity: int = CAPACITY) -> AssetLi
         return ProceduralLibrary(config.classes, config.train_instances, config.test_instances,
                                  config.seed, config.texture_size, config.shades, cache_capacity)
     return MeshFolderLibrary(Path(config.source), config.test_fraction, config.seed, config.texture_size,
-                             cache_capacity, config.up_axis, config.front_axis)
+                             cache_capacity, config.up_axis, config.front_axis, config.face_budget)
 
 
 def check_texture_values(textures: torch.Tensor, name: str) -> None:
