@@ -212,3 +212,12 @@ def test_a_tiny_training_on_a_z_up_mesh_folder_completes_from_the_command_line(t
     assert (tmp_path / "run" / "checkpoints" / "defender_online.pt").is_file()
     phases = {json.loads(line)["phase"] for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()}
     assert phases == {"backbone", "offline", "online"}
+
+
+def test_the_render_benchmark_renders_a_mesh_folder(mesh_folder):
+    """`reinead bench render --source FOLDER`: the folder's scenes, timed, and said in the report."""
+    from reinead.bench.render import bench_render
+
+    figures = bench_render(batch=4, image_size=16, runs=1, source=str(mesh_folder))
+    assert figures.source == str(mesh_folder) and figures.seconds_per_batch > 0
+    assert f"world {mesh_folder}" in figures.report()[0]

@@ -12,9 +12,10 @@ from __future__ import annotations
 from reinead.errors import ConfigError
 
 
-def run_benchmark(what: str, batch: int, size: int, runs: int):
+def run_benchmark(what: str, batch: int, size: int, runs: int, source: str = "embedded"):
     """The figures of the benchmark `what` (render, defender, attacks, training, scale or memory; each
-    has `report()`, its lines), with the batch, image size and number of runs where it takes them."""
+    has `report()`, its lines), with the batch, image size and number of runs where it takes them,
+    and the world (`source`) the render benchmark renders."""
     from reinead.bench.attacks import bench_attacks
     from reinead.bench.defender import bench_defender
     from reinead.bench.memory import bench_memory
@@ -22,7 +23,7 @@ def run_benchmark(what: str, batch: int, size: int, runs: int):
     from reinead.bench.scale import bench_scale
     from reinead.bench.training import bench_training
 
-    benchmarks = {"render": lambda: bench_render(batch=batch, image_size=size, runs=runs),
+    benchmarks = {"render": lambda: bench_render(batch=batch, image_size=size, runs=runs, source=source),
                   "defender": lambda: bench_defender(runs=runs), "attacks": lambda: bench_attacks(batch=batch),
                   "training": lambda: bench_training(batch=batch, runs=runs), "scale": bench_scale,
                   "memory": bench_memory}

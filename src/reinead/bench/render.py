@@ -7,7 +7,7 @@ import statistics
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +15,7 @@ import torch
 
 from reinead.bench.timing import interleaved_medians, median_seconds
 from reinead.world.raycast import WORKER_PREFIX, map_shares, worker_count
-from reinead.world.world import World, WorldConfig
+from reinead.world.world import EMBEDDED, World, WorldConfig
 
 
 @dataclass(frozen=True)
@@ -29,6 +29,7 @@ class RenderBenchmark:
 
     batch: int
     image_size: int
+    source: str
     runs: int
     threads: int
     seconds_per_batch: float
@@ -48,7 +49,7 @@ class RenderBenchmark:
         """What `reinead bench render` prints."""
         cpu = [self.cpu_main_seconds_per_batch, self.cpu_workers_seconds_per_batch, self.cpu_other_seconds_per_batch]
         main, workers, other = ("n/a" if value is None else f"{value * 1000:.1f}" for value in cpu)
-        return [f"render benchmark: batch {self.batch}, {self.image_size} x {self.image_size}, "
+        return [f"render benchmark: batch {self.batch}, {self.image_size} x {self.image_size}, world {self.source}, "
                 f"median of {self.runs} runs, {self.threads} worker threads",
                 f"  full observation      {self.seconds_per_batch * 1000:8.1f} ms per batch",
                 f"  raw Embree ray cast   {self.raycast_seconds_per_batch * 1000:8.1f} ms per batch (same threads, "
@@ -98,10 +99,11 @@ def cpu_by_thread(work: Callable[[], object], runs: int) -> tuple[float | None, 
     return shares[0] / runs, shares[1] / runs, shares[2] / runs
 
 
-def _bench_batch(batch: int, image_size: int, seed: int) -> tuple[World, list, np.ndarray, torch.Tensor]:
-    """The render benchmark's world, scenes, camera states and patch textures (the same in every
-    process that builds them)."""
-    world = World(WorldConfig(image_size=image_size, train_instances=max(1, batch // 12 + 1)))
+def _bench_batch(batch: int, image_size: int, seed: int, source: str) -> tuple[World, list, np.ndarray, torch.Tensor]:
+    """The render benchmark's world (`source`: embedded or a mesh folder), scenes, camera states and
+    patch textures (the same in every process that builds them)."""
+    config = WorldConfig(image_size=image_size, source=source)
+    world = World(config if source != EMBEDDED else replace(config, train_instances=max(1, batch // 12 + 1)))
     rng = np.random.default_rng(seed)
     indices = rng.choice(world.num_scenes("train"), size=batch, replace=batch > world.num_scenes("train"))
     scenes = [world.scene("train", int(i)) for i in indices]
@@ -111,10 +113,11 @@ def _bench_batch(batch: int, image_size: int, seed: int) -> tuple[World, list, n
     return world, scenes, states, textures
 
 
-def _cast_rounds(batch: int, image_size: int, seed: int, rows: range, start, end, stop, results) -> None:
+def _cast_rounds(batch: int, image_size: int, seed: int, source: str, rows: range, start, end, stop, results
+                 ) -> None:
     """One process's share of `CastingProcesses`: its rows' rays, cast once a round, each round
     begun and ended with the other processes and the benchmark's own process, until `stop` is set."""
-    world, scenes, states, _ = _bench_batch(batch, image_size, seed)
+    world, scenes, states, _ = _bench_batch(batch, image_size, seed, source)
     origins, directions = world.camera.rays(states)
 
     def cast() -> None:
@@ -140,7 +143,7 @@ class CastingProcesses:
     waited for, so that the benchmark can time it in turn with its renders while the machine's
     speed drifts; `seconds` is the median over rounds of the slowest process, by its own clock."""
 
-    def __init__(self, batch: int, image_size: int, seed: int) -> None:
+    def __init__(self, batch: int, image_size: int, seed: int, source: str) -> None:
         import multiprocessing
 
         workers = worker_count()
@@ -149,7 +152,8 @@ class CastingProcesses:
         self._start, self._end = (context.Barrier(workers + 1, timeout=300) for _ in range(2))
         self._stop, self._results = context.Event(), context.Queue()
         self._processes = [context.Process(target=_cast_rounds, args=(
-            batch, image_size, seed, range(k, batch, workers), self._start, self._end, self._stop, self._results),
+            batch, image_size, seed, source, range(k, batch, workers), self._start, self._end, self._stop,
+            self._results),
             daemon=True) for k in range(workers)]  # daemons: a benchmark that fails does not wait for them
         for process in self._processes:
             process.start()
@@ -173,12 +177,13 @@ CPU_RUNS = 30
 """Renders over which `bench render` splits the CPU by thread (a clock tick, 10 ms, is 0.33 ms a batch)."""
 
 
-def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int = 0) -> RenderBenchmark:
+def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int = 0, source: str = EMBEDDED
+                 ) -> RenderBenchmark:
     """Observations per second of full renders (rays, Embree, interpolation, textures, patch)
     against raw Embree ray casting of the same rays, on the same thread pool and in one process a
     core (both timed in turn with the renders); and the cost of a render and its backward pass to the
     patch textures, alone and with the camera states too (`camera_gradient`)."""
-    world, scenes, states, textures = _bench_batch(batch, image_size, seed)
+    world, scenes, states, textures = _bench_batch(batch, image_size, seed, source)
     origins, directions = world.camera.rays(states)
 
     def render() -> None:
@@ -193,9 +198,10 @@ def bench_render(batch: int = 64, image_size: int = 64, runs: int = 7, seed: int
         moving = torch.tensor(states, requires_grad=True) if camera else states
         world.render(scenes, moving, patches, camera_gradient=camera).image.sum().backward()
 
-    casting = CastingProcesses(batch, image_size, seed)
+    casting = CastingProcesses(batch, image_size, seed, source)
     full, raw, _ = interleaved_medians([render, raycast, casting.cast], runs)
     processes = casting.seconds()
     texture, camera = (median_seconds(lambda camera=camera: backward(camera), runs) for camera in (False, True))
-    return RenderBenchmark(batch, image_size, runs, worker_count(), full, raw, batch / full, full / raw, processes,
-                           full / processes, texture, camera, camera / texture, *cpu_by_thread(render, CPU_RUNS))
+    return RenderBenchmark(batch, image_size, source, runs, worker_count(), full, raw, batch / full, full / raw,
+                           processes, full / processes, texture, camera, camera / texture,
+                           *cpu_by_thread(render, CPU_RUNS))

@@ -10,7 +10,7 @@ from dataclasses import asdict
 def command_bench(args: argparse.Namespace) -> None:
     from reinead.bench import run_benchmark
 
-    figures = run_benchmark(args.what, batch=args.batch, size=args.size, runs=args.runs)
+    figures = run_benchmark(args.what, batch=args.batch, size=args.size, runs=args.runs, source=args.source)
     print("\n".join(figures.report()))
     if args.json:
         print(json.dumps(asdict(figures)))
@@ -24,4 +24,5 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     bench.add_argument("--batch", type=int, default=64)
     bench.add_argument("--size", type=int, default=64)
     bench.add_argument("--runs", type=int, default=7)
+    bench.add_argument("--source", default="embedded", help="the world bench render renders: embedded or a mesh folder")
     bench.set_defaults(run=command_bench)
