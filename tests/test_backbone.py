@@ -92,7 +92,7 @@ def test_efficientnet_lite0_in_plain_torch_is_timms_with_the_same_weights():
 
     ours = create_backbone("efficientnet_lite0", 1000)
     ours.load_pretrained("imagenet")
-    theirs = timm.create_model("efficientnet_lite0", pretrained=False)
+    theirs = timm.create_model("efficientnet_lite0", pretrained=False).eval()
     load_in_order(theirs, load_checkpoint(pretrained_weights(), "pretrained weights"), skip_head=False)
     images = torch.rand(2, 3, 96, 96)
     normalised = (images - ours.mean) / ours.std
