@@ -131,13 +131,21 @@ def test_reinead_data_0ad_refuses_an_archive_it_cannot_use_and_writes_nothing(tm
     out = tmp_path / "meshes"
     assert main(["data", "0ad", "--deb", str(few), "--out", str(out)]) == 2
     assert "too few meshes" in capsys.readouterr().err
-    assert list(tmp_path.iterdir()) == [few]
+    assert list(tmp_path.iterdir()) == [few]  # no folder, no leftover of the work
     (tmp_path / "plain.deb").write_bytes(ar_archive({"debian-binary": b"2.0\n", "data.tar.zst": b""}))
     assert main(["data", "0ad", "--deb", str(tmp_path / "plain.deb"), "--out", str(out)]) == 2
     assert "no data member readable here" in capsys.readouterr().err
     (tmp_path / "text.deb").write_text("hello")
     assert main(["data", "0ad", "--deb", str(tmp_path / "text.deb"), "--out", str(out)]) == 2
     assert "not a Debian package" in capsys.readouterr().err
+    broken = bytearray((tmp_path / "plain.deb").read_bytes())
+    broken[8 + 48:8 + 58] = b"ten bytes!"
+    (tmp_path / "broken.deb").write_bytes(bytes(broken))
+    assert main(["data", "0ad", "--deb", str(tmp_path / "broken.deb"), "--out", str(out)]) == 2
+    assert "the ar header of 'debian-binary' has no size" in capsys.readouterr().err
+    bad_mesh = debian_package(tmp_path / "bad.deb", public_zip(10, {"props/helmet/cut": pmd_bytes()[:30]}))
+    assert main(["data", "0ad", "--deb", str(bad_mesh), "--out", str(out)]) == 2
+    assert "art/meshes/props/helmet/cut.dae.cached.pmd: PMD data ends inside" in capsys.readouterr().err
     out.mkdir()
     assert main(["data", "0ad", "--deb", str(few), "--out", str(out)]) == 2
     assert "exists" in capsys.readouterr().err

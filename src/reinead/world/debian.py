@@ -41,7 +41,10 @@ def _data_member(stream: BinaryIO, deb: Path) -> tuple[str, int]:
         raise AssetError(f"{deb} is not a Debian package (no ar archive header)")
     names = []
     while len(header := stream.read(AR_HEADER)) == AR_HEADER:
-        name, size = header[:16].decode("ascii", "replace").strip().rstrip("/"), int(header[48:58])
+        name, size_field = header[:16].decode("ascii", "replace").strip().rstrip("/"), header[48:58].strip()
+        if not size_field.isdigit():
+            raise AssetError(f"{deb} is not a whole Debian package: the ar header of {name!r} has no size")
+        size = int(size_field)
         if name in DATA_MEMBERS:
             return name, size
         names.append(name)

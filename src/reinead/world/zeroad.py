@@ -113,8 +113,11 @@ def choose_instances(archive: zipfile.ZipFile, textures: dict[str, str], per_cat
 
 def to_trimesh(archive: zipfile.ZipFile, mesh: str, texture: str, texture_size: int) -> trimesh.Trimesh:
     """One instance as a textured trimesh, its texture in RGB (the renderer has no transparency)
-    and at most `texture_size` texels a side (the game's run to 2,048; the world reads 128)."""
-    model = read_pmd(archive.read(mesh_file(mesh)))
+    and at most `texture_size` texels a side (the game's textures run to 2,048; the world reads 128)."""
+    try:
+        model = read_pmd(archive.read(mesh_file(mesh)))
+    except AssetError as error:
+        raise AssetError(f"{mesh_file(mesh)}: {error}") from error
     image = Image.open(io.BytesIO(archive.read(texture_file(texture)))).convert("RGB")
     image.thumbnail((texture_size, texture_size), Image.Resampling.LANCZOS)
     uv = np.stack([model.uvs[:, 0], 1.0 - model.uvs[:, 1]], axis=1)  # OBJ's v points up
@@ -134,7 +137,8 @@ def write_obj(model: trimesh.Trimesh, folder: Path) -> None:
 
 def build_mesh_set(deb: Path, out: Path, per_category: int = 30, texture_size: int = 256) -> dict[str, int]:
     """Write the mesh folder of `deb` (the `0ad-data` package) to `out` whole or not at all: built
-    beside it and renamed at the end. Returns the instances per category."""
+    beside it (with the 3.3 GB `public.zip` streamed out of the package there for the while) and
+    renamed at the end. Returns the instances per category."""
     if per_category < MIN_INSTANCES or texture_size < 1:
         raise AssetError(f"a category needs at least {MIN_INSTANCES} instances and a texture at least 1 texel "
                          f"a side; got {per_category} and {texture_size}")
@@ -144,6 +148,8 @@ def build_mesh_set(deb: Path, out: Path, per_category: int = 30, texture_size: i
     with tempfile.TemporaryDirectory(dir=out.parent, prefix=f".{out.name}.") as work:
         public = extract_file(deb, PUBLIC_ZIP, Path(work) / "public.zip")
         built = Path(work) / "meshes"
+        if not zipfile.is_zipfile(public):
+            raise AssetError(f"{deb}'s {PUBLIC_ZIP} is not a zip archive")
         with zipfile.ZipFile(public) as archive:
             textures = actor_textures(archive)
             chosen = choose_instances(archive, textures, per_category)
