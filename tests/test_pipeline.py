@@ -187,7 +187,7 @@ def test_every_preset_is_a_yaml_file_that_writes_only_what_differs_from_the_defa
                      evaluate_config.load_evaluate_config, evaluate_config.EvaluateConfig())}[kind]
     names = preset_names(folder)
     assert names == (("ablation", "full", "quick", "standard", "tiny") if kind == "evaluate" else
-                     ("demo", "full", "paper", "tiny"))
+                     ("demo", "full", "meshes", "paper", "tiny"))
     for name in names:
         data = load_yaml(folder / f"{name}.yaml")
         base = demo.demo_defaults(name) if kind == "demo" else default

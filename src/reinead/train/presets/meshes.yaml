@@ -5,6 +5,7 @@
 #   apt-get download 0ad-data && reinead data 0ad --deb 0ad-data_0.0.26-1_all.deb --out 0ad-meshes
 # and give another place with --set 'world.source="DIR"'. The rest is the demo's run (its budgets
 # cut to fit 2 cores; the `paper` preset has the paper's), its settings written again below.
+# `reinead demo --preset meshes` from nothing: 36 min 27 s on 2 cores (docs/results.md, classification).
 
 world:
   source: 0ad-meshes
