@@ -13,7 +13,7 @@ it learned them, not at the render's 64 pixels).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import torch
@@ -49,6 +49,15 @@ class Backbone(nn.Module):
         if self.input_size is None or images.shape[-2:] == (self.input_size, self.input_size):
             return images
         return F.interpolate(images, size=(self.input_size, self.input_size), mode="bilinear", align_corners=False)
+
+    def register_normalisation(self, mean: Sequence[float], std: Sequence[float]) -> None:
+        """Keep the per-channel mean and std the network's weights were trained with (`normalised`)."""
+        self.register_buffer("mean", torch.tensor(mean).view(1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor(std).view(1, 3, 1, 1))
+
+    def normalised(self, images: torch.Tensor) -> torch.Tensor:
+        """The images `sized` and normalised by the registered mean and std."""
+        return (self.sized(images) - self.mean) / self.std
 
     def forward_features(self, images: torch.Tensor) -> torch.Tensor:
         """B x num_features features of B x 3 x H x W images in [0, 1], on the backbone's device."""
@@ -124,11 +133,10 @@ class TimmBackbone(Backbone):
             raise ConfigError(f"timm cannot build {name!r}: {error}") from error
         self.num_features = self.model.num_features
         config = self.model.pretrained_cfg
-        self.register_buffer("mean", torch.tensor(config.get("mean", (0.485, 0.456, 0.406))).view(1, 3, 1, 1))
-        self.register_buffer("std", torch.tensor(config.get("std", (0.229, 0.224, 0.225))).view(1, 3, 1, 1))
+        self.register_normalisation(config.get("mean", IMAGENET_MEAN), config.get("std", IMAGENET_STD))
 
     def forward_features(self, images: torch.Tensor) -> torch.Tensor:
-        features = self.model.forward_features((self.sized(images) - self.mean) / self.std)
+        features = self.model.forward_features(self.normalised(images))
         return self.model.forward_head(features, pre_logits=True)
 
     def load_pretrained(self, weights: str) -> None:
@@ -154,11 +162,10 @@ class EfficientNetBackbone(Backbone):
         super().__init__()
         self.network = EfficientNetLite0(num_outputs)
         self.num_features = self.network.num_features
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1))
-        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1))
+        self.register_normalisation(IMAGENET_MEAN, IMAGENET_STD)
 
     def forward_features(self, images: torch.Tensor) -> torch.Tensor:
-        return self.network.features((self.sized(images) - self.mean) / self.std)
+        return self.network.features(self.normalised(images))
 
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:
         return self.network.classifier(features)
