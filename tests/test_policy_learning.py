@@ -1,5 +1,6 @@
 """The online phase's policy really learns where to look, on a world whose best policy is known,
-so does EAD's by backpropagation through the camera, and a phase stopped in the middle resumes
+so does EAD's by backpropagation through the camera, only a policy that reads its observations
+learns to turn away from a patch on one side, and a phase stopped in the middle resumes
 exactly where it stopped.
 
 In the peephole world an observation shows the object's class only from the side (|yaw| > 30
@@ -12,6 +13,7 @@ state, so EAD (`train.ead`) can learn the same from the gradient of the loss thr
 """
 
 import copy
+import zlib
 from dataclasses import replace
 
 import numpy as np
@@ -184,6 +186,71 @@ def test_the_demos_sided_state_reading_policy_learns_to_turn_far_to_either_side(
     assert beyond >= 0.9, f"{beyond:.0%} of the episodes turned past {world.side} degrees"
     assert accuracy >= 0.6 and accuracy > offline_accuracy + 0.25
     assert (yaw < -world.side).sum() >= 0.25 * len(yaw) and (yaw > world.side).sum() >= 0.25 * len(yaw)
+
+
+class LopsidedWorld(PeepholeWorld):
+    """The patch sits on one side of each scene (`patch_side`, fixed by the scene's name), as under
+    `world.patch_placement` random: a patched scene shows the decoy class unless the camera has
+    turned away from the patch past `SIDE` degrees, and while the patch shows, the image also
+    carries which side it is on. Only the image tells where to turn: the camera state is the same
+    for both sides."""
+
+    def render(self, scenes, states, patch_textures=None, object_textures=None, camera_gradient=False):
+        states = torch.as_tensor(np.asarray(states), dtype=torch.float32)
+        count, classes = len(scenes), len(CLASSES)
+        labels = torch.tensor([scene.label for scene in scenes])
+        shift = torch.zeros(count, dtype=torch.long)
+        if patch_textures is not None:
+            shift = (patch_textures.flatten(1).mean(1) * classes).round().long()
+        sides = torch.tensor([patch_side(scene) for scene in scenes])
+        hidden = states[:, 0] * sides < -SIDE
+        shows = (shift > 0) & ~hidden
+        shown = torch.where(shows, (labels + shift) % classes, labels)
+        noise = torch.rand(count, 3, generator=torch.Generator().manual_seed(int(states.abs().sum()) % 2**31))
+        image = torch.zeros(count, 3, 2, 2)
+        image[:, :, 0, 0] = nn.functional.one_hot(shown, classes).float()[:, :3] + 0.5 * noise
+        image[:, 0, 1, 1] = torch.where(shows, sides, torch.zeros(count))  # the patch's side, while it shows
+        empty = torch.zeros(count, 1, 2, 2)
+        return RenderOutput(image, empty, empty, empty)
+
+
+def patch_side(scene) -> float:
+    """+1 or -1: the side of the scene's patch, fixed by its name."""
+    return 1.0 if zlib.crc32(scene.asset.name.encode()) % 2 else -1.0
+
+
+def turned_away(world: World, backbone: Backbone, task: Classification, defender: ActiveDefender
+                ) -> tuple[float, float]:
+    """Share of the patched test episodes (mean actions) that end turned away from their patch past
+    `SIDE`, and the accuracy at t = H."""
+    test = [world.scene("test", i) for i in range(world.num_scenes("test"))]
+    labels = torch.from_numpy(world.library.labels("test"))
+    start = DYNAMICS.initial_states(np.random.default_rng(5), len(test))
+    with torch.no_grad():
+        trajectory = rollout(world, backbone, defender, test, decoy_patches(len(test)), start, DYNAMICS, HORIZON)
+    away = trajectory.states[-1, :, 0] * torch.tensor([patch_side(scene) for scene in test]) < -SIDE
+    return away.float().mean().item(), task.correct(trajectory.outputs[-1], labels).float().mean().item()
+
+
+@pytest.mark.parametrize("policy_input", ["belief", "state"])
+def test_only_a_policy_that_reads_what_it_sees_learns_to_turn_away_from_the_patch(policy_input):
+    """The paper's pi(b_t) learns to turn away from the side its first view shows the patch on; a
+    policy of the camera state alone cannot know the side and ends on the wrong one about half the
+    time, however long it trains."""
+    world, backbone, task, bank, defender, rng, generator = offline_trained(
+        LopsidedWorld(WORLD), DefenderConfig(policy_input=policy_input))
+    sides = [patch_side(world.scene("test", i)) for i in range(world.num_scenes("test"))]
+    assert 0.3 < np.mean(np.array(sides) > 0) < 0.7  # both sides, in about equal numbers
+    offline_away, offline_accuracy = turned_away(world, backbone, task, defender)
+    assert offline_away < 0.2 and offline_accuracy < 0.5
+    train_online(world, backbone, defender, task, bank, DYNAMICS, HORIZON, OnlineConfig(iterations=40), rng,
+                 generator)
+    away, accuracy = turned_away(world, backbone, task, defender)
+    if policy_input == "belief":
+        assert away >= 0.85, f"{away:.0%} of the episodes turned away from their patch"
+        assert accuracy >= 0.6 and accuracy > offline_accuracy + 0.25
+    else:
+        assert away <= 0.7, f"{away:.0%} of the episodes turned away from their patch without seeing it"
 
 
 def test_ead_learns_to_turn_from_the_gradient_through_the_camera():

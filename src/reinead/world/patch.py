@@ -2,9 +2,10 @@
 
 Following the paper (appendix D.3: "locate it on the center of the bounding box", sized as
 a share of that box), the sticker is anchored where the ray through the centre of the
-object's front-view bounding box first hits the object, lies in the tangent plane there
+object's bounding box in its placement view first hits the object (the front view (0, 0), the
+paper's; `World` may place it from another view, `WorldConfig.patch_placement`), lies in the tangent plane there
 (lifted a little along the normal so it does not z-fight with the surface) and is scaled so
-its front-view projection covers the requested share of the box. Because it is geometry
+its projection in that view covers the requested share of the box. Because it is geometry
 the renderer gives occlusion and foreshortening for free: seen from the side it covers
 fewer pixels, and the object hides it from behind.
 
@@ -29,6 +30,8 @@ from reinead.world.raycast import RayCaster
 SHAPES = ("rectangle", "ellipse", "diamond", "pentagon", "octagon", "star")
 MAX_FRACTION = 0.6
 SURFACE_OFFSET = 0.004  # lift along the normal, in units of the object's unit box
+FRONT = (0.0, 0.0)
+"""The front view (yaw, pitch): the paper's placement view, and the first view of an episode."""
 
 
 def _regular(corners: int, start_deg: float, radius: float = 1.0) -> np.ndarray:
@@ -85,11 +88,13 @@ class Patch:
 
     Attributes:
         shape: one of SHAPES.
-        fraction: share of the front-view bounding box its front-view projection covers.
+        fraction: share of the object's bounding box in the placement view that its projection
+            there covers.
         vertices: (K + 1) x 3 float32, the centre first, then the outline.
         faces: K x 3 int64 fan triangles, counter-clockwise seen from the normal's side.
         corner_uvs: K x 3 x 2 float32 texture coordinates of the faces' corners.
         normal: 3 float32 unit normal, pointing away from the object.
+        view: the view (yaw, pitch in degrees) it was placed from and faces.
     """
 
     shape: str
@@ -98,23 +103,26 @@ class Patch:
     faces: np.ndarray
     corner_uvs: np.ndarray
     normal: np.ndarray
+    view: tuple[float, float] = FRONT
 
 
-def front_box(mesh: TexturedMesh, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel corners (column, row) of the object's bounding box in the front view.
+def front_box(mesh: TexturedMesh, camera: Camera, view: tuple[float, float] = FRONT
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel corners (column, row) of the object's bounding box seen from `view` (yaw, pitch in
+    degrees; the front view by default).
 
     Every vertex lies inside the silhouette, so the box of the projected vertices is the
     silhouette's box, without rendering and whatever the resolution.
     """
-    pixels = camera.project(mesh.vertices.astype(np.float64), 0.0, 0.0)
+    pixels = camera.project(mesh.vertices.astype(np.float64), *view)
     return pixels.min(axis=0), pixels.max(axis=0)
 
 
 def _surface_hits(
-    caster: RayCaster, normals: np.ndarray, camera: Camera, pixels: np.ndarray
+    caster: RayCaster, normals: np.ndarray, camera: Camera, view: tuple[float, float], pixels: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Front-view hits through N x 2 pixels: the pixels hit, the points, the normals facing the camera."""
-    origins, directions = camera.pixel_rays(pixels, 0.0, 0.0)
+    """Hits through N x 2 pixels of the view: the pixels hit, the points, the normals facing the camera."""
+    origins, directions = camera.pixel_rays(pixels, *view)
     hits = caster.cast(origins, directions)
     hit = hits.face_index >= 0
     points = origins[hit] + hits.distance[hit, None] * directions[hit]
@@ -129,28 +137,30 @@ def _grid(low: np.ndarray, high: np.ndarray, count: int) -> np.ndarray:
 
 
 def sticker_plane(
-    mesh: TexturedMesh, camera: Camera, low: np.ndarray, high: np.ndarray, fraction: float
+    mesh: TexturedMesh, camera: Camera, view: tuple[float, float], low: np.ndarray, high: np.ndarray,
+    fraction: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The centre and normal of the sticker's plane.
 
     The anchor is where the ray through the box centre first hits the object (when that ray
     passes through a gap, between a table's legs say, the hit nearest the centre on a grid
     of rays over the box). The sticker is a rigid flat card pressed on the surface there:
-    its normal is the mean surface normal under its front-view footprint (a cylinder hit
+    its normal is the mean surface normal under its footprint in the view (a cylinder hit
     off its axis does not tilt it sideways), and it rests on the most protruding point of
     that footprint, lifted a little against z-fighting, so no surface pokes through it.
     """
     caster, normals = RayCaster(mesh.triangles), mesh.face_normals()
     centre = (low + high) / 2.0
-    pixels, points, _ = _surface_hits(caster, normals, camera, centre[None])
+    pixels, points, _ = _surface_hits(caster, normals, camera, view, centre[None])
     if len(points) == 0:
-        pixels, points, _ = _surface_hits(caster, normals, camera, _grid(low, high, 65))
+        pixels, points, _ = _surface_hits(caster, normals, camera, view, _grid(low, high, 65))
         if len(points) == 0:
-            raise ConfigError("the object is not visible in the front view: no place for a patch")
+            raise ConfigError(f"the object is not visible from (yaw, pitch) {view}: no place for a patch")
         best = np.argmin(np.linalg.norm(pixels - centre, axis=1))
         pixels, points = pixels[best:best + 1], points[best:best + 1]
     half = (high - low) * math.sqrt(fraction) / 2.0
-    _, under, under_normals = _surface_hits(caster, normals, camera, _grid(pixels[0] - half, pixels[0] + half, 17))
+    _, under, under_normals = _surface_hits(caster, normals, camera, view,
+                                         _grid(pixels[0] - half, pixels[0] + half, 17))
     normal = under_normals.mean(axis=0)
     normal /= np.linalg.norm(normal)
     lift = max(0.0, float(((under - points[0]) @ normal).max()))
@@ -171,28 +181,30 @@ def tangent_frame(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.cross(e_v, normal), e_v
 
 
-def place_patch(mesh: TexturedMesh, camera: Camera, fraction: float, shape: str) -> Patch:
-    """Place a sticker of the given shape covering `fraction` of the front-view box.
+def place_patch(mesh: TexturedMesh, camera: Camera, fraction: float, shape: str,
+                view: tuple[float, float] = FRONT) -> Patch:
+    """Place a sticker of the given shape covering `fraction` of the object's box seen from `view`
+    (yaw, pitch in degrees; the front view, the paper's, by default).
 
     The sticker's bounding square is stretched to the box's aspect ratio, and its size is
     refined until the projected outline's area (shoelace, in pixels) matches the target.
     """
     fraction = check_fraction(fraction)
     points = outline(shape)
-    low, high = front_box(mesh, camera)
+    low, high = front_box(mesh, camera, view)
     box_w, box_h = high - low
     target = fraction * box_w * box_h
-    centre, normal = sticker_plane(mesh, camera, low, high, fraction)
+    centre, normal = sticker_plane(mesh, camera, view, low, high, fraction)
     e_u, e_v = tangent_frame(normal)
     aspect = math.sqrt(box_w / box_h)
-    depth = camera.to_camera(centre[None], 0.0, 0.0)[0, 2]
+    depth = camera.to_camera(centre[None], *view)[0, 2]
     scale = math.sqrt(target / abs(polygon_area(points))) * depth / camera.focal
 
     def corners(size: float) -> np.ndarray:
         return centre + size * (points[:, :1] * aspect * e_u + points[:, 1:] / aspect * e_v)
 
     for _ in range(4):
-        area = abs(polygon_area(camera.project(corners(scale), 0.0, 0.0)))
+        area = abs(polygon_area(camera.project(corners(scale), *view)))
         scale *= math.sqrt(target / area)
     vertices = np.concatenate([centre[None], corners(scale)]).astype(np.float32)
     count = len(points)
@@ -200,4 +212,5 @@ def place_patch(mesh: TexturedMesh, camera: Camera, fraction: float, shape: str)
     faces = np.stack([np.zeros(count, dtype=np.int64), ring + 1, (ring + 1) % count + 1], axis=1)
     uvs = np.concatenate([[[0.0, 0.0]], points])
     uvs = np.stack([(uvs[:, 0] + 1.0) / 2.0, (1.0 - uvs[:, 1]) / 2.0], axis=1)
-    return Patch(shape, fraction, vertices, faces, uvs[faces].astype(np.float32), normal.astype(np.float32))
+    return Patch(shape, fraction, vertices, faces, uvs[faces].astype(np.float32), normal.astype(np.float32),
+                 (float(view[0]), float(view[1])))

@@ -23,7 +23,8 @@ from reinead.world.distractors import choose_distractors
 from reinead.world.fragments import RenderOutput, RenderSettings
 from reinead.world.library import AssetLibrary, ProceduralLibrary, check_split
 from reinead.world.meshfolder import MeshFolderLibrary, Orientation, check_axis
-from reinead.world.patch import check_fraction, outline, place_patch, texture_mask
+from reinead.world.patch import FRONT, check_fraction, outline, place_patch, texture_mask
+from reinead.world.placement import PlacementConfig, placement_views
 from reinead.world.render import Renderer
 from reinead.world.scene import Scene, absent_asset
 from reinead.world.surroundings import Surroundings, build_surroundings, check_surroundings
@@ -52,9 +53,12 @@ class WorldConfig:
         face_budget: the most faces a mesh-folder mesh keeps (None: all of them); a mesh with more
             is simplified by vertex clustering (`world.decimate`), as the paper simplifies its
             scans to 10k faces. The embedded objects have a few hundred each.
-        patch_fraction: share of the front-view bounding box the patch covers, in (0, 0.6].
+        patch_fraction: share of the object's bounding box in the patch's placement view (the
+            front view, the paper's) that the patch covers, in (0, 0.6].
         patch_shape: rectangle, ellipse, diamond, pentagon, octagon or star.
         patch_texture_size: side of the patch texture, in texels.
+        patch_placement: where each scene's patch sits (`world.placement`): at the centre of the
+            front view (the paper's, the default) or placed from a view drawn per scene.
         render: shading, background and supersampling (anti-aliasing) of the renderer.
         ground: stand the object on a textured floor in a closed, textured room, so the
             background colour shows nowhere (the detection world; `surroundings`).
@@ -78,6 +82,7 @@ class WorldConfig:
     patch_fraction: float = 0.2
     patch_shape: str = "rectangle"
     patch_texture_size: int = 32
+    patch_placement: PlacementConfig = field(default_factory=PlacementConfig)
     render: RenderSettings = field(default_factory=RenderSettings)
     ground: bool = False
     distractors: int = 0
@@ -168,11 +173,23 @@ class World:
         key = (split, index, shape, fraction) if patched else (split, index)
 
         def build() -> Scene:
-            asset = self.library.asset(split, index)
-            patch = place_patch(asset.mesh, self.camera, fraction, shape) if patched else None
-            return Scene(asset, patch, self.surroundings(split, index))
+            asset, surroundings = self.library.asset(split, index), self.surroundings(split, index)
+            if not patched:
+                return Scene(asset, None, surroundings)
+            for view in placement_views(self.config.patch_placement, self.config.seed, split, index):
+                scene = Scene(asset, place_patch(asset.mesh, self.camera, fraction, shape, view), surroundings)
+                if self._in_first_view(scene, view):
+                    return scene
+            return Scene(asset, place_patch(asset.mesh, self.camera, fraction, shape), surroundings)
 
         return self._scenes.get(key, build)
+
+    def _in_first_view(self, scene: Scene, view: tuple[float, float]) -> bool:
+        """Whether the scene's patch, placed from `view`, shows in the front view at least the share
+        `PlacementConfig.min_front_share` of the pixels it covers in that view."""
+        covered = self.render([scene, scene], np.array([FRONT, view]), torch.full((3, 2, 2), 0.5)).patch_mask
+        front, own = covered.sum(dim=(1, 2, 3)).tolist()
+        return front >= self.config.patch_placement.min_front_share * own > 0
 
     def _surroundings_seed(self, split: str, index: int) -> np.random.SeedSequence:
         return np.random.SeedSequence([SURROUNDINGS_STREAM, self.config.seed, check_split(split), index])
