@@ -5,7 +5,9 @@ otherwise; unknown names and parameters and a missing trained model are refused.
 import copy
 from dataclasses import dataclass, replace
 
+import numpy as np
 import pytest
+import torch
 
 from reinead.defenses.base import Embodiment
 from reinead.defenses.calibration import clean_training_views
@@ -23,6 +25,7 @@ from reinead.defenses.registry import (
 )
 from reinead.errors import ConfigError
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
+from reinead.train.tour import FixedTour
 from reinead.world.dynamics import OrbitDynamics
 
 
@@ -32,8 +35,11 @@ def parts(trained_run):
     body = Embodiment(trained.world, trained.backbone, trained.task, OrbitDynamics(horizon=3))
     sided = copy.deepcopy(trained.defender)
     sided.config = replace(sided.config, sided=True)
+    tour = FixedTour(3)
+    tour.actions[:, 0] = 10.0
     return DefenseParts(body, trained.defender, freeze_segmenter(PatchSegmenter(8)),
-                        freeze_segmenter(PatchSegmenter(8)), trained.backbone, copy.deepcopy(trained.defender), sided)
+                        freeze_segmenter(PatchSegmenter(8)), trained.backbone, copy.deepcopy(trained.defender), sided,
+                        tour)
 
 
 def test_only_a_defender_that_moves_at_random_is_stochastic(parts):
@@ -69,6 +75,16 @@ def test_every_registered_defender_builds_under_its_name(parts):
     assert DEFENSES["sac_dagger"].stages == ("segmenter_dagger",) and DEFENSES["jpeg"].stages == ()
     assert built["ead"].defender is parts.ead_defender and built["ead"].horizon == 3
     assert DEFENSES["ead"].stages == ("oapa", "offline", "ead")
+    assert built["rein_ead_tour"].policy == "tour" and not built["rein_ead_tour"].stochastic
+    assert DEFENSES["rein_ead_tour"].stages == ("oapa", "offline", "online", "tour")
+
+
+def test_the_fixed_tour_takes_its_actions_on_every_scene(parts):
+    tour = create_defense("rein_ead_tour", parts)
+    scenes = [parts.body.world.scene("test", index, patched=False) for index in range(3)]
+    response = tour.respond(scenes, None, np.zeros((3, 2)))
+    assert torch.equal(response.actions, parts.fixed_tour.for_batch(3))
+    np.testing.assert_allclose(response.states[-1].numpy(), [[30.0, 0.0]] * 3)
 
 
 def test_a_defender_without_its_trained_model_or_name_is_refused(parts):

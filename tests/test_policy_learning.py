@@ -32,6 +32,7 @@ from reinead.train.ead import EADConfig, train_ead
 from reinead.train.oapa import PatchBank
 from reinead.train.offline import OfflineConfig, train_offline
 from reinead.train.online import OnlineConfig, train_online
+from reinead.train.tour import FixedTour, TourConfig, search_fixed_tour
 from reinead.world.dynamics import OrbitDynamics
 from reinead.world.fragments import RenderOutput
 from reinead.world.world import World, WorldConfig
@@ -219,24 +220,26 @@ def patch_side(scene) -> float:
     return 1.0 if zlib.crc32(scene.asset.name.encode()) % 2 else -1.0
 
 
-def turned_away(world: World, backbone: Backbone, task: Classification, defender: ActiveDefender
-                ) -> tuple[float, float]:
-    """Share of the patched test episodes (mean actions) that end turned away from their patch past
-    `SIDE`, and the accuracy at t = H."""
+def turned_away(world: World, backbone: Backbone, task: Classification, defender: ActiveDefender,
+                tour: FixedTour | None = None) -> tuple[float, float]:
+    """Share of the patched test episodes (mean actions, or the fixed `tour`'s) that end turned away
+    from their patch past `SIDE`, and the accuracy at t = H."""
     test = [world.scene("test", i) for i in range(world.num_scenes("test"))]
     labels = torch.from_numpy(world.library.labels("test"))
     start = DYNAMICS.initial_states(np.random.default_rng(5), len(test))
+    policy = "mean" if tour is None else tour.for_batch(len(test))
     with torch.no_grad():
-        trajectory = rollout(world, backbone, defender, test, decoy_patches(len(test)), start, DYNAMICS, HORIZON)
+        trajectory = rollout(world, backbone, defender, test, decoy_patches(len(test)), start, DYNAMICS, HORIZON,
+                             policy)
     away = trajectory.states[-1, :, 0] * torch.tensor([patch_side(scene) for scene in test]) < -SIDE
     return away.float().mean().item(), task.correct(trajectory.outputs[-1], labels).float().mean().item()
 
 
 @pytest.mark.parametrize("policy_input", ["belief", "state"])
 def test_only_a_policy_that_reads_what_it_sees_learns_to_turn_away_from_the_patch(policy_input):
-    """The paper's pi(b_t) learns to turn away from the side its first view shows the patch on; a
-    policy of the camera state alone cannot know the side and ends on the wrong one about half the
-    time, however long it trains."""
+    """The paper's pi(b_t) learns to turn away from the side its first view shows the patch on, and
+    beats the best fixed tour of its own perception model; a policy of the camera state alone
+    cannot know the side and ends on the wrong one about half the time, however long it trains."""
     world, backbone, task, bank, defender, rng, generator = offline_trained(
         LopsidedWorld(WORLD), DefenderConfig(policy_input=policy_input))
     sides = [patch_side(world.scene("test", i)) for i in range(world.num_scenes("test"))]
@@ -249,8 +252,23 @@ def test_only_a_policy_that_reads_what_it_sees_learns_to_turn_away_from_the_patc
     if policy_input == "belief":
         assert away >= 0.85, f"{away:.0%} of the episodes turned away from their patch"
         assert accuracy >= 0.6 and accuracy > offline_accuracy + 0.25
+        tour, _ = search_fixed_tour(world, backbone, defender, task, bank, DYNAMICS, HORIZON, TourConfig(episodes=64))
+        tour_away, tour_accuracy = turned_away(world, backbone, task, defender, tour)
+        assert tour_away <= 0.7 and accuracy >= tour_accuracy + 0.2, (tour.actions[0], tour_away, tour_accuracy)
     else:
         assert away <= 0.7, f"{away:.0%} of the episodes turned away from their patch without seeing it"
+
+
+def test_the_best_fixed_tour_turns_past_the_peephole(peephole):
+    """In the peephole world one tour suits every scene: the search finds one that turns past the
+    peephole, far better than standing still, and rates every tour of its grid."""
+    world, backbone, task, bank, defender, *_ = peephole
+    tour, metrics = search_fixed_tour(world, backbone, defender, task, bank, DYNAMICS, HORIZON,
+                                      TourConfig(episodes=64, r_patch=1.0))
+    assert abs(float(tour.actions[:, 0].sum())) > SIDE and len(metrics["tours"]) == 25
+    still = next(entry for entry in metrics["tours"] if entry["action"] == [0.0, 0.0])
+    assert metrics["accuracy"] >= still["accuracy"] + 0.3
+    assert metrics["accuracy"] == max(entry["accuracy"] for entry in metrics["tours"])
 
 
 def test_ead_learns_to_turn_from_the_gradient_through_the_camera():

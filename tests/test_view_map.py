@@ -9,6 +9,8 @@ from reinead.eval.cells import correct_per_step
 from reinead.eval.scenes import held_out_scenes
 from reinead.eval.view_map import plot_view_map, view_map, view_map_table
 from reinead.world.dynamics import OrbitDynamics, with_geometry
+from reinead.world.placement import PlacementConfig
+from reinead.world.world import World, WorldConfig
 
 
 def test_the_patch_is_in_sight_from_the_front_and_edge_on_from_the_side(small_world, small_backbone, tmp_path):
@@ -29,3 +31,18 @@ def test_the_patch_is_in_sight_from_the_front_and_edge_on_from_the_side(small_wo
     table = view_map_table(view)
     assert len(table.splitlines()) == 2 + 15 and "| 90 | 45 |" in table
     assert plot_view_map(view, tmp_path / "view_map.png").is_file()
+
+
+def test_with_patches_on_either_side_the_map_turns_each_scene_towards_its_patch(small_backbone):
+    """Under the random placement the patch's share is read with each scene's yaw signed towards its
+    own patch: more in sight towards it than away from it, on a map that says so."""
+    task, backbone = small_backbone
+    world = World(WorldConfig(classes=("mug", "car", "table"), train_instances=2, test_instances=4,
+                              patch_placement=PlacementConfig(mode="random")))
+    dynamics = with_geometry(OrbitDynamics(), "classification")
+    data = held_out_scenes(world, dynamics, seed=0, limit=8)
+    assert {np.sign(scene.patch.view[0]) for scene in data.patched} == {-1.0, 1.0}
+    view = view_map([Undefended(Embodiment(world, backbone, task, dynamics))], data, dynamics)
+    visible = np.array(view.patch_visible)
+    assert view.towards_patch and visible[0, 3] > visible[0, 1] + 0.2 and visible[0, 4] > visible[0, 0]
+    assert "patch in sight, yaw towards it (%)" in view_map_table(view)

@@ -6,6 +6,7 @@ which the registry (`defenses.registry`) reads to say what a defender owes its t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from reinead.defenses.base import Embodiment
 from reinead.errors import ConfigError
@@ -13,13 +14,17 @@ from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
 from reinead.models.segmenter import PatchSegmenter
 
+if TYPE_CHECKING:  # trained by `train.tour`, above this floor
+    from reinead.train.tour import FixedTour
+
 
 @dataclass(frozen=True)
 class DefenseParts:
     """What the defenders are made of: the embodiment they share (world, backbone bound to the
     task, task, dynamics), the trained Rein-EAD defender, and the models trained beside it (None
     where nothing trained them): the segmenters, DOA's backbone, EAD's defender and the sided
-    variant's (`train.sided`)."""
+    variant's (`train.sided`), and the best fixed tour searched for the Rein-EAD defender's
+    perception model (`train.tour`)."""
 
     body: Embodiment
     defender: ActiveDefender
@@ -28,6 +33,7 @@ class DefenseParts:
     doa_backbone: Backbone | None = None
     ead_defender: ActiveDefender | None = None
     sided_defender: ActiveDefender | None = None
+    fixed_tour: FixedTour | None = None
 
     def needs(self, name: str, part: str) -> object:
         """The part, or a ConfigError saying which defender wanted it."""
@@ -44,6 +50,7 @@ TRAINED_BY = {
     "doa_backbone": ("doa",),
     "ead_defender": ("oapa", "offline", "ead"),
     "sided_defender": ("oapa", "offline", "sided"),
+    "fixed_tour": ("oapa", "offline", "online", "tour"),
 }
 """The training stages beyond the shared backbone that make each trained part of `DefenseParts`:
 the run's (`train.stages`) for the Rein-EAD defender, the baselines' (`train.baselines`) for the

@@ -18,6 +18,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, is_dataclass, replace
 from typing import ClassVar, TypeVar
 
+from torch import nn
+
 from reinead.config import from_params
 from reinead.defenses.base import Defense, Embodiment, Undefended
 from reinead.defenses.calibration import CALIBRATION_VIEWS, clean_training_views
@@ -258,6 +260,17 @@ class SidedSweepSettings(ReinEADSettings):
     """The same perception model sweeping to the edge of a side a coin picks per episode."""
 
     policy: ClassVar[str] = "sided_sweep"
+
+
+@register_defense("rein_ead_tour", needs=("defender", "fixed_tour"),
+                  departs="beyond the paper (`train.tour`), the same perception model taking, on every scene, the "
+                          "fixed tour that did best with it on training episodes: a control of the learned policy.")
+@dataclass(frozen=True)
+class FixedTourSettings:
+    """The same perception model taking the best fixed tour searched on the training scenes."""
+
+    def build(self, body: Embodiment, defender: ActiveDefender, tour: nn.Module) -> Defense:
+        return ReinEAD(body, defender, body.dynamics.horizon, policy="tour", tour=tour.actions)
 
 
 register_defense("rein_ead", needs=("defender",))(ReinEADSettings)  # after its controls, as in the tables

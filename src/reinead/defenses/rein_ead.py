@@ -5,11 +5,13 @@ by a control's."""
 
 from __future__ import annotations
 
+import torch
+
 from reinead.defenses.base import Defense, Embodiment, Response
 from reinead.models.defender import ActiveDefender
 from reinead.rollout import rollout
 
-TEST_POLICIES = ("mean", "sample", "uniform", "sweep", "sided_sweep")
+TEST_POLICIES = ("mean", "sample", "uniform", "sweep", "sided_sweep", "tour")
 
 
 class ReinEAD(Defense):
@@ -25,14 +27,18 @@ class ReinEAD(Defense):
     that follows it can exploit (docs/results.md); one of two, by the episode's coin, where the
     policy is sided (`DefenderConfig.sided`). With `policy="sample"` (`rein_ead_sided`) the
     learned policy draws its actions around its mean with its std, a_t ~ pi(.), as it explores
-    in training: a trajectory an attacker cannot know in advance."""
+    in training: a trajectory an attacker cannot know in advance. With `policy="tour"` it takes
+    the H x 2 actions of `tour` on every scene (`rein_ead_tour`, the best fixed tour of
+    `train.tour`)."""
 
     def __init__(self, body: Embodiment, defender: ActiveDefender, horizon: int,
-                 name: str = "rein_ead", policy: str = "sample") -> None:
+                 name: str = "rein_ead", policy: str = "sample", tour: torch.Tensor | None = None) -> None:
         super().__init__(body)
         if policy not in TEST_POLICIES:
             raise ValueError(f"unknown test policy {policy!r}; choose from {TEST_POLICIES}")
-        self.defender, self.horizon, self.name, self.policy = defender, horizon, name, policy
+        if (policy == "tour") != (tour is not None) or (tour is not None and tour.shape != (horizon, 2)):
+            raise ValueError(f"the tour policy takes an H x 2 tour of horizon {horizon}, and only it takes one")
+        self.defender, self.horizon, self.name, self.policy, self.tour = defender, horizon, name, policy, tour
         draws = policy in ("uniform", "sample", "sided_sweep") or (policy == "mean" and defender.config.sided)
         self.stochastic = horizon > 0 and draws  # one that never moves draws nothing
 
@@ -49,6 +55,8 @@ class ReinEAD(Defense):
     def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False,
                 follow_camera=False):
         policy = self.policy if actions is None else actions
+        if actions is None and self.tour is not None:
+            policy = self.tour[:, None].expand(-1, len(scenes), -1).clone()
         trajectory = rollout(self.world, self.backbone, self.defender, scenes, patches, initial_states,
                              self.dynamics, self.horizon, policy, self.random_source(generator), checkpointing,
                              follow_camera)

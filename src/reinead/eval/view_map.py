@@ -3,6 +3,9 @@ how often a single clean view is judged right. It tells what a policy can buy in
 states where the patch is out of sight *and* the object is recognised are where a good policy
 goes (in the paper's classification region, yaw +-90 at pitch 45: the patch edge-on, the
 backbone right on most scenes; the top view hides the patch too, but the object with it).
+Where patches sit on either side (`world.patch_placement` random) the patch's share is taken with
+each scene's yaw turned towards its own patch's side (positive yaw: towards the patch), so the map
+shows that the views hiding it lie on the other side, whichever side that is.
 """
 
 from __future__ import annotations
@@ -28,13 +31,14 @@ from reinead.world.dynamics import OrbitDynamics
 @dataclass(frozen=True)
 class ViewMap:
     """Per state of a yaws x pitches grid (arrays P x Y): the patch's visible share of its
-    front-view pixels (grey texture, mean over the scenes) and each single-view defender's clean
-    accuracy."""
+    front-view pixels (grey texture, mean over the scenes; with `towards_patch`, each scene's yaw
+    signed towards its patch's side) and each single-view defender's clean accuracy."""
 
     yaws: list[float]
     pitches: list[float]
     patch_visible: list[list[float]]
     accuracy: dict[str, list[list[float]]]
+    towards_patch: bool = False
 
 
 def view_map(defenses: Sequence[Defense], data: HeldOutScenes, dynamics: OrbitDynamics,
@@ -44,24 +48,29 @@ def view_map(defenses: Sequence[Defense], data: HeldOutScenes, dynamics: OrbitDy
     world = defenses[0].world
     yaws, pitches = np.linspace(*dynamics.yaw_range, points[0]), np.linspace(*dynamics.pitch_range, points[1])
     grey = torch.full((len(data.patched), 3, 2, 2), 0.5)
+    sides = np.array([-1.0 if scene.patch.view[0] < 0 else 1.0 for scene in data.patched])
     visible = np.zeros((len(pitches), len(yaws)))
     accuracy = {defense.name: np.zeros((len(pitches), len(yaws))) for defense in defenses}
     with torch.no_grad():
         for (i, pitch), (j, yaw) in product(enumerate(pitches), enumerate(yaws)):
             states = np.tile([yaw, pitch], (len(data.patched), 1))
-            output = world.render(data.patched, states, grey)
+            output = world.render(data.patched, np.stack([sides * yaw, states[:, 1]], axis=1), grey)
             visible[i, j] = world.patch_visible_fraction(data.patched, output).mean()
             for defense in defenses:
                 answer = defense.respond(data.clean, None, states).outputs[-1]
                 accuracy[defense.name][i, j] = defense.task.correct(answer, data.targets_for(defense)).float().mean()
     return ViewMap(yaws.tolist(), pitches.tolist(), visible.round(4).tolist(),
-                   {name: grid.round(4).tolist() for name, grid in accuracy.items()})
+                   {name: grid.round(4).tolist() for name, grid in accuracy.items()}, bool((sides < 0).any()))
+
+
+def _in_sight(view: ViewMap) -> str:
+    return "patch in sight" + (", yaw towards it" if view.towards_patch else "")
 
 
 def view_map_table(view: ViewMap) -> str:
     """The map as Markdown: a row per state, the patch's visible share and each defender's accuracy (%)."""
     names = list(view.accuracy)
-    lines = ["| yaw | pitch | patch in sight (%) | " + " | ".join(f"{name} clean (%)" for name in names) + " |",
+    lines = [f"| yaw | pitch | {_in_sight(view)} (%) | " + " | ".join(f"{name} clean (%)" for name in names) + " |",
              "| ---: | ---: | ---: | " + " | ".join("---:" for _ in names) + " |"]
     for i, pitch in enumerate(view.pitches):
         for j, yaw in enumerate(view.yaws):
@@ -73,7 +82,7 @@ def view_map_table(view: ViewMap) -> str:
 
 def plot_view_map(view: ViewMap, path: Path) -> Path:
     """The patch's visible share and each defender's single-view accuracy as heat maps side by side."""
-    panels = {"patch in sight": view.patch_visible, **{f"{name}, clean": grid for name, grid in view.accuracy.items()}}
+    panels = {_in_sight(view): view.patch_visible, **{f"{name}, clean": grid for name, grid in view.accuracy.items()}}
     figure, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.2), squeeze=False)
     for axis, (title, grid) in zip(axes[0], panels.items(), strict=True):
         image = axis.pcolormesh(view.yaws, view.pitches, 100 * np.asarray(grid), shading="nearest", cmap="viridis",

@@ -28,6 +28,7 @@ from reinead.train.run_config import BaselinesConfig, RunConfig
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
 from reinead.train.sided import SidedConfig, sided_run
 from reinead.train.stage_checkpoints import RUN_DEFAULTS, STAGE_SECTIONS, saved_peak
+from reinead.train.tour import FixedTour, TourConfig, search_fixed_tour
 from reinead.train.trained import Baselines, Trained, build_defender, perception_backbone
 
 
@@ -83,10 +84,19 @@ def sided_defender(trained: Trained, run: RunConfig, settings: SidedConfig, devi
     return defender, {}
 
 
+def fixed_tour(trained: Trained, run: RunConfig, settings: TourConfig) -> tuple[FixedTour, dict]:
+    """The best fixed tour for the run's trained defender, searched on its training scenes with its
+    OAPA bank."""
+    if trained.bank is None:
+        raise ConfigError("the fixed tour is searched on the run's OAPA bank, which a loaded run lacks")
+    return search_fixed_tour(trained.world, trained.backbone, trained.defender, trained.task, trained.bank,
+                             run.dynamics, run.dynamics.horizon, settings)
+
+
 def train_baselines(trained: Trained, run: RunConfig, settings: BaselinesConfig, defenders: Sequence[str],
                     folder: Path, device: str = "cpu") -> Baselines:
     """The models that `defenders` need beyond the run (the segmenters, DOA's backbone, EAD's and
-    the sided variant's defenders), trained on the run's world against its frozen backbone and
+    the sided variant's defenders, the best fixed tour), trained on the run's world against its frozen backbone and
     kept in the artefact store `folder`; each is saved with the run sections it builds on (the
     backbone's, the offline phase's for EAD, the online phase's for the sided variant, which takes
     the run's online settings) and its own settings."""
@@ -114,6 +124,8 @@ def train_baselines(trained: Trained, run: RunConfig, settings: BaselinesConfig,
         "sided": ("sided_defender", "online", lambda: sided_defender(trained, run, settings.sided, device),
                   lambda: build_defender(world, backbone, sided_run(run, settings.sided), task.num_outputs),
                   lambda model: model.eval()),
+        "tour": ("fixed_tour", "online", lambda: fixed_tour(trained, run, settings.tour),
+                 lambda: FixedTour(run.dynamics.horizon), lambda model: model),
     }
     needed = {stage for name in defenders for stage in DEFENSES[name].stages}
     models, metrics, seconds, peaks = {}, {}, {}, {}

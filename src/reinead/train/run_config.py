@@ -27,6 +27,7 @@ from reinead.train.offline import OfflineConfig
 from reinead.train.online import OnlineConfig
 from reinead.train.segmenter import SegmenterConfig
 from reinead.train.sided import SidedConfig
+from reinead.train.tour import TourConfig
 from reinead.world.cache import CAPACITY
 from reinead.world.dynamics import OrbitDynamics, with_geometry
 from reinead.world.world import WorldConfig
@@ -85,13 +86,15 @@ class BaselinesConfig:
     """Training of what the defenders need beyond the run: the segmenter of SAC and PZ on
     Gaussian-noise patches, the segmenter of SAC-dagger and PZ-dagger on EoT patches, DOA's
     fine-tuning, EAD's phase (from the run's offline-phase perception model) and the sided
-    variant's online phase (`train.sided`, beyond the paper)."""
+    variant's online phase (`train.sided`, beyond the paper), and the search of the best fixed
+    tour (`train.tour`, a control beyond the paper)."""
 
     segmenter: SegmenterConfig = field(default_factory=SegmenterConfig)
     segmenter_dagger: SegmenterConfig = field(default_factory=lambda: SegmenterConfig(patches="eot"))
     doa: DOAConfig = field(default_factory=DOAConfig)
     ead: EADConfig = field(default_factory=EADConfig)
     sided: SidedConfig = field(default_factory=SidedConfig)
+    tour: TourConfig = field(default_factory=TourConfig)
 
 
 @functools.cache

@@ -9,4 +9,4 @@ test_limit: 72           # 2 of the 5 test instances of each of the 36 classes
 # actions of its own perception model. `--set 'further_geometries=["visible"]'` also trains and
 # judges both in the visible region, where the patch stays in sight (docs/results.md).
 defenders: [undefended, random_movement, rein_ead_single_view, rein_ead_random, rein_ead_sweep,
-            rein_ead_sided_sweep, rein_ead, rein_ead_sided_random, rein_ead_sided]
+            rein_ead_sided_sweep, rein_ead_tour, rein_ead, rein_ead_sided_random, rein_ead_sided]
