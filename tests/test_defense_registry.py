@@ -23,9 +23,9 @@ from reinead.defenses.registry import (
     create_defense,
     register_defense,
 )
+from reinead.defenses.rein_ead import FixedTour
 from reinead.errors import ConfigError
 from reinead.models.segmenter import PatchSegmenter, freeze_segmenter
-from reinead.train.tour import FixedTour
 from reinead.world.dynamics import OrbitDynamics
 
 

@@ -240,7 +240,8 @@ def test_each_task_runs_in_the_paper_region_with_the_papers_rein_ead_and_the_dem
     assert (demo.run.dynamics.yaw_range, demo.run.dynamics.pitch_range) == ((-90, 90), (0, 90))
     for run in (demo.run, preset("paper")):  # the paper's pi(b_t) on the OAPA bank alone
         assert (run.defender.sided, run.defender.policy_input, run.online.refresh_every) == (False, "belief", 0)
-    assert demo.defenders == (*DEMO_DEFENSES, "rein_ead_sided_random", "rein_ead_sided")
+    assert demo.defenders == (*DEMO_DEFENSES[:-1], "rein_ead_tour", "rein_ead", "rein_ead_sided_random",
+                              "rein_ead_sided")
     assert (demo.baselines.sided.policy_input, demo.baselines.sided.refresh_every) == ("state", 20)
     regions = {"verification": ((-20, 20), (-14, 14)), "detection": ((-60, 60), (0, 30))}
     for task, region in regions.items():
@@ -382,8 +383,10 @@ def test_evaluate_writes_every_defender_and_resumes(tiny_evaluation):
     report = json.loads((tiny_evaluation / "results.json").read_text())
     assert list(report["defenders"]) == ["undefended", "random_movement", "jpeg", "lgs", "pad", "sac", "sac_dagger",
                                          "pz", "pz_dagger", "doa", "ead", "rein_ead_single_view",
-                                         "rein_ead_random", "rein_ead_sweep", "rein_ead_sided_sweep", "rein_ead",
-                                         "rein_ead_sided_random", "rein_ead_sided"]
+                                         "rein_ead_random", "rein_ead_sweep", "rein_ead_sided_sweep", "rein_ead_tour",
+                                         "rein_ead", "rein_ead_sided_random", "rein_ead_sided"]
+    searched = report["baselines"]["tour"]
+    assert searched["accuracy"] == max(tour["accuracy"] for tour in searched["tours"]) and len(searched["tours"]) == 25
     for figures in report["defenders"].values():
         assert set(figures["asr"]) == {"eot", "usp", "policy", "adaptive_worst", "worst_case"}
         assert figures["asr"]["adaptive_worst"] >= max(figures["asr"]["usp"], figures["asr"]["policy"])

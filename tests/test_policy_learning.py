@@ -21,6 +21,7 @@ import pytest
 import torch
 from torch import nn
 
+from reinead.defenses.rein_ead import FixedTour
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender, DefenderConfig
 from reinead.models.transformer import TransformerConfig
@@ -32,7 +33,7 @@ from reinead.train.ead import EADConfig, train_ead
 from reinead.train.oapa import PatchBank
 from reinead.train.offline import OfflineConfig, train_offline
 from reinead.train.online import OnlineConfig, train_online
-from reinead.train.tour import FixedTour, TourConfig, search_fixed_tour
+from reinead.train.tour import TourConfig, search_fixed_tour
 from reinead.world.dynamics import OrbitDynamics
 from reinead.world.fragments import RenderOutput
 from reinead.world.world import World, WorldConfig

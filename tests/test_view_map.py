@@ -1,13 +1,15 @@
 """The view map: the patch's visible share and single-view accuracy over a grid of the region."""
 
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 
 from reinead.defenses.base import Embodiment, Undefended
 from reinead.eval.cells import correct_per_step
 from reinead.eval.scenes import held_out_scenes
-from reinead.eval.view_map import plot_view_map, view_map, view_map_table
+from reinead.eval.scoring import DefenderResult
+from reinead.eval.view_map import plot_view_map, turning_table, view_map, view_map_table
 from reinead.world.dynamics import OrbitDynamics, with_geometry
 from reinead.world.placement import PlacementConfig
 from reinead.world.world import World, WorldConfig
@@ -46,3 +48,23 @@ def test_with_patches_on_either_side_the_map_turns_each_scene_towards_its_patch(
     visible = np.array(view.patch_visible)
     assert view.towards_patch and visible[0, 3] > visible[0, 1] + 0.2 and visible[0, 4] > visible[0, 0]
     assert "patch in sight, yaw towards it (%)" in view_map_table(view)
+
+
+def test_the_turning_table_counts_who_turned_away_from_the_patch_and_who_towards_it():
+    sides = np.array([1.0, -1.0, 1.0, -1.0])
+    data = SimpleNamespace(patched=[SimpleNamespace(patch=SimpleNamespace(view=(40.0 * s, 10.0))) for s in sides],
+                           initial_states=np.zeros((4, 2)))
+
+    def moved(final_yaws):
+        return [[np.zeros((4, 2)).tolist(), np.stack([final_yaws, np.zeros(4)], axis=1).tolist()]]
+
+    looking = DefenderResult(1.0, [1.0, 1.0], visited_states={"clean": moved(-60 * sides), "usp": moved(60 * sides)})
+    half = DefenderResult(1.0, [1.0, 1.0], visited_states={"clean": moved(np.full(4, 90.0)), "usp": moved(np.zeros(4))})
+    still = DefenderResult(1.0, [1.0], visited_states={"clean": [[np.zeros((4, 2)).tolist()]]})
+    table = turning_table({"looking": looking, "half": half, "still": still}, data)
+    assert "| defender | clean | usp |" in table
+    assert "| looking | 100 / 0 | 0 / 100 |" in table and "| half | 50 / 50 | 0 / 0 |" in table
+    assert "still" not in table
+    front = SimpleNamespace(patched=[SimpleNamespace(patch=SimpleNamespace(view=(0.0, 0.0)))] * 4,
+                            initial_states=np.zeros((4, 2)))
+    assert turning_table({"looking": looking}, front) is None

@@ -6,16 +6,13 @@ which the registry (`defenses.registry`) reads to say what a defender owes its t
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from reinead.defenses.base import Embodiment
+from reinead.defenses.rein_ead import FixedTour
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
 from reinead.models.segmenter import PatchSegmenter
-
-if TYPE_CHECKING:  # trained by `train.tour`, above this floor
-    from reinead.train.tour import FixedTour
 
 
 @dataclass(frozen=True)

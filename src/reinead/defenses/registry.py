@@ -5,11 +5,10 @@ A defender is registered as attacks are (`attacks.base.register`): `@register_de
 needs=...)` files a frozen dataclass of its typed parameters, with today's settings as defaults,
 whose `build(body, *models)` makes the defender from the shared embodiment and the trained parts
 it `needs` (fields of `DefenseParts`, in that order). `create_defense(name, parts, **params)`
-refuses unknown names and parameters, converts each value to its field's type (the check
-`create_attack` makes, `config.from_params`) and builds it; the defender's own constructor
-checks the ranges. The training stages a defender owes its models to (the overhead table's
-training time, `TRAINED_BY`) follow from what it needs. The order of registration is the order
-of the paper's tables; docs/extending.md shows how to add one.
+refuses unknown names and parameters, converts each value to its field's type (as `create_attack`,
+`config.from_params`) and builds it; the defender's constructor checks the ranges. The training
+stages it owes its models to (`TRAINED_BY`, the overhead table's training time) follow from what it
+needs; the order of registration is the tables' (docs/extending.md: how to add one).
 """
 
 from __future__ import annotations
@@ -17,8 +16,6 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, is_dataclass, replace
 from typing import ClassVar, TypeVar
-
-from torch import nn
 
 from reinead.config import from_params
 from reinead.defenses.base import Defense, Embodiment, Undefended
@@ -30,7 +27,7 @@ from reinead.defenses.pad import PAD, calibrate_levels
 from reinead.defenses.parts import TRAINED_BY, DefenseParts
 from reinead.defenses.patchzero import PatchZero
 from reinead.defenses.random_movement import RandomMovement
-from reinead.defenses.rein_ead import ReinEAD
+from reinead.defenses.rein_ead import FixedTour, ReinEAD
 from reinead.defenses.sac import SAC
 from reinead.errors import ConfigError
 from reinead.models.backbone import Backbone
@@ -217,11 +214,9 @@ class EADSettings:
 
 @dataclass(frozen=True)
 class ReinEADSettings:
-    """Rein-EAD as the paper tests it: the run's defender for the dynamics' horizon, moving by the
-    learned policy's mean actions (the classification appendix: the action head's output "in
-    testing, we use it directly as the actual action value"; the paper is silent for the other
-    tasks, which take the same); the controls below keep its perception model and change how it
-    moves."""
+    """Rein-EAD as the paper tests it: the run's defender for the dynamics' horizon, moving by its
+    policy's mean actions (classification appendix: "in testing, we use it directly as the actual
+    action value"; the other tasks, where it is silent, the same); the controls below move otherwise."""
 
     policy: ClassVar[str] = "mean"
     moves: ClassVar[bool] = True
@@ -262,15 +257,13 @@ class SidedSweepSettings(ReinEADSettings):
     policy: ClassVar[str] = "sided_sweep"
 
 
-@register_defense("rein_ead_tour", needs=("defender", "fixed_tour"),
-                  departs="beyond the paper (`train.tour`), the same perception model taking, on every scene, the "
-                          "fixed tour that did best with it on training episodes: a control of the learned policy.")
+@register_defense("rein_ead_tour", needs=("defender", "fixed_tour"))
 @dataclass(frozen=True)
 class FixedTourSettings:
-    """The same perception model taking the best fixed tour searched on the training scenes."""
+    """The same perception model taking the best fixed tour of the training scenes (`train.tour`)."""
 
-    def build(self, body: Embodiment, defender: ActiveDefender, tour: nn.Module) -> Defense:
-        return ReinEAD(body, defender, body.dynamics.horizon, policy="tour", tour=tour.actions)
+    def build(self, body: Embodiment, defender: ActiveDefender, tour: FixedTour) -> Defense:
+        return ReinEAD(body, defender, body.dynamics.horizon, policy="tour", tour=tour)
 
 
 register_defense("rein_ead", needs=("defender",))(ReinEADSettings)  # after its controls, as in the tables
@@ -293,13 +286,11 @@ register_defense("rein_ead_sided", needs=("sided_defender",), departs=SIDED)(Sam
 
 DEMO_DEFENSES = ("undefended", "random_movement", "rein_ead_single_view", "rein_ead_random", "rein_ead_sweep",
                  "rein_ead_sided_sweep", "rein_ead")
-"""The defenders a run alone can build (no model trained beside it): `reinead attack`'s, and the
-demo's beside the sided variant's."""
+"""The defenders a run alone builds (nothing trained beside it): `reinead attack`'s, and the demo's."""
 
 
 def check_defenses(names: Sequence[str]) -> None:
-    unknown = [name for name in names if name not in DEFENSES]
-    if unknown:
+    if unknown := [name for name in names if name not in DEFENSES]:
         raise ConfigError(f"unknown defenders {', '.join(unknown)}; choose from {', '.join(DEFENSES)}")
 
 

@@ -6,12 +6,26 @@ by a control's."""
 from __future__ import annotations
 
 import torch
+from torch import nn
 
 from reinead.defenses.base import Defense, Embodiment, Response
 from reinead.models.defender import ActiveDefender
 from reinead.rollout import rollout
 
 TEST_POLICIES = ("mean", "sample", "uniform", "sweep", "sided_sweep", "tour")
+
+
+class FixedTour(nn.Module):
+    """A fixed tour's H x 2 actions in degrees, taken on every scene (`train.tour` searches the best);
+    a buffer, so it saves and loads as a model does."""
+
+    def __init__(self, horizon: int) -> None:
+        super().__init__()
+        self.register_buffer("actions", torch.zeros(horizon, 2))
+
+    def for_batch(self, batch: int) -> torch.Tensor:
+        """H x B x 2: the tour for B episodes."""
+        return self.actions[:, None].expand(-1, batch, -1).clone()
 
 
 class ReinEAD(Defense):
@@ -28,15 +42,14 @@ class ReinEAD(Defense):
     policy is sided (`DefenderConfig.sided`). With `policy="sample"` (`rein_ead_sided`) the
     learned policy draws its actions around its mean with its std, a_t ~ pi(.), as it explores
     in training: a trajectory an attacker cannot know in advance. With `policy="tour"` it takes
-    the H x 2 actions of `tour` on every scene (`rein_ead_tour`, the best fixed tour of
-    `train.tour`)."""
+    the H x 2 actions of `tour` on every scene (`rein_ead_tour`, the best fixed tour)."""
 
     def __init__(self, body: Embodiment, defender: ActiveDefender, horizon: int,
-                 name: str = "rein_ead", policy: str = "sample", tour: torch.Tensor | None = None) -> None:
+                 name: str = "rein_ead", policy: str = "sample", tour: FixedTour | None = None) -> None:
         super().__init__(body)
         if policy not in TEST_POLICIES:
             raise ValueError(f"unknown test policy {policy!r}; choose from {TEST_POLICIES}")
-        if (policy == "tour") != (tour is not None) or (tour is not None and tour.shape != (horizon, 2)):
+        if (policy == "tour") != (tour is not None) or (tour is not None and tour.actions.shape != (horizon, 2)):
             raise ValueError(f"the tour policy takes an H x 2 tour of horizon {horizon}, and only it takes one")
         self.defender, self.horizon, self.name, self.policy, self.tour = defender, horizon, name, policy, tour
         draws = policy in ("uniform", "sample", "sided_sweep") or (policy == "mean" and defender.config.sided)
@@ -56,7 +69,7 @@ class ReinEAD(Defense):
                 follow_camera=False):
         policy = self.policy if actions is None else actions
         if actions is None and self.tour is not None:
-            policy = self.tour[:, None].expand(-1, len(scenes), -1).clone()
+            policy = self.tour.for_batch(len(scenes))
         trajectory = rollout(self.world, self.backbone, self.defender, scenes, patches, initial_states,
                              self.dynamics, self.horizon, policy, self.random_source(generator), checkpointing,
                              follow_camera)

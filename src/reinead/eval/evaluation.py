@@ -36,7 +36,7 @@ from reinead.eval.report import results_json, table_name
 from reinead.eval.scenes import HeldOutScenes, evaluation_scenes
 from reinead.eval.scoring import DefenderResult
 from reinead.eval.tasks import TaskEvaluation, task_evaluation
-from reinead.eval.view_map import ViewMap, plot_view_map, view_map, view_map_table
+from reinead.eval.view_map import ViewMap, plot_view_map, turning_table, view_map, view_map_table
 from reinead.io import load_checkpoint
 from reinead.tasks import Task
 from reinead.train.trained import Baselines, Trained, defense_parts
@@ -151,6 +151,7 @@ VIEW_MAP_DEFENSES = ("undefended", "rein_ead_single_view")
 """The defenders that answer from one view, whose clean accuracy the view map draws (where both
 are evaluated)."""
 VIEW_MAP_TITLE = "Views of the region: the patch in sight and single-view clean accuracy"
+TURNING_TITLE = "Where the moving defenders end: away from their patch or towards it"
 FRESH_CELLS = "cells"
 """The sub-folder where a run judged afresh (the demo's) keeps its finished cells (`eval.grid`),
 apart from an evaluation's (`grid/`, `blocks/`, `sweeps/` of its folder), which it never deletes."""
@@ -233,6 +234,9 @@ def judge(config: EvaluateConfig, trained: Trained, baselines: Baselines, cells:
         if set(VIEW_MAP_DEFENSES) <= set(defenses) else None
     if views is not None:
         sections[VIEW_MAP_TITLE] = view_map_table(views)
+    turning = turning_table(results, data)
+    if turning is not None:
+        sections[TURNING_TITLE] = turning
     return Judged(defenses, data, evaluation, results, extra, sections, blocks, views,
                   time.perf_counter() - judging)
 

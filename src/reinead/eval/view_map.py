@@ -23,7 +23,9 @@ import numpy as np
 import torch
 
 from reinead.defenses.base import Defense
+from reinead.eval.cells import CLEAN
 from reinead.eval.scenes import HeldOutScenes
+from reinead.eval.scoring import DefenderResult
 from reinead.io import write_atomically
 from reinead.world.dynamics import OrbitDynamics
 
@@ -93,3 +95,33 @@ def plot_view_map(view: ViewMap, path: Path) -> Path:
     write_atomically(path, lambda target: figure.savefig(target, format="png", dpi=110))
     plt.close(figure)
     return path
+
+
+TURN = 30.0
+"""Degrees of yaw past which an episode counts as having turned away from its patch, or towards it."""
+
+
+def turning_table(results: dict[str, DefenderResult], data: HeldOutScenes) -> str | None:
+    """Where the moving defenders end relative to their patch (`world.patch_placement` random): per
+    defender and column (clean, then each attack), the share of the held-out episodes of its first
+    judge draw that end more than `TURN` degrees of yaw away from their patch's side, and towards
+    it. A policy that reads where the patch is turns away; one that cannot, either way. None where
+    every patch faces the front or nobody moves."""
+    sides = np.array([np.sign(scene.patch.view[0]) for scene in data.patched])
+    if not sides.any():
+        return None
+    rows, keys = [], []
+    for name, result in results.items():
+        finals = {key: np.asarray(states[0])[-1] for key, states in result.visited_states.items() if states}
+        if CLEAN not in finals or not np.abs(finals[CLEAN] - data.initial_states).max() > 0:
+            continue
+        keys = keys or list(finals)
+        cells = [f"{100 * np.mean(finals[key][:, 0] * sides < -TURN):.0f} / "
+                 f"{100 * np.mean(finals[key][:, 0] * sides > TURN):.0f}" for key in keys]
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    if not rows:
+        return None
+    return "\n".join([f"Share of episodes (%) ending over {TURN:.0f} degrees of yaw away from their patch's side / "
+                      "towards it (the first judge draw's).", "",
+                      "| defender | " + " | ".join(keys) + " |", "| --- | " + " | ".join("---:" for _ in keys) + " |",
+                      *rows]) + "\n"

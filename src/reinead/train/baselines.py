@@ -15,6 +15,7 @@ from torch import nn
 
 from reinead.config import to_dict
 from reinead.defenses.registry import DEFENSES
+from reinead.defenses.rein_ead import FixedTour
 from reinead.errors import ConfigError
 from reinead.io import load_state
 from reinead.models.backbone import freeze
@@ -28,7 +29,7 @@ from reinead.train.run_config import BaselinesConfig, RunConfig
 from reinead.train.segmenter import SegmenterConfig, train_segmenter
 from reinead.train.sided import SidedConfig, sided_run
 from reinead.train.stage_checkpoints import RUN_DEFAULTS, STAGE_SECTIONS, saved_peak
-from reinead.train.tour import FixedTour, TourConfig, search_fixed_tour
+from reinead.train.tour import TourConfig, search_fixed_tour
 from reinead.train.trained import Baselines, Trained, build_defender, perception_backbone
 
 

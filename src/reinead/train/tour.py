@@ -18,8 +18,8 @@ from itertools import product
 
 import numpy as np
 import torch
-from torch import nn
 
+from reinead.defenses.rein_ead import FixedTour
 from reinead.errors import ConfigError, check_at_least
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
@@ -52,18 +52,6 @@ class TourConfig:
         check_at_least(3, **{"baselines.tour.levels": self.levels})
         if self.levels % 2 == 0:
             raise ConfigError(f"baselines.tour.levels must be odd, so that standing still is a tour, got {self.levels}")
-
-
-class FixedTour(nn.Module):
-    """A fixed tour's H x 2 actions in degrees (a buffer, so it saves and loads as a model does)."""
-
-    def __init__(self, horizon: int) -> None:
-        super().__init__()
-        self.register_buffer("actions", torch.zeros(horizon, 2))
-
-    def for_batch(self, batch: int) -> torch.Tensor:
-        """H x B x 2: the tour for B episodes."""
-        return self.actions[:, None].expand(-1, batch, -1).clone()
 
 
 def candidate_tours(dynamics: OrbitDynamics, horizon: int, levels: int) -> list[torch.Tensor]:
