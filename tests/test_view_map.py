@@ -60,7 +60,7 @@ def test_the_turning_table_counts_who_turned_away_from_the_patch_and_who_towards
 
     looking = DefenderResult(1.0, [1.0, 1.0], visited_states={"clean": moved(-60 * sides), "usp": moved(60 * sides)})
     half = DefenderResult(1.0, [1.0, 1.0], visited_states={"clean": moved(np.full(4, 90.0)), "usp": moved(np.zeros(4))})
-    still = DefenderResult(1.0, [1.0], visited_states={"clean": [[np.zeros((4, 2)).tolist()]]})
+    still = DefenderResult(1.0, [1.0], visited_states={"clean": [[np.full((4, 2), 1e-5).tolist()]]})  # float32 noise
     table = turning_table({"looking": looking, "half": half, "still": still}, data)
     assert "| defender | clean | usp |" in table
     assert "| looking | 100 / 0 | 0 / 100 |" in table and "| half | 50 / 50 | 0 / 0 |" in table

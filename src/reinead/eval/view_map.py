@@ -99,6 +99,8 @@ def plot_view_map(view: ViewMap, path: Path) -> Path:
 
 TURN = 30.0
 """Degrees of yaw past which an episode counts as having turned away from its patch, or towards it."""
+STILL = 1e-3
+"""Degrees within which a defender's last states are its first views (recorded in float32): it never moved."""
 
 
 def turning_table(results: dict[str, DefenderResult], data: HeldOutScenes) -> str | None:
@@ -113,7 +115,7 @@ def turning_table(results: dict[str, DefenderResult], data: HeldOutScenes) -> st
     rows, keys = [], []
     for name, result in results.items():
         finals = {key: np.asarray(states[0])[-1] for key, states in result.visited_states.items() if states}
-        if CLEAN not in finals or not np.abs(finals[CLEAN] - data.initial_states).max() > 0:
+        if CLEAN not in finals or not np.abs(finals[CLEAN] - data.initial_states).max() > STILL:
             continue
         keys = keys or list(finals)
         cells = [f"{100 * np.mean(finals[key][:, 0] * sides < -TURN):.0f} / "
