@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from reinead.defenses.rein_ead import FixedTour
-from reinead.errors import ConfigError, check_at_least
+from reinead.errors import ConfigError, check_at_least, check_within
 from reinead.models.backbone import Backbone
 from reinead.models.defender import ActiveDefender
 from reinead.rollout import rollout
@@ -49,16 +49,20 @@ class TourConfig:
 
     def __post_init__(self) -> None:
         check_at_least(1, **{"baselines.tour.episodes": self.episodes})
+        check_within(0, 1, **{"baselines.tour.r_patch": self.r_patch})
         check_at_least(3, **{"baselines.tour.levels": self.levels})
         if self.levels % 2 == 0:
             raise ConfigError(f"baselines.tour.levels must be odd, so that standing still is a tour, got {self.levels}")
 
 
-def candidate_tours(dynamics: OrbitDynamics, horizon: int, levels: int) -> list[torch.Tensor]:
-    """The constant tours of the grid, each H x 2, in grid order (u, then v, from -1)."""
-    grid = np.linspace(-1.0, 1.0, levels)
-    return [torch.tensor([u * dynamics.max_step[0], v * dynamics.max_step[1]], dtype=torch.float32).expand(horizon, 2)
-            for u, v in product(grid, grid)]
+def candidate_tours(dynamics: OrbitDynamics, horizon: int, levels: int) -> list[FixedTour]:
+    """The constant tours of the grid, in grid order (u, then v, from -1)."""
+    tours = []
+    for u, v in product(np.linspace(-1.0, 1.0, levels), repeat=2):
+        tour = FixedTour(horizon)
+        tour.actions.copy_(torch.tensor([u * dynamics.max_step[0], v * dynamics.max_step[1]]))
+        tours.append(tour)
+    return tours
 
 
 def search_fixed_tour(world: World, backbone: Backbone, defender: ActiveDefender, task: Task, bank: PatchBank,
@@ -70,13 +74,10 @@ def search_fixed_tour(world: World, backbone: Backbone, defender: ActiveDefender
     scores, tours = [], candidate_tours(dynamics, horizon, config.levels)
     with torch.no_grad():
         for tour in tours:
-            actions = tour[:, None].expand(-1, config.episodes, -1).clone()
             trajectory = rollout(world, backbone, defender, episodes.scenes, episodes.patches,
-                                 episodes.initial_states, dynamics, horizon, actions)
+                                 episodes.initial_states, dynamics, horizon, tour.for_batch(config.episodes))
             scores.append(task.correct(trajectory.outputs[-1], episodes.labels).float().mean().item())
     best = int(np.argmax(scores))
-    fixed = FixedTour(horizon)
-    fixed.actions.copy_(tours[best])
-    return fixed, {"tour": tours[best][0].tolist(), "accuracy": scores[best],
-                   "tours": [{"action": tour[0].tolist(), "accuracy": score} for tour, score in zip(tours, scores,
-                                                                                                   strict=True)]}
+    return tours[best], {"tour": tours[best].actions[0].tolist(), "accuracy": scores[best],
+                         "tours": [{"action": tour.actions[0].tolist(), "accuracy": score}
+                                   for tour, score in zip(tours, scores, strict=True)]}
