@@ -97,10 +97,10 @@ def fixed_tour(trained: Trained, run: RunConfig, settings: TourConfig) -> tuple[
 def train_baselines(trained: Trained, run: RunConfig, settings: BaselinesConfig, defenders: Sequence[str],
                     folder: Path, device: str = "cpu") -> Baselines:
     """The models that `defenders` need beyond the run (the segmenters, DOA's backbone, EAD's and
-    the sided variant's defenders, the best fixed tour), trained on the run's world against its frozen backbone and
-    kept in the artefact store `folder`; each is saved with the run sections it builds on (the
-    backbone's, the offline phase's for EAD, the online phase's for the sided variant, which takes
-    the run's online settings) and its own settings."""
+    the sided variant's defenders, the best fixed tour), trained on the run's world against its
+    frozen backbone and kept in the artefact store `folder`; each is saved with the run sections it
+    builds on (the backbone's, the offline phase's for EAD, the online phase's for the sided
+    variant, which takes the run's online settings, and for the tour) and its own settings."""
     world, task, backbone = trained.world, trained.task, trained.backbone
     # A segmenter learns in the run's own region, on the backbone of its pretraining one; the run's
     # seed stays in the key, as the models were saved with it before the backbone stage dropped it.
