@@ -3,9 +3,9 @@
 Following the paper (appendix D.3: "locate it on the center of the bounding box", sized as
 a share of that box), the sticker is anchored where the ray through the centre of the
 object's bounding box in its placement view first hits the object (the front view (0, 0), the
-paper's; `World` may place it from another view, `WorldConfig.patch_placement`), lies in the tangent plane there
-(lifted a little along the normal so it does not z-fight with the surface) and is scaled so
-its projection in that view covers the requested share of the box. Because it is geometry
+paper's; `World` may place it from another view, `WorldConfig.patch_placement`), lies in the
+tangent plane there (lifted a little along the normal so it does not z-fight with the surface)
+and is scaled so its projection in that view covers the requested share of the box. Because it is geometry
 the renderer gives occlusion and foreshortening for free: seen from the side it covers
 fewer pixels, and the object hides it from behind.
 
