@@ -1,6 +1,8 @@
 """Where the patch sits: the paper's front placement, and a placement drawn per scene whose patch
 faces its own view, shows at t = 0 and hides when the camera turns the other way."""
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -76,6 +78,5 @@ def test_a_placed_patch_covers_its_share_of_the_box_in_its_own_view(placed):
     ({"min_front_share": 0.0}, "world.patch_placement.min_front_share must lie in (0, 1]"),
 ])
 def test_bad_placements_are_refused_by_name(settings, message):
-    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")
-                       .replace("]", r"\]")):
+    with pytest.raises(ConfigError, match=re.escape(message)):
         PlacementConfig(**settings)
