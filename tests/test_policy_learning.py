@@ -44,6 +44,15 @@ HORIZON = 4
 DYNAMICS = OrbitDynamics(yaw_range=(-90, 90), pitch_range=(0, 90), max_step=(30, 30), horizon=HORIZON)
 
 
+def labels_and_shifts(scenes, patch_textures) -> tuple[torch.Tensor, torch.Tensor]:
+    """The scenes' labels, and the shift k (0..K-1) of the class a patched scene shows, read from its
+    patch texture's mean (k / K); 0 without patches."""
+    labels = torch.tensor([scene.label for scene in scenes])
+    if patch_textures is None:
+        return labels, torch.zeros(len(scenes), dtype=torch.long)
+    return labels, (patch_textures.flatten(1).mean(1) * len(CLASSES)).round().long()
+
+
 class PeepholeWorld(World):
     """Observations are 3 x 2 x 2 codes: one-hot of the class shown plus noise. The class shown is
     the true one from the side (|yaw| > `side`) and for a clean scene; from the front a patched
@@ -54,10 +63,7 @@ class PeepholeWorld(World):
     def render(self, scenes, states, patch_textures=None, object_textures=None, camera_gradient=False):
         states = torch.as_tensor(np.asarray(states), dtype=torch.float32)
         count, classes = len(scenes), len(CLASSES)
-        labels = torch.tensor([scene.label for scene in scenes])
-        shift = torch.zeros(count, dtype=torch.long)
-        if patch_textures is not None:
-            shift = (patch_textures.flatten(1).mean(1) * classes).round().long()
+        labels, shift = labels_and_shifts(scenes, patch_textures)
         shown = torch.where(states[:, 0].abs() > self.side, labels, (labels + shift) % classes)
         noise = torch.rand(count, classes, generator=torch.Generator().manual_seed(int(states.abs().sum()) % 2**31))
         code = nn.functional.one_hot(shown, classes).float() + 0.5 * noise
@@ -76,15 +82,11 @@ class SmoothPeepholeWorld(World):
     def render(self, scenes, states, patch_textures=None, object_textures=None, camera_gradient=False):
         yaw = (states if isinstance(states, torch.Tensor) else torch.as_tensor(np.asarray(states)))[:, 0].float()
         count, classes = len(scenes), len(CLASSES)
-        labels = torch.tensor([scene.label for scene in scenes])
+        labels, shift = labels_and_shifts(scenes, patch_textures)
         truth = nn.functional.one_hot(labels, classes).float()
-        if patch_textures is None:
-            code = truth
-        else:
-            shift = (patch_textures.flatten(1).mean(1) * classes).round().long()
-            decoy = nn.functional.one_hot((labels + shift) % classes, classes).float()
-            seen = torch.sigmoid((yaw.abs() - self.side) / 10)[:, None]
-            code = torch.where((shift > 0)[:, None], seen * truth + (1 - seen) * decoy, truth)
+        decoy = nn.functional.one_hot((labels + shift) % classes, classes).float()
+        seen = torch.sigmoid((yaw.abs() - self.side) / 10)[:, None]
+        code = torch.where((shift > 0)[:, None], seen * truth + (1 - seen) * decoy, truth)
         noise = torch.rand(count, classes, generator=torch.Generator().manual_seed(int(yaw.detach().abs().sum())))
         image = (code + 0.5 * noise)[:, :3, None, None].expand(count, 3, 2, 2)
         empty = torch.zeros(count, 1, 2, 2)
@@ -200,10 +202,7 @@ class LopsidedWorld(PeepholeWorld):
     def render(self, scenes, states, patch_textures=None, object_textures=None, camera_gradient=False):
         states = torch.as_tensor(np.asarray(states), dtype=torch.float32)
         count, classes = len(scenes), len(CLASSES)
-        labels = torch.tensor([scene.label for scene in scenes])
-        shift = torch.zeros(count, dtype=torch.long)
-        if patch_textures is not None:
-            shift = (patch_textures.flatten(1).mean(1) * classes).round().long()
+        labels, shift = labels_and_shifts(scenes, patch_textures)
         sides = torch.tensor([patch_side(scene) for scene in scenes])
         hidden = states[:, 0] * sides < -SIDE
         shows = (shift > 0) & ~hidden

@@ -50,7 +50,7 @@ def view_map(defenses: Sequence[Defense], data: HeldOutScenes, dynamics: OrbitDy
     world = defenses[0].world
     yaws, pitches = np.linspace(*dynamics.yaw_range, points[0]), np.linspace(*dynamics.pitch_range, points[1])
     grey = torch.full((len(data.patched), 3, 2, 2), 0.5)
-    sides = np.array([-1.0 if scene.patch.view[0] < 0 else 1.0 for scene in data.patched])
+    sides = np.where(patch_sides(data) < 0, -1.0, 1.0)  # a patch facing the front is read unmirrored
     visible = np.zeros((len(pitches), len(yaws)))
     accuracy = {defense.name: np.zeros((len(pitches), len(yaws))) for defense in defenses}
     with torch.no_grad():
@@ -63,6 +63,11 @@ def view_map(defenses: Sequence[Defense], data: HeldOutScenes, dynamics: OrbitDy
                 accuracy[defense.name][i, j] = defense.task.correct(answer, data.targets_for(defense)).float().mean()
     return ViewMap(yaws.tolist(), pitches.tolist(), visible.round(4).tolist(),
                    {name: grid.round(4).tolist() for name, grid in accuracy.items()}, bool((sides < 0).any()))
+
+
+def patch_sides(data: HeldOutScenes) -> np.ndarray:
+    """B signs of the patched scenes' placement yaws: +1 or -1 for a patch on a side, 0 facing the front."""
+    return np.array([np.sign(scene.patch.view[0]) for scene in data.patched])
 
 
 def _in_sight(view: ViewMap) -> str:
@@ -109,7 +114,7 @@ def turning_table(results: dict[str, DefenderResult], data: HeldOutScenes) -> st
     judge draw that end more than `TURN` degrees of yaw away from their patch's side, and towards
     it. A policy that reads where the patch is turns away; one that cannot, either way. None where
     every patch faces the front or nobody moves."""
-    sides = np.array([np.sign(scene.patch.view[0]) for scene in data.patched])
+    sides = patch_sides(data)
     if not sides.any():
         return None
     rows, keys = [], []

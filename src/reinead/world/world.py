@@ -186,9 +186,11 @@ class World:
 
     def _in_first_view(self, scene: Scene, view: tuple[float, float]) -> bool:
         """Whether the scene's patch, placed from `view`, shows in the front view at least the share
-        `PlacementConfig.min_front_share` of the pixels it covers in that view."""
+        `PlacementConfig.min_front_share` of the pixels it covers in that view (the front count is
+        kept for `front_patch_pixels`)."""
         covered = self.render([scene, scene], np.array([FRONT, view]), torch.full((3, 2, 2), 0.5)).patch_mask
         front, own = covered.sum(dim=(1, 2, 3)).tolist()
+        self._front_pixels[scene] = front
         return front >= self.config.patch_placement.min_front_share * own > 0
 
     def _surroundings_seed(self, split: str, index: int) -> np.random.SeedSequence:
