@@ -75,6 +75,10 @@ class Backbone(nn.Module):
 
     def classifier_weight(self) -> torch.Tensor:
         """num_outputs x num_features weight of the linear head (what `CosineClassifier` scores by)."""
+        return self.classifier().weight
+
+    def classifier(self) -> nn.Linear:
+        """The linear head, features to outputs (what `forward_head` applies)."""
         raise NotImplementedError
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
@@ -111,8 +115,8 @@ class SmallCNN(Backbone):
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:
         return self.head(features)
 
-    def classifier_weight(self) -> torch.Tensor:
-        return self.head.weight
+    def classifier(self) -> nn.Linear:
+        return self.head
 
 
 class TimmBackbone(Backbone):
@@ -151,8 +155,8 @@ class TimmBackbone(Backbone):
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:
         return self.model.get_classifier()(features)
 
-    def classifier_weight(self) -> torch.Tensor:
-        return self.model.get_classifier().weight
+    def classifier(self) -> nn.Linear:
+        return self.model.get_classifier()
 
 
 class EfficientNetBackbone(Backbone):
@@ -170,8 +174,8 @@ class EfficientNetBackbone(Backbone):
     def forward_head(self, features: torch.Tensor) -> torch.Tensor:
         return self.network.classifier(features)
 
-    def classifier_weight(self) -> torch.Tensor:
-        return self.network.classifier.weight
+    def classifier(self) -> nn.Linear:
+        return self.network.classifier
 
     def load_pretrained(self, weights: str) -> None:
         """"imagenet" (the extra's weights, `efficientnet.pretrained_weights`) or a file of the same

@@ -5,11 +5,13 @@ s_t = (yaw, pitch) in degrees normalised to [-1, 1] over the feasible region, an
 action a_{t-1} normalised by the per-step bound (zeros at t = 0). Three heads read the
 transformer's output at t: the task output (class logits), the mean of the next camera action
 (degrees, within +-max_step) and the value for PPO. The module never sees images: the caller
-runs the backbone and passes features.
+runs the backbone and passes features. Beyond the paper, the task output may instead be a weighted
+average of the frozen backbone's softmax over the views seen so far (`DefenderConfig.fusion`).
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -22,6 +24,7 @@ from reinead.errors import ConfigError
 from reinead.models.transformer import CausalTransformer, KVCache, TransformerConfig
 
 POLICY_INPUTS = ("belief", "state")
+FUSIONS = ("head", "views")
 
 
 @dataclass(frozen=True)
@@ -50,10 +53,18 @@ class DefenderConfig:
     trajectories come as two mirror images an attacker cannot tell apart in advance; the pitch
     step is as without it. Why: a Gaussian policy has one mode, and on the yaw-symmetric orbit
     the two sides' blind views average to the front (docs/results.md, the policy's contribution)."""
+    fusion: str = "head"
+    """How the task output y_t fuses the views: "head", the task head over b_t, as the paper's; or,
+    beyond the paper (classification), "views", the frozen backbone's softmax over views 0..t
+    averaged with weights exp(s_i), s_i a gate over b_i that starts at zero. So the fused answer
+    starts as the plain average, which keeps what every view offers, and one view's share of it,
+    a patched view's too, is bounded by its weight (`view_fusion`)."""
 
     def __post_init__(self) -> None:
         if self.policy_input not in POLICY_INPUTS:
             raise ConfigError(f"policy_input must be one of {', '.join(POLICY_INPUTS)}, got {self.policy_input!r}")
+        if self.fusion not in FUSIONS:
+            raise ConfigError(f"fusion must be one of {', '.join(FUSIONS)}, got {self.fusion!r}")
         if self.action_std <= 0:
             raise ConfigError(f"action_std must be positive, got {self.action_std}")
         if self.head_hidden <= 0:
@@ -73,6 +84,27 @@ class DefenderOutput(NamedTuple):
     """The transformer's output b_t that the heads read: B x d or B x T x d."""
 
 
+class StepCache(NamedTuple):
+    """What `ActiveDefender.step` keeps of an episode's earlier steps."""
+
+    transformer: KVCache
+    """The transformer's keys and values."""
+    evidence: tuple[Tensor, Tensor] | None = None
+    """For `DefenderConfig.fusion` "views": logsumexp over the views so far of s_i + log p_i
+    (B x K) and of s_i (B x 1), whose difference is the fused log-probabilities."""
+
+    @property
+    def steps(self) -> int:
+        """Number of steps held, t."""
+        return self.transformer.steps
+
+
+def view_fusion(gates: Tensor, log_probs: Tensor, dim: int = 1) -> Tensor:
+    """log sum_i w_i p_i with w_i = softmax(gates)_i over the views 0..t, for every t along `dim`:
+    gates ... x T x 1, log_probs ... x T x K -> ... x T x K log-probabilities."""
+    return torch.logcumsumexp(gates + log_probs, dim) - torch.logcumsumexp(gates, dim)
+
+
 class ActiveDefender(nn.Module):
     """Perception and policy in one causal model over the steps of an episode.
 
@@ -83,6 +115,8 @@ class ActiveDefender(nn.Module):
         state_low: (yaw, pitch) lower corner of the feasible region in degrees.
         state_high: (yaw, pitch) upper corner of the feasible region in degrees.
         config: model sizes and the exploration std.
+        view_head: the frozen backbone's head (features to class logits), which the "views"
+            fusion reads (`DefenderConfig.fusion`); copied into the model, frozen.
     """
 
     def __init__(
@@ -93,6 +127,7 @@ class ActiveDefender(nn.Module):
         state_low: tuple[float, float],
         state_high: tuple[float, float],
         config: DefenderConfig = DefenderConfig(),
+        view_head: nn.Module | None = None,
     ) -> None:
         super().__init__()
         if feature_dim <= 0 or num_outputs <= 0:
@@ -103,6 +138,8 @@ class ActiveDefender(nn.Module):
             h <= lo for lo, h in zip(state_low, state_high, strict=True)
         ):
             raise ConfigError(f"state_high {state_high} must exceed state_low {state_low} in both dims")
+        if (config.fusion == "views") != (view_head is not None):
+            raise ConfigError("the views fusion reads the backbone's head (view_head), and only it does")
         self.config = config
         self.feature_dim = feature_dim
         d = config.transformer.d_model
@@ -117,7 +154,13 @@ class ActiveDefender(nn.Module):
         self.transformer = CausalTransformer(config.transformer)
 
         h = config.head_hidden
-        self.task_head = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, num_outputs))
+        if view_head is None:
+            self.task_head = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, num_outputs))
+        else:
+            self.view_head = copy.deepcopy(view_head).requires_grad_(False)
+            self.view_gate = nn.Linear(d, 1)
+            nn.init.zeros_(self.view_gate.weight)
+            nn.init.zeros_(self.view_gate.bias)
         self.action_head = nn.Sequential(nn.Linear(d if config.policy_input == "belief" else 4, h), nn.GELU(),
                                          nn.Linear(h, 2))
         self.value_head = nn.Sequential(nn.Linear(d, h), nn.GELU(), nn.Linear(h, 1))
@@ -135,14 +178,18 @@ class ActiveDefender(nn.Module):
         """Tokens from features ... x D and their `context` ... x 4 -> ... x d."""
         return self.feature_proj(self.feature_norm(features)) + self.context_proj(context)
 
-    def _heads(self, h: Tensor, context: Tensor, side: Tensor | None) -> DefenderOutput:
+    def _heads(self, h: Tensor, context: Tensor, side: Tensor | None, outputs: Tensor) -> DefenderOutput:
         raw = self.action_head(h if self.config.policy_input == "belief" else context)
         if self.config.sided:  # the yaw step's magnitude, signed by the episode's side
             sign = 1.0 if side is None else side.to(raw.device).view(-1, *[1] * (raw.dim() - 1))
             unit = torch.cat((torch.sigmoid(raw[..., :1]) * sign, torch.tanh(raw[..., 1:])), dim=-1)
         else:
             unit = torch.tanh(raw)
-        return DefenderOutput(self.task_head(h), unit * self.max_step, self.value_head(h).squeeze(-1), h)
+        return DefenderOutput(outputs, unit * self.max_step, self.value_head(h).squeeze(-1), h)
+
+    def _view_evidence(self, h: Tensor, features: Tensor) -> tuple[Tensor, Tensor]:
+        """The gates s_i (... x 1) and the backbone's log-probabilities log p_i (... x K) of views."""
+        return self.view_gate(h), torch.log_softmax(self.view_head(features.to(h.device)), dim=-1)
 
     def forward(self, features: Tensor, states: Tensor, previous_actions: Tensor,
                 side: Tensor | None = None) -> DefenderOutput:
@@ -159,12 +206,14 @@ class ActiveDefender(nn.Module):
         """
         self._check(features, states, previous_actions, batch_dims=2)
         context = self.context(states, previous_actions)
-        return self._heads(self.transformer(self.embed(features, context)), context, side)
+        h = self.transformer(self.embed(features, context))
+        outputs = self.task_head(h) if self.config.fusion == "head" else view_fusion(*self._view_evidence(h, features))
+        return self._heads(h, context, side, outputs)
 
     def step(
-        self, features: Tensor, state: Tensor, previous_action: Tensor, cache: KVCache | None = None,
+        self, features: Tensor, state: Tensor, previous_action: Tensor, cache: StepCache | None = None,
         side: Tensor | None = None,
-    ) -> tuple[DefenderOutput, KVCache]:
+    ) -> tuple[DefenderOutput, StepCache]:
         """Predict at the next step of an episode, reusing the cached earlier steps.
 
         Args:
@@ -179,8 +228,15 @@ class ActiveDefender(nn.Module):
         """
         self._check(features, state, previous_action, batch_dims=1)
         context = self.context(state, previous_action)
-        h, cache = self.transformer.step(self.embed(features, context), KVCache.empty() if cache is None else cache)
-        return self._heads(h, context, side), cache
+        h, layers = self.transformer.step(self.embed(features, context),
+                                          KVCache.empty() if cache is None else cache.transformer)
+        if self.config.fusion == "head":
+            return self._heads(h, context, side, self.task_head(h)), StepCache(layers)
+        gates, log_probs = self._view_evidence(h, features)
+        evidence = (gates + log_probs, gates)
+        if cache is not None:
+            evidence = tuple(torch.logaddexp(old, new) for old, new in zip(cache.evidence, evidence, strict=True))
+        return self._heads(h, context, side, evidence[0] - evidence[1]), StepCache(layers, evidence)
 
     def action_distribution(self, action_mean: Tensor) -> Normal:
         """Normal over actions (degrees) around action_mean (... x 2), std = action_std * max_step
@@ -205,8 +261,10 @@ class ActiveDefender(nn.Module):
         return list(self.value_head.parameters())
 
     def perception_parameters(self) -> list[nn.Parameter]:
-        """Everything except the action and value heads: token embedding, transformer, task head."""
-        heads = {id(p) for p in self.policy_parameters() + self.value_parameters()}
+        """Everything learned except the action and value heads: token embedding, transformer, task
+        head (or the views fusion's gate)."""
+        frozen = list(self.view_head.parameters()) if self.config.fusion == "views" else []
+        heads = {id(p) for p in self.policy_parameters() + self.value_parameters() + frozen}
         return [p for p in self.parameters() if id(p) not in heads]
 
     def _check(self, features: Tensor, states: Tensor, actions: Tensor, batch_dims: int) -> None:

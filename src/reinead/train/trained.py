@@ -59,9 +59,17 @@ def defense_parts(trained: Trained, config: RunConfig, **baselines: object) -> D
 
 
 def build_defender(world: World, backbone, config: RunConfig, num_outputs: int) -> ActiveDefender:
+    """An untrained defender of the run's config on the backbone's features (the "views" fusion
+    reads the backbone's own class logits, so it is classification's alone)."""
     dynamics = config.dynamics
+    view_head = None
+    if config.defender.fusion == "views":
+        if config.task != "classification":
+            raise ConfigError(f"defender.fusion views averages the backbone's class probabilities: classification "
+                              f"only, not {config.task}")
+        view_head = backbone.classifier()
     return ActiveDefender(backbone.num_features, num_outputs, dynamics.max_step, tuple(dynamics.low),
-                          tuple(dynamics.high), config.defender)
+                          tuple(dynamics.high), config.defender, view_head)
 
 
 @dataclass
