@@ -12,12 +12,14 @@ from reinead.eval.cells import Cell, cell_from_record, cell_record, judge
 from reinead.eval.detection import DetectionResult
 from reinead.eval.grid import Grid, evaluate
 from reinead.eval.intervals import wilson_interval
+from reinead.eval.report import fusion_table
 from reinead.eval.scenes import held_out_scenes
 from reinead.eval.scoring import (
     ADAPTIVE_WORST,
     WORST_CASE,
     DefenderResult,
     attack_success_rate,
+    summary,
 )
 from reinead.eval.tasks import task_evaluation
 from reinead.tasks.detection import Detection
@@ -123,6 +125,32 @@ def test_a_cell_keeps_per_scene_what_its_task_reads_and_reads_back_as_it_was(tra
     again = Grid(tmp_path, log=lambda line: None)
     again.load()
     assert again.cells["rein_ead_random", "clean"] == cell
+
+
+def test_a_moving_classifiers_clean_answer_is_read_against_the_softmax_average_of_its_views(trained_run, noise_patch):
+    """Random movement's answer is the backbone's softmax averaged over its views, so its clean
+    cell's view average is its own answer, draw by draw; a learned perception model's is kept per
+    draw beside its answer, and the report's table sets them side by side; neither a single view
+    nor a patched cell keeps one."""
+    trained, defenses = trained_run
+    data = held_out_scenes(trained.world, defenses["random_movement"].dynamics, seed=1, limit=8)
+    cells = {(name, "clean"): judge(defenses[name], data, None, seed=0, draws=3, attack="clean")
+             for name in ("undefended", "random_movement", "rein_ead_random")}
+    moving, learned = cells["random_movement", "clean"], cells["rein_ead_random", "clean"]
+    assert moving.view_average == moving.correct and len(moving.view_average) == 3
+    assert len(learned.view_average) == 3 and all(len(draw) == 8 for draw in learned.view_average)
+    assert cells["undefended", "clean"].view_average == []
+    patches = noise_patch.expand(len(data.patched), -1, -1, -1)
+    assert judge(defenses["random_movement"], data, patches, seed=0, draws=1, attack="noise").view_average == []
+    assert cell_from_record(json.loads(json.dumps(cell_record(learned)))) == learned
+    results = summary(cells, list(dict.fromkeys(name for name, _ in cells)), [])
+    assert results["undefended"].view_average_accuracy is None
+    average = sum(map(sum, learned.view_average)) / 24
+    assert results["rein_ead_random"].view_average_accuracy == pytest.approx(average)
+    table = fusion_table(results)
+    assert f"| rein_ead_random | {100 * results['rein_ead_random'].clean_accuracy:.1f} | {100 * average:.1f} |" in table
+    assert f"undefended first view: {100 * results['undefended'].clean_accuracy:.1f} %" in table
+    assert "| random_movement |" in table and "| undefended |" not in table
 
 
 def test_each_task_has_its_table_of_a_block():

@@ -19,6 +19,8 @@ from reinead.eval.scenes import HeldOutScenes
 CLEAN = "clean"
 JUDGE_DRAWS = 10
 """Judge draws of a stochastic defender's randomness, by default: the protocol's least (docs/protocol.md)."""
+BITS = ("correct", "view_average")
+"""A cell's fields of per-draw booleans, which cells.jsonl stores as strings of 0 and 1."""
 
 
 class Judgement(NamedTuple):
@@ -45,6 +47,17 @@ def correct_per_step(defense: Defense, scenes: Sequence, patches: torch.Tensor |
         response = defense.respond(scenes, patches, data.initial_states, streams.generator(seed, "judge", draw))
     correct = torch.stack([defense.task.correct(step, data.targets_for(defense)) for step in response.outputs])
     return Judgement(correct.cpu(), response.outputs[-1].cpu(), response.states.cpu(), response.actions.cpu())
+
+
+def view_average_correct(defense: Defense, scenes: Sequence, states: torch.Tensor, targets: torch.Tensor
+                         ) -> torch.Tensor:
+    """B booleans: the frozen backbone's softmax averaged over the clean views at `states`
+    ((H + 1) x B x 2, those a defender saw) is right. What its fused answer is read against: a
+    fusion that keeps what its views offer is right at least as often."""
+    with torch.no_grad():
+        probabilities = [torch.softmax(defense.backbone(defense.world.render(scenes, step.double().numpy()).image), -1)
+                         for step in states]
+    return defense.task.correct(torch.stack(probabilities).mean(0).log(), targets).cpu()
 
 
 def attack_target(defense: Defense, data: HeldOutScenes, seed: int) -> AttackTarget:
@@ -81,6 +94,9 @@ class Cell:
             degrees (where the policy goes, what the visited-states figure draws), a list of one.
         same_as: the attack whose run the cell was judged from, where that is another attack that
             is provably the same on this defender (`eval.units.merge_followers`); "" otherwise.
+        view_average: per judge draw, B booleans: the backbone's softmax averaged over the views
+            of that draw is right (`view_average_correct`), in a clean cell of a moving
+            classifier (stored as `correct` is); empty otherwise.
     """
 
     defense: str
@@ -93,6 +109,7 @@ class Cell:
     mean_abs_action: list = field(default_factory=list)
     states: list = field(default_factory=list)
     same_as: str = ""
+    view_average: list = field(default_factory=list)
 
 
 def judge(defense: Defense, data: HeldOutScenes, patches: torch.Tensor | None, seed: int, draws: int,
@@ -103,22 +120,29 @@ def judge(defense: Defense, data: HeldOutScenes, patches: torch.Tensor | None, s
     scenes = data.clean if patches is None else data.patched
     runs = [correct_per_step(defense, scenes, patches, data, seed, draw)
             for draw in range(draws if defense.stochastic else 1)]
+    averaged = patches is None and defense.horizon > 0 and defense.task.name == "classification"
     return Cell(defense.name, attack, [r.correct[-1].tolist() for r in runs],
                 [r.correct.float().mean(1).tolist() for r in runs],
                 [] if result is None else result.history, {} if result is None else asdict(result.cost),
                 [r.answers.tolist() for r in runs] if defense.task.scored_on_answers else [],
                 [r.actions.abs().mean(1).tolist() for r in runs], [runs[0].states.round().int().tolist()],
-                "" if same_as == attack else same_as)
+                "" if same_as == attack else same_as,
+                [view_average_correct(defense, scenes, r.states, data.targets_for(defense)).tolist() for r in runs]
+                if averaged else [])
 
 
 def cell_record(cell: Cell) -> dict:
-    """The cell as a line of cells.jsonl: each judge draw's right answers as a string of 0 and 1
-    (a scene a character, a sixth of a JSON list of booleans)."""
-    return {**asdict(cell), "correct": ["".join("1" if right else "0" for right in draw) for draw in cell.correct]}
+    """The cell as a line of cells.jsonl: each judge draw's right answers (and view averages) as a
+    string of 0 and 1 (a scene a character, a sixth of a JSON list of booleans)."""
+    return {**asdict(cell), **{key: [_bits(draw) for draw in getattr(cell, key)] for key in BITS}}
 
 
 def cell_from_record(record: dict) -> Cell:
     """The cell of a line of cells.jsonl (`cell_record`; older lines list booleans and keep every
     draw's states and answers, which read back as they are)."""
-    correct = [[c == "1" for c in draw] if isinstance(draw, str) else draw for draw in record["correct"]]
-    return Cell(**{**record, "correct": correct})
+    return Cell(**{**record, **{key: [[c == "1" for c in draw] if isinstance(draw, str) else draw
+                                      for draw in record.get(key, [])] for key in BITS}})
+
+
+def _bits(draw: list[bool]) -> str:
+    return "".join("1" if right else "0" for right in draw)

@@ -32,7 +32,7 @@ from reinead.errors import ConfigError
 from reinead.eval.evaluate_config import EvaluateConfig
 from reinead.eval.figures import loss_landscape, plot_asr_against, plot_landscape
 from reinead.eval.grid import evaluate
-from reinead.eval.report import results_json, table_name
+from reinead.eval.report import fusion_table, results_json, table_name
 from reinead.eval.scenes import HeldOutScenes, evaluation_scenes
 from reinead.eval.scoring import DefenderResult
 from reinead.eval.tasks import TaskEvaluation, task_evaluation
@@ -152,6 +152,7 @@ VIEW_MAP_DEFENSES = ("undefended", "rein_ead_single_view")
 are evaluated)."""
 VIEW_MAP_TITLE = "Views of the region: the patch in sight and single-view clean accuracy"
 TURNING_TITLE = "Where the moving defenders end: away from their patch or towards it"
+FUSION_TITLE = "The fused answer against the views it saw"
 FRESH_CELLS = "cells"
 """The sub-folder where a run judged afresh (the demo's) keeps its finished cells (`eval.grid`),
 apart from an evaluation's (`grid/`, `blocks/`, `sweeps/` of its folder), which it never deletes."""
@@ -234,9 +235,9 @@ def judge(config: EvaluateConfig, trained: Trained, baselines: Baselines, cells:
         if set(VIEW_MAP_DEFENSES) <= set(defenses) else None
     if views is not None:
         sections[VIEW_MAP_TITLE] = view_map_table(views)
-    turning = turning_table(results, data)
-    if turning is not None:
-        sections[TURNING_TITLE] = turning
+    for title, table in ((TURNING_TITLE, turning_table(results, data)), (FUSION_TITLE, fusion_table(results))):
+        if table is not None:
+            sections[title] = table
     return Judged(defenses, data, evaluation, results, extra, sections, blocks, views,
                   time.perf_counter() - judging)
 

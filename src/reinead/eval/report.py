@@ -151,6 +151,23 @@ def worst_draw_table(results: dict[str, DefenderResult], attacks: list[str], hea
             + "\n".join(lines) + "\n")
 
 
+def fusion_table(results: dict[str, DefenderResult]) -> str | None:
+    """Clean, each moving classifier's fused answer at t = H against the backbone's softmax
+    averaged over the same views (`DefenderResult.view_average_accuracy`), beside the undefended
+    first view: a fusion that keeps what its views offer is at least both. None without them."""
+    rows = [f"| {table_name(name)} | {100 * r.clean_accuracy:.1f} | {100 * r.view_average_accuracy:.1f} | "
+            f"{100 * (r.clean_accuracy - r.view_average_accuracy):+.1f} |"
+            for name, r in results.items() if r.view_average_accuracy is not None]
+    if not rows:
+        return None
+    first = (f" The undefended first view: {100 * results['undefended'].clean_accuracy:.1f} %."
+             if "undefended" in results else "")
+    return "\n".join(["Clean accuracy (%, mean over the judge draws) of the fused answer at the last step and of the "
+                      f"backbone's softmax averaged over the same views.{first}", "",
+                      "| defender | fused | softmax average of its views | fused minus average |",
+                      "| --- | ---: | ---: | ---: |", *rows]) + "\n"
+
+
 def capped_caption(results: dict[str, DefenderResult]) -> str:
     """" k of n cells ..." over the cells of the attacks that climb under the evaluation protocol
     (whose cost records a `final_gain`): how many of their runs stopped at their cap while still

@@ -65,6 +65,9 @@ class DefenderResult:
     same_as: dict[str, str] = field(default_factory=dict)
     """The columns judged from another attack's run, which is provably the same attack on this
     defender (`eval.units.merge_followers`), and that attack."""
+    view_average_accuracy: float | None = None
+    """A moving classifier's: how often the backbone's softmax averaged over the clean views it saw
+    is right (mean over the judge draws; `eval.cells.view_average_correct`); None otherwise."""
 
 
 def attack_success_rate(clean_correct: torch.Tensor, attacked_correct: torch.Tensor) -> float:
@@ -96,6 +99,8 @@ def summary(cells: Cells, defenses: Sequence[str], attacks: Sequence[str]) -> di
         entry.mean_abs_action[CLEAN] = _mean(cells[name, CLEAN].mean_abs_action)
         entry.visited_states[CLEAN] = cells[name, CLEAN].states[:1]
         entry.scenes = clean.shape[1]
+        if cells[name, CLEAN].view_average:
+            entry.view_average_accuracy = float(torch.tensor(cells[name, CLEAN].view_average).float().mean())
         entry.intervals[CLEAN + "_accuracy"] = wilson_interval(float(clean.sum(1).float().mean()), clean.shape[1])
         for attack in attacks:
             cell = cells[name, attack]
