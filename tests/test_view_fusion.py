@@ -108,3 +108,43 @@ def test_build_defender_takes_the_backbone_head_and_refuses_other_tasks() -> Non
         ActiveDefender(D, K, MAX_STEP, LOW, HIGH, DefenderConfig(fusion="views"))
     with pytest.raises(ConfigError, match="view_head"):
         ActiveDefender(D, K, MAX_STEP, LOW, HIGH, DefenderConfig(), head())
+
+
+def marked_episodes(batch: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """B x T x D features of episodes whose first half of the views, on every other episode, carry
+    a patch: a confident vote for the wrong class plus a mark the gate can see (feature K); the
+    other views are weaker, noisy votes for the right class. Labels B."""
+    g = torch.Generator().manual_seed(seed)
+    labels = torch.randint(0, K, (batch,), generator=g)
+    features = torch.randn(batch, T, D, generator=g)
+    features[..., :K] += 2.5 * nn.functional.one_hot(labels, K)[:, None]
+    patched = torch.arange(batch) % 2 == 0
+    wrong = (labels + 1) % K
+    features[patched, : T // 2, :K] = 12.0 * nn.functional.one_hot(wrong[patched], K)[:, None]
+    features[patched, : T // 2, K] = 3.0
+    return features, labels
+
+
+def test_the_gate_learns_to_distrust_the_patched_views_which_the_plain_average_cannot() -> None:
+    view_head = nn.Linear(D, K)
+    with torch.no_grad():  # the backbone's head reads the class votes
+        view_head.weight.zero_()
+        view_head.weight[:, :K] = torch.eye(K)
+        view_head.bias.zero_()
+    model = views_model(view_head)
+    test_features, test_labels = marked_episodes(512, seed=9)
+    still = torch.zeros(512, T, 2)
+    with torch.no_grad():
+        before = (model(test_features, still, still).outputs[:, -1].argmax(-1) == test_labels).float().mean()
+    optimizer = torch.optim.Adam(model.perception_parameters(), lr=3e-3)
+    for step in range(150):
+        features, labels = marked_episodes(128, seed=step)
+        outputs = model(features, torch.zeros(128, T, 2), torch.zeros(128, T, 2)).outputs
+        loss = nn.functional.cross_entropy(outputs.reshape(-1, K), labels.repeat_interleave(T))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        after = (model(test_features, still, still).outputs[:, -1].argmax(-1) == test_labels).float().mean()
+    assert before < 0.65  # the patched views outvote the rest on most patched episodes
+    assert after > max(before + 0.3, 0.9)

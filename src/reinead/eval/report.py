@@ -156,7 +156,7 @@ def fusion_table(results: dict[str, DefenderResult]) -> str | None:
     averaged over the same views (`DefenderResult.view_average_accuracy`), beside the undefended
     first view: a fusion that keeps what its views offer is at least both. None without them."""
     rows = [f"| {table_name(name)} | {100 * r.clean_accuracy:.1f} | {100 * r.view_average_accuracy:.1f} | "
-            f"{100 * (r.clean_accuracy - r.view_average_accuracy):+.1f} |"
+            f"{round(100 * (r.clean_accuracy - r.view_average_accuracy), 1) + 0.0:+.1f} |"  # no "-0.0"
             for name, r in results.items() if r.view_average_accuracy is not None]
     if not rows:
         return None
