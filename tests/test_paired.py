@@ -134,11 +134,14 @@ def test_compare_pools_training_runs_scene_by_scene_and_reports_each_run(tmp_pat
     assert "judged different numbers of scenes (2, 4)" in capsys.readouterr().err
 
 
-def _results(folder, defenders: dict[str, tuple[float, dict[str, float], dict[str, float]]]) -> None:
-    """A report's results.json: per defender its clean accuracy, ASR by column, worst-draw ASR."""
+def _results(folder, defenders: dict[str, tuple[float, dict[str, float], dict[str, float]]],
+             view_average: dict[str, float] | None = None) -> None:
+    """A report's results.json: per defender its clean accuracy, ASR by column, worst-draw ASR
+    (and the softmax average of its views, None where not kept)."""
     folder.mkdir(parents=True)
     (folder / "results.json").write_text(json.dumps({"defenders": {
-        name: {"clean_accuracy": clean, "asr": asr, "asr_any_draw": worst}
+        name: {"clean_accuracy": clean, "asr": asr, "asr_any_draw": worst,
+               "view_average_accuracy": (view_average or {}).get(name)}
         for name, (clean, asr, worst) in defenders.items()}}))
 
 
@@ -146,16 +149,18 @@ def test_pool_gives_each_figures_mean_spread_and_range_across_training_runs(tmp_
     for seed, (lead, worst) in enumerate([(0.1, 0.3), (0.3, 0.5), (0.2, 0.4)]):
         _results(tmp_path / f"seed{seed}", {
             "undefended": (0.9, {"usp": 1.0, "adaptive_worst": 1.0}, {}),
-            "rein_ead": (0.95, {"usp": lead, "adaptive_worst": lead + 0.05}, {"adaptive_worst": worst})})
+            "rein_ead": (0.95, {"usp": lead, "adaptive_worst": lead + 0.05}, {"adaptive_worst": worst})},
+                 {"rein_ead": 0.96 + seed / 100})
     reports = [str(tmp_path / f"seed{seed}") for seed in range(3)]
     assert main(["pool", *reports, "--out", str(tmp_path / "pooled.md")]) == 0
     out = capsys.readouterr().out
     assert "over 3 training runs" in out
-    assert "| defender | clean | usp | adaptive_worst | adaptive_worst, worst draw |" in out
-    assert "| rein_ead | 95.0 ± 0.0 [95.0, 95.0] | 20.0 ± 10.0 [10.0, 30.0] | 25.0 ± 10.0 [15.0, 35.0] | " \
-           "40.0 ± 10.0 [30.0, 50.0] |" in out
-    assert "| undefended | 90.0 ± 0.0 [90.0, 90.0] | 100.0 ± 0.0 [100.0, 100.0] | 100.0 ± 0.0 [100.0, 100.0] |  |" \
-        in out  # no worst draw: judged once
+    assert ("| defender | clean | clean, softmax average of its views | usp | adaptive_worst | "
+            "adaptive_worst, worst draw |") in out
+    assert "| rein_ead | 95.0 ± 0.0 [95.0, 95.0] | 97.0 ± 1.0 [96.0, 98.0] | 20.0 ± 10.0 [10.0, 30.0] | " \
+           "25.0 ± 10.0 [15.0, 35.0] | 40.0 ± 10.0 [30.0, 50.0] |" in out
+    assert "| undefended | 90.0 ± 0.0 [90.0, 90.0] |  | 100.0 ± 0.0 [100.0, 100.0] | 100.0 ± 0.0 [100.0, 100.0] |  |" \
+        in out  # no view average (a single view), no worst draw (judged once)
     assert (tmp_path / "pooled.md").read_text() == out
     assert main(["pool", reports[0]]) == 2 and "at least two training runs" in capsys.readouterr().err
     assert main(["pool", reports[0], str(tmp_path / "nothing")]) == 2

@@ -20,19 +20,25 @@ from reinead.eval.report import footnotes, ordered_attacks, table_name
 from reinead.eval.scoring import ADAPTIVE_WORST
 
 CLEAN_COLUMN = "clean"
+VIEW_AVERAGE = "clean, softmax average of its views"
+"""A moving classifier's clean accuracy had it averaged the backbone's softmax over its views
+(`DefenderResult.view_average_accuracy`), what its fused answer (`CLEAN_COLUMN`) is read against."""
 WORST_DRAW = ADAPTIVE_WORST + ", worst draw"
 
 
 def load_figures(folder: Path) -> dict[str, dict[str, float]]:
-    """A report's figures by defender and column: clean accuracy, each column's expected ASR, and
-    the adaptive worst case on the worst draw where the defender was judged on several."""
+    """A report's figures by defender and column: clean accuracy (and the softmax average of its
+    views, where kept), each column's expected ASR, and the adaptive worst case on the worst draw
+    where the defender was judged on several."""
     file = folder / "results.json"
     if not file.is_file():
         raise ConfigError(f"{folder} holds no evaluation report (results.json of reinead evaluate or demo)")
     defenders = json.loads(file.read_text()).get("defenders")
     if not isinstance(defenders, dict) or not all("asr" in figures for figures in defenders.values()):
         raise ConfigError(f"{file} has no defenders' ASR: is it a classification report of reinead evaluate or demo?")
-    return {name: {CLEAN_COLUMN: figures["clean_accuracy"], **figures["asr"],
+    return {name: {CLEAN_COLUMN: figures["clean_accuracy"],
+                   **({VIEW_AVERAGE: figures["view_average_accuracy"]}
+                      if figures.get("view_average_accuracy") is not None else {}), **figures["asr"],
                    **({WORST_DRAW: figures["asr_any_draw"][ADAPTIVE_WORST]}
                       if ADAPTIVE_WORST in figures.get("asr_any_draw", {}) else {})}
             for name, figures in defenders.items()}
@@ -55,7 +61,8 @@ def across_runs(folders: Sequence[Path]) -> str:
     if not defenders:
         raise ConfigError("the reports judged no defender in common")
     found = list(dict.fromkeys(column for name in defenders for column in runs[0][name]))
-    columns = [CLEAN_COLUMN, *ordered_attacks([c for c in found if c not in (CLEAN_COLUMN, WORST_DRAW)]),
+    columns = [CLEAN_COLUMN, *([VIEW_AVERAGE] if VIEW_AVERAGE in found else []),
+               *ordered_attacks([c for c in found if c not in (CLEAN_COLUMN, VIEW_AVERAGE, WORST_DRAW)]),
                *([WORST_DRAW] if WORST_DRAW in found else [])]
 
     def cell(name: str, column: str) -> str:
