@@ -148,3 +148,56 @@ def test_the_gate_learns_to_distrust_the_patched_views_which_the_plain_average_c
         after = (model(test_features, still, still).outputs[:, -1].argmax(-1) == test_labels).float().mean()
     assert before < 0.65  # the patched views outvote the rest on most patched episodes
     assert after > max(before + 0.3, 0.9)
+
+
+def test_softened_takes_the_views_softmax_at_the_temperature_and_restores_it(trained_run) -> None:
+    """An adaptive climb's softening (`Defense.softened`): the views fusion, and random movement's
+    average, take each view's softmax at the temperature within it and at 1 after it; a task head
+    answers as it is."""
+    from reinead.defenses.rein_ead import ReinEAD
+
+    _, defenses = trained_run
+    model = views_model(head())
+    features, states, actions = episode()
+    with torch.no_grad():
+        views = torch.softmax(model.view_head(features) / 4.0, dim=-1)
+        fused = ReinEAD(defenses["rein_ead"].body, model, horizon=2, policy="mean")
+        with fused.softened(4.0):
+            soft = model(features, states, actions).outputs.exp()
+        plain = model(features, states, actions).outputs.exp()
+    average = views.cumsum(dim=1) / torch.arange(1, T + 1).view(1, T, 1)
+    torch.testing.assert_close(soft, average, atol=1e-6, rtol=0)
+    assert model.view_temperature == 1.0 and not torch.allclose(plain, soft, atol=1e-3)
+    moving = defenses["random_movement"]
+    with moving.softened(4.0):
+        assert moving.temperature == 4.0
+    assert moving.temperature == 1.0
+    with defenses["rein_ead"].softened(4.0):
+        assert not hasattr(defenses["rein_ead"].defender, "view_temperature")
+
+
+def test_an_adaptive_climb_softens_its_defender_only_while_it_climbs(trained_run) -> None:
+    from reinead.attacks import AttackTarget, create_attack
+    from reinead.eval.scenes import held_out_scenes
+
+    trained, defenses = trained_run
+    moving = defenses["random_movement"]
+    seen = []
+    original = moving.respond
+
+    def respond(*args, **kwargs):
+        seen.append(moving.temperature)
+        return original(*args, **kwargs)
+
+    moving.respond = respond
+    try:
+        data = held_out_scenes(trained.world, moving.dynamics, seed=1, limit=2)
+        attack = create_attack("usp", steps=2, max_steps=2, samples=1, restarts=1, selection_draws=2, temperature=4.0)
+        target = AttackTarget(moving, data.patched, data.targets_for(moving), data.initial_states, data.mask,
+                              torch.Generator().manual_seed(0), 0)
+        attack.run(target, trained.world.config.patch_texture_size)
+    finally:
+        del moving.respond
+    assert 4.0 in seen and seen[-1] == 1.0 and moving.temperature == 1.0  # the selection judges it as it is
+    with pytest.raises(ConfigError, match="temperature must be positive"):
+        create_attack("usp", temperature=0.0)

@@ -42,6 +42,11 @@ class AdaptiveClimb(SignGradientAttack):
         restarts: climbs per attack, the first from the given start.
         selection_draws: the fixed draws each scene's patch is chosen on (0: each climb's best by
             its own objective, as a fixed-length attack keeps it).
+        temperature: the softmax temperature of a defender that averages probabilities over its
+            views, during the climbs (`Defense.softened`; the selection and the judge take 1): the
+            views the backbone is sure of saturate the softmax, whose gradient p (1 - p) vanishes
+            there (Carlini and Wagner 2017), so a softened one lets the climb see the views it has
+            not turned yet. 1: as the defender is.
         batch_draws: render the defender's K draws as one batch of K x B episodes instead of K
             batches in turn (the same distribution, other draws). Off by default: on 2 CPU cores
             it is no faster (the renders' cost is their work, not their number; docs/results.md,
@@ -55,12 +60,15 @@ class AdaptiveClimb(SignGradientAttack):
     max_steps: int = 1000
     restarts: int = 3
     selection_draws: int = 32
+    temperature: float = 1.0
     batch_draws: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.restarts < 1:
             raise ConfigError(f"restarts must be at least 1, got {self.restarts}")
+        if self.temperature <= 0:
+            raise ConfigError(f"temperature must be positive, got {self.temperature}")
         if self.selection_draws < 0 or self.max_steps < 0:
             raise ConfigError(f"selection_draws and max_steps must not be negative, got {self.selection_draws}, "
                               f"{self.max_steps}")
@@ -83,10 +91,12 @@ class AdaptiveClimb(SignGradientAttack):
     def optimise(self, target, patches):
         noise = target.stream("restarts")
         climbs = []
-        for restart in range(self.restarts):
-            start = patches if restart == 0 else torch.rand(patches.shape, generator=noise).to(patches.device)
-            climbs.append(sign_gradient_ascent(lambda p: self.objective(target, p), start, target.mask, self.steps,
-                                               self.alpha, self.momentum, f"{self.name} steps", self.max_steps))
+        with target.defense.softened(self.temperature):
+            for restart in range(self.restarts):
+                start = patches if restart == 0 else torch.rand(patches.shape, generator=noise).to(patches.device)
+                climbs.append(sign_gradient_ascent(lambda p: self.objective(target, p), start, target.mask,
+                                                   self.steps, self.alpha, self.momentum, f"{self.name} steps",
+                                                   self.max_steps))
         candidates = [patch for climb in climbs for patch in (climb.best, climb.last)]
         chosen, value = self.select(target, candidates) if self.selection_draws else self._best_of(climbs)
         iterations = sum(climb.iterations for climb in climbs)

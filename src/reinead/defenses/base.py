@@ -11,7 +11,8 @@ backward pass instead of storing them (gradient checkpointing, for long trajecto
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -117,10 +118,28 @@ class Defense(ABC):
         that drives the camera itself. Its name unless a subclass knows better."""
         return self.name
 
+    def softened(self, temperature: float) -> AbstractContextManager:
+        """Within it, a defender whose answer averages probabilities over its views takes each view's
+        softmax at `temperature` (an adaptive attack's climb, `AdaptiveClimb.temperature`: views the
+        backbone is sure of saturate the softmax and pass almost no gradient, softened ones do);
+        any other answers as it is."""
+        return nullcontext()
+
     def predict(self, scenes: Sequence[Scene], patches: torch.Tensor | None, initial_states: np.ndarray,
                 generator: torch.Generator | None = None, actions: torch.Tensor | None = None) -> torch.Tensor:
         """(horizon + 1) x B x K outputs after each step."""
         return self.respond(scenes, patches, initial_states, generator, actions).outputs
+
+
+@contextmanager
+def temporarily(owner: object, name: str, value: object) -> Iterator[None]:
+    """`owner.name` set to `value` within the block, restored after it."""
+    old = getattr(owner, name)
+    setattr(owner, name, value)
+    try:
+        yield
+    finally:
+        setattr(owner, name, old)
 
 
 class Undefended(Defense):

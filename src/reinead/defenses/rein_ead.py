@@ -5,10 +5,12 @@ by a control's."""
 
 from __future__ import annotations
 
+from contextlib import nullcontext
+
 import torch
 from torch import nn
 
-from reinead.defenses.base import Defense, Embodiment, Response
+from reinead.defenses.base import Defense, Embodiment, Response, temporarily
 from reinead.models.defender import ActiveDefender
 from reinead.rollout import rollout
 
@@ -64,6 +66,12 @@ class ReinEAD(Defense):
         """Only the learned policy reading the belief b_t (the paper's pi(b_t)) sees the patch; the
         one reading the camera state (`DefenderConfig.policy_input`) and the controls do not."""
         return self.horizon > 0 and self.policy in ("mean", "sample") and self.defender.config.policy_input == "belief"
+
+    def softened(self, temperature):
+        """The views fusion's softmax at `temperature` (`DefenderConfig.fusion`); the task head's
+        answer averages nothing and stays as it is."""
+        views = self.defender.config.fusion == "views"
+        return temporarily(self.defender, "view_temperature", temperature) if views else nullcontext()
 
     def respond(self, scenes, patches, initial_states, generator=None, actions=None, checkpointing=False,
                 follow_camera=False):

@@ -158,6 +158,7 @@ class ActiveDefender(nn.Module):
             self.task_head = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, num_outputs))
         else:
             self.view_head = copy.deepcopy(view_head).requires_grad_(False)
+            self.view_temperature = 1.0  # the views' softmax temperature (`Defense.softened`)
             self.view_gate = nn.Linear(d, 1)
             nn.init.zeros_(self.view_gate.weight)
             nn.init.zeros_(self.view_gate.bias)
@@ -189,7 +190,8 @@ class ActiveDefender(nn.Module):
 
     def _view_evidence(self, h: Tensor, features: Tensor) -> tuple[Tensor, Tensor]:
         """The gates s_i (... x 1) and the backbone's log-probabilities log p_i (... x K) of views."""
-        return self.view_gate(h), torch.log_softmax(self.view_head(features.to(h.device)), dim=-1)
+        logits = self.view_head(features.to(h.device)) / self.view_temperature
+        return self.view_gate(h), torch.log_softmax(logits, dim=-1)
 
     def forward(self, features: Tensor, states: Tensor, previous_actions: Tensor,
                 side: Tensor | None = None) -> DefenderOutput:
