@@ -235,7 +235,8 @@ def judge(config: EvaluateConfig, trained: Trained, baselines: Baselines, cells:
         if set(VIEW_MAP_DEFENSES) <= set(defenses) else None
     if views is not None:
         sections[VIEW_MAP_TITLE] = view_map_table(views)
-    for title, table in ((TURNING_TITLE, turning_table(results, data)), (FUSION_TITLE, fusion_table(results))):
+    fusion = fusion_table(results) if config.run.task == "classification" else None  # others average no softmax
+    for title, table in ((TURNING_TITLE, turning_table(results, data)), (FUSION_TITLE, fusion)):
         if table is not None:
             sections[title] = table
     return Judged(defenses, data, evaluation, results, extra, sections, blocks, views,
