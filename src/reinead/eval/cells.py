@@ -55,9 +55,9 @@ def view_average_correct(defense: Defense, scenes: Sequence, states: torch.Tenso
     ((H + 1) x B x 2, those a defender saw) is right. What its fused answer is read against: a
     fusion that keeps what its views offer is right at least as often."""
     with torch.no_grad():
-        probabilities = [torch.softmax(defense.backbone(defense.world.render(scenes, step.double().numpy()).image), -1)
-                         for step in states]
-    return defense.task.correct(torch.stack(probabilities).mean(0).log(), targets).cpu()
+        views = torch.stack([defense.backbone(defense.world.render(scenes, step.double().numpy()).image)
+                             for step in states])
+    return defense.task.correct(defense.task.fuse(views), targets).cpu()
 
 
 def attack_target(defense: Defense, data: HeldOutScenes, seed: int) -> AttackTarget:
